@@ -33,6 +33,8 @@ from test_ekf_filter import _kinematic_recording as _vehicle_sensors_only
 
 VEHICLE = load_vehicle("punto")
 NO_GNSS = RobustConfig.robust(use_gnss=False)
+#: The adaptive filter alone (the robust default runs it in a bank with a fixed-parameter twin)
+ADAPTIVE = RobustConfig.robust(model_bank=False)
 
 
 def _stiffer(vehicle, factor: float):
@@ -190,7 +192,7 @@ def test_adaptive_states_freeze_on_straight_driving() -> None:
     # the step steer begins at 20 s: the 4 s simulated are all straight driving
     rec = sideslip.simulate("step", vehicle=_stiffer(VEHICLE, 1.4), seed=2, start=20.0,
                             duration=4.0)
-    est = run_robust(rec, VEHICLE)
+    est = run_robust(rec, VEHICLE, config=ADAPTIVE)
     assert not est.extras["excitation"].any()
     lay = est.metadata["states"]
     i = lay.index("log_stiffness_front")

@@ -17,8 +17,13 @@ Observability and the excitation test
   default (:mod:`.robust_model`) only weakly (mu sets its curvature, which is small at low
   utilisation): mu is observable only near the limit. Excited when, additionally, the largest
   tire utilisation |Fy_i| / (mu Fz_i) of the estimate is at least ``min_utilisation`` (default
-  0.55: just inside Dugoff's nonlinear range; 0.7 was measured worse with the Magic Formula
-  curve, 0.053 vs 0.047 deg on 29 hard cells of the grid).
+  0.45). The utilisation is computed with the filter's current mu, so on a road of half the
+  file's grip it reads half the real one: with 0.55 (just inside Dugoff's nonlinear range) the
+  gate stayed closed on the circle at mu 0.5 until the front axle saturated, and mu then
+  collapsed to 0.13 to explain the lost force (beta error up to 1.8 deg). 0.45, with mu clipped
+  at ``ModelOptions.mu_min`` = 0.3 (packed snow; ice, ~0.1, is outside this default), brings
+  those cells from 0.18 to 0.10 deg and the grid's mean from 0.046 to 0.042 deg (seeds 0-1);
+  0.7 was measured worse, 0.053 vs 0.047 deg on 29 hard cells.
 
 * **Quasi-steady gate** (``max_yaw_accel``, default 0.5 rad/s^2; ``friction_steady``, default
   on). The stiffness scales and mu are excited only while the yaw acceleration of the estimate,
@@ -98,7 +103,7 @@ class AdaptationConfig:
     friction_prior_std: float = 0.35
     min_lateral_accel: float = 1.0
     min_speed: float = 5.0
-    min_utilisation: float = 0.55
+    min_utilisation: float = 0.45
     max_stiffness_utilisation: float = float("inf")
     max_yaw_accel: float = 0.5
     friction_steady: bool = True

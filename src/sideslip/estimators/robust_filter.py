@@ -17,7 +17,10 @@ Two configurations of one filter (:class:`RobustFilter`):
     and each fix is a linear measurement, asynchronous (only on new fixes); without a pose in
     the log the same filter runs without the pose block;
   - a reported beta_std with a model-error budget (below);
-  - a NIS divergence monitor (below).
+  - a NIS divergence monitor (below);
+  - a bank of two such filters, the adaptive one and a twin with the parameters fixed at the
+    file's values, mixed by their predictive likelihoods (:mod:`.model_bank`): the adaptation
+    is used as far as the data show the file to be wrong (``model_bank``).
 
 Reported beta_std
 -----------------
@@ -88,6 +91,7 @@ from sideslip.estimators.gnss import (
     pose_noise,
     pose_track,
 )
+from sideslip.estimators.model_bank import mixture_moments, mode_probabilities
 from sideslip.estimators.paper_ekf import EkfConfig
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_model import (
@@ -118,6 +122,8 @@ from sideslip.physics.wheels import WHEELS
 from sideslip.recording import Recording
 
 Array = NDArray[np.float64]
+
+_LN_2PI = math.log(2.0 * math.pi)
 
 
 class RobustReason(IntEnum):
@@ -190,6 +196,14 @@ class RobustConfig:
         Quantile of the chi-square bound of the windowed NIS [-].
     inflation_max : float
         Largest covariance inflation factor of one alarm [-].
+    model_bank : bool
+        With the parameter block: run a second filter with the parameters fixed at the file's
+        values beside the adaptive one and report their probability-weighted mixture
+        (:mod:`.model_bank`).
+    switch_rate : float
+        Markov switch rate between the two hypotheses of the bank [1/s].
+    bank_prior : float
+        Probability of the adaptive hypothesis before the first sample [-].
     method : str
         Name recorded in the estimates' metadata.
     """
@@ -216,6 +230,9 @@ class RobustConfig:
     nis_window: float = 1.0
     nis_quantile: float = 0.999
     inflation_max: float = 10.0
+    model_bank: bool = False
+    switch_rate: float = 0.03
+    bank_prior: float = 0.5
     method: str = "robust"
 
     def __post_init__(self) -> None:
@@ -228,6 +245,9 @@ class RobustConfig:
             raise ValueError("RobustConfig.nis_quantile must be in (0.5, 1)")
         if self.inflation_max < 1.0:
             raise ValueError("RobustConfig.inflation_max must be >= 1")
+        check_positive("RobustConfig", "switch_rate", self.switch_rate, allow_zero=True)
+        if not 0.0 < self.bank_prior < 1.0:
+            raise ValueError("RobustConfig.bank_prior must be in (0, 1)")
 
     @classmethod
     def ukf(cls) -> RobustConfig:
@@ -239,7 +259,8 @@ class RobustConfig:
     def robust(cls, **changes: Any) -> RobustConfig:
         """The robust estimator's defaults (with ``changes`` applied)."""
         return dataclasses.replace(cls(base=ROBUST_BASE, beta_consider=0.03,
-                                       beta_rate_consider=0.2, beta_noise_scale=0.3),
+                                       beta_rate_consider=0.2, beta_noise_scale=0.3,
+                                       model_bank=True),
                                    **changes)
 
     def as_dict(self) -> dict[str, Any]:
@@ -303,6 +324,9 @@ class RobustStepInfo:
     reason : RobustReason
     excited_stiffness, excited_friction : bool
         Outcome of the excitation test.
+    loglik : float
+        ln of the predictive likelihood of the update's measurements,
+        -(nu^T S^-1 nu + ln det(2 pi S)) / 2 (0 without an update; :mod:`.model_bank`).
     """
 
     innovation: Array
@@ -314,6 +338,7 @@ class RobustStepInfo:
     reason: RobustReason
     excited_stiffness: bool = False
     excited_friction: bool = False
+    loglik: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -659,9 +684,12 @@ class RobustFilter:
                     pos = 0
                     if valid:
                         reason = RobustReason.NIS_ALARM
+        _, logdet = np.linalg.slogdet(s)
+        loglik = -0.5 * (nis + float(logdet) + dof * _LN_2PI)
         info = RobustStepInfo(innovation=nu_veh, innovation_cov=s[:4, :4],
                               pose_innovation=nu_pose, nis=nis, dof=dof, valid=valid,
-                              reason=reason, excited_stiffness=exc_s, excited_friction=exc_f)
+                              reason=reason, excited_stiffness=exc_s, excited_friction=exc_f,
+                              loglik=loglik)
         return RobustState(x=x, P=p, active=True, age=age, window_nis=wn, window_dof=wd,
                            window_pos=pos), info
 
@@ -696,24 +724,49 @@ class RobustFilter:
         """Filter a whole recording by driving :meth:`step`; returns an :class:`Estimates`.
 
         Channels as :meth:`PaperEKF.run`, plus ``pos_x``, ``pos_y``, ``heading`` (or
-        ``quat_*``) and ``gnss_fresh`` when present and ``config.use_gnss``.
+        ``quat_*``) and ``gnss_fresh`` when present and ``config.use_gnss``. With
+        ``config.model_bank`` (and the parameter block) the result is the mixture of this
+        filter and its fixed-parameter twin (:mod:`.model_bank`).
         """
+        flt = self._matching(recording)
+        run = flt._filter(recording)
+        if flt._config.model_bank and flt._layout.adaptive:
+            run = flt._bank(run, flt._fixed_twin()._filter(recording))
+        return flt._estimates(run)
+
+    def _matching(self, recording: Recording) -> RobustFilter:
+        """This filter, or one like it with the recording's Vx source and pose channels."""
         recording.require(("steer", "yaw_rate", "ax", "ay"))
         if recording.has("omega_rl", "omega_rr"):
-            vx = speed_from_rear_wheels(recording["omega_rl"], recording["omega_rr"],
-                                        self._vehicle.tires.wheel_radius)
             source = "wheels"
         elif recording.has("vx"):
-            vx = recording["vx"]
             source = "vx"
         else:
             raise SideslipError(f"{recording.source}: missing channel 'omega_rl'/'omega_rr' "
                                 "(rear wheel speeds) or 'vx' (the filter needs a measured Vx)")
-        track = pose_track(recording) if self._config.use_gnss else None
-        want_pose = track is not None and self._config.model.pose
-        if source != self._vx_source or want_pose != self._layout.has_pose:
-            return RobustFilter(self._vehicle, self._noise, self._config, vx_source=source,
-                                with_pose=want_pose).run(recording)
+        want_pose = (self._config.use_gnss and self._config.model.pose
+                     and pose_track(recording) is not None)
+        if source == self._vx_source and want_pose == self._layout.has_pose:
+            return self
+        return RobustFilter(self._vehicle, self._noise, self._config, vx_source=source,
+                            with_pose=want_pose)
+
+    def _fixed_twin(self) -> RobustFilter:
+        """The same filter with the parameters fixed at the file's values (no block)."""
+        cfg = self._config
+        twin = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, adaptive=False),
+                                   model_bank=False)
+        return RobustFilter(self._vehicle, self._noise, twin, vx_source=self._vx_source,
+                            with_pose=self._layout.has_pose)
+
+    def _filter(self, recording: Recording) -> _Run:
+        """The per-sample arrays of one pass over ``recording`` (matching layout)."""
+        if self._vx_source == "wheels":
+            vx = speed_from_rear_wheels(recording["omega_rl"], recording["omega_rr"],
+                                        self._vehicle.tires.wheel_radius)
+        else:
+            vx = recording["vx"]
+        track = pose_track(recording) if self._layout.has_pose else None
         t = recording.t
         if t.size > 1:
             self.set_rate(1.0 / float(np.median(np.diff(t))))
@@ -721,46 +774,57 @@ class RobustFilter:
         u_all = self.inputs(recording["steer"], ax, ay)
         z_all = self.measurements(recording["yaw_rate"], vx, ax, ay)
         n, nx = t.size, self._layout.n
-        xs = np.empty((n, nx))
-        ps = np.empty((n, nx, nx))
-        innov = np.zeros((n, N_OUTPUTS))
-        s_all = np.empty((n, N_OUTPUTS, N_OUTPUTS))
-        pose_innov = np.zeros((n, 3))
-        nis = np.zeros(n)
-        dof = np.zeros(n)
-        valid = np.zeros(n, dtype=bool)
-        reason = np.empty(n)
-        active = np.empty(n, dtype=bool)
-        exc = np.zeros((n, 2), dtype=bool)
+        run = _Run.empty(t, u_all, nx, self._vx_source)
 
         def pose_at(k: int) -> PoseSample | None:
-            if track is None or not self._layout.has_pose:
+            if track is None:
                 return None
             return PoseSample(z=np.array([track.heading[k], track.pos_x[k], track.pos_y[k]]),
                               heading=bool(track.heading_fresh[k]),
                               position=bool(track.position_fresh[k]))
 
         state = self.initial_state(u_all[0], z_all[0], pose_at(0))
-        xs[0], ps[0], s_all[0], active[0] = state.x, state.P, self._r, state.active
-        reason[0] = RobustReason.SETTLING if state.active else RobustReason.LOW_SPEED
-        valid[0] = state.active and self._config.base.settle_time <= 0.0
+        run.xs[0], run.ps[0], run.s_all[0], run.active[0] = state.x, state.P, self._r, \
+            state.active
+        run.reason[0] = RobustReason.SETTLING if state.active else RobustReason.LOW_SPEED
+        run.valid[0] = state.active and self._config.base.settle_time <= 0.0
         dts = np.diff(t)
         step = self.step
         for k in range(1, n):
             state, info = step(state, u_all[k], z_all[k], float(dts[k - 1]), pose_at(k))
-            xs[k] = state.x
-            ps[k] = state.P
-            innov[k] = info.innovation
-            s_all[k] = info.innovation_cov
-            pose_innov[k] = info.pose_innovation
-            nis[k] = info.nis
-            dof[k] = info.dof
-            valid[k] = info.valid
-            reason[k] = info.reason
-            active[k] = state.active
-            exc[k] = (info.excited_stiffness, info.excited_friction)
-        return self._estimates(t, u_all, xs, ps, innov, s_all, pose_innov, nis, dof, valid,
-                               reason, active, exc, source)
+            run.xs[k] = state.x
+            run.ps[k] = state.P
+            run.innov[k] = info.innovation
+            run.s_all[k] = info.innovation_cov
+            run.pose_innov[k] = info.pose_innovation
+            run.nis[k] = info.nis
+            run.dof[k] = info.dof
+            run.loglik[k] = info.loglik
+            run.valid[k] = info.valid
+            run.reason[k] = info.reason
+            run.active[k] = state.active
+            run.exc[k] = (info.excited_stiffness, info.excited_friction)
+        return run
+
+    def _bank(self, adaptive: _Run, fixed: _Run) -> _Run:
+        """The mixture of this (adaptive) filter's run and its fixed twin's (module
+        :mod:`.model_bank`): mixed state and covariance, the adaptive filter's innovations."""
+        lay = self._layout
+        informative = (adaptive.dof > 0) & (adaptive.dof == fixed.dof)
+        dt = np.diff(adaptive.t, prepend=adaptive.t[:1])
+        w = mode_probabilities(adaptive.loglik, fixed.loglik, informative, dt,
+                               self._config.switch_rate, self._config.bank_prior)
+        n, nx = adaptive.xs.shape
+        x_f = np.zeros((n, nx))
+        x_f[:, :fixed.xs.shape[1]] = fixed.xs
+        x_f[:, lay.log_mu] = math.log(self._model.friction)
+        p_f = np.zeros((n, nx, nx))
+        p_f[:, :fixed.xs.shape[1], :fixed.xs.shape[1]] = fixed.ps
+        xs, ps = mixture_moments(w, adaptive.xs, adaptive.ps, x_f, p_f, angle=lay.heading)
+        both = adaptive.valid & fixed.valid
+        reason = np.where(adaptive.reason == RobustReason.OK, fixed.reason, adaptive.reason)
+        return dataclasses.replace(adaptive, xs=xs, ps=ps, valid=both, reason=reason,
+                                   active=adaptive.active & fixed.active, bank_weight=w)
 
     def _beta_rate(self, xs: Array, steer: Array) -> Array:
         """d beta/dt of the states (N, n) [rad/s]: ay_model / Vx - r (``beta_rate_consider``).
@@ -777,10 +841,9 @@ class RobustFilter:
         return np.asarray(fy_body / self._model.mass / vx - xs[:, State.YAW_RATE],
                           dtype=np.float64)
 
-    def _estimates(self, t: Array, u: Array, xs: Array, ps: Array, innov: Array,
-                   s_all: Array, pose_innov: Array, nis: Array, dof: Array, valid: Array,
-                   reason: Array, active: Array, exc: Array, source: str) -> Estimates:
+    def _estimates(self, run: _Run) -> Estimates:
         veh, cfg, lay = self._vehicle, self._config, self._layout
+        t, u, xs, ps, valid, active = run.t, run.u, run.xs, run.ps, run.valid, run.active
         body = veh.body
         steer = u[:, Input.STEER]
         fz = u[:, FZ]
@@ -822,8 +885,8 @@ class RobustFilter:
         for i, w in enumerate(WHEELS):
             cols[f"fy_{w}_std"] = std[:, State.FY_FL + i]
         cols["fx_front_std"] = std[:, State.FX_FRONT]
-        cols["nis"] = nis
-        cols["reason"] = reason
+        cols["nis"] = run.nis
+        cols["reason"] = run.reason
         opt = self._model.options
         if lay.adaptive:
             cols["friction_est"] = np.clip(np.exp(xs[:, lay.log_mu]), opt.mu_min, opt.mu_max)
@@ -834,17 +897,53 @@ class RobustFilter:
         metadata = {"method": cfg.method, "vehicle": veh.name, "config": _jsonable(cfg),
                     "noise": {f.name: getattr(self._noise, f.name)
                               for f in dataclasses.fields(self._noise)},
-                    "vx_source": source, "gnss": lay.has_pose,
+                    "vx_source": run.source, "gnss": lay.has_pose,
                     "states": lay.names(),
                     "sigma_weights": {"alpha": self._weights.alpha,
                                       "beta": self._weights.beta,
                                       "kappa": self._weights.kappa}}
-        extras = {"innovations": innov, "innovation_cov": s_all,
+        extras = {"innovations": run.innov, "innovation_cov": run.s_all,
                   "state": xs[:, :N_STATES], "covariance": ps[:, :N_STATES, :N_STATES],
                   "augmented_state": xs, "augmented_covariance": ps,
-                  "pose_innovations": pose_innov, "nis_dof": dof,
-                  "excitation": exc.astype(float)}
+                  "pose_innovations": run.pose_innov, "nis_dof": run.dof,
+                  "log_likelihood": run.loglik, "excitation": run.exc.astype(float)}
+        if run.bank_weight is not None:
+            cols["adaptive_probability"] = run.bank_weight
+            metadata["model_bank"] = True
         return Estimates(columns=cols, metadata=metadata, extras=extras)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _Run:
+    """Per-sample arrays of one pass of :class:`RobustFilter` (N samples, n states); the
+    arrays are filled in place by the pass."""
+
+    t: Array
+    u: Array
+    xs: Array
+    ps: Array
+    innov: Array
+    s_all: Array
+    pose_innov: Array
+    nis: Array
+    dof: Array
+    loglik: Array
+    valid: NDArray[np.bool_]
+    reason: Array
+    active: NDArray[np.bool_]
+    exc: NDArray[np.bool_]
+    source: str
+    bank_weight: Array | None = None
+
+    @classmethod
+    def empty(cls, t: Array, u: Array, nx: int, source: str) -> _Run:
+        n = t.size
+        return cls(t=t, u=u, xs=np.empty((n, nx)), ps=np.empty((n, nx, nx)),
+                   innov=np.zeros((n, N_OUTPUTS)), s_all=np.empty((n, N_OUTPUTS, N_OUTPUTS)),
+                   pose_innov=np.zeros((n, 3)), nis=np.zeros(n), dof=np.zeros(n),
+                   loglik=np.zeros(n), valid=np.zeros(n, dtype=bool), reason=np.empty(n),
+                   active=np.empty(n, dtype=bool), exc=np.zeros((n, 2), dtype=bool),
+                   source=source)
 
 
 def _update(x_pred: Array, p_pred: Array, nu: Array, h: Array, r: Array,

@@ -171,7 +171,9 @@ class ModelOptions:
     scale_min, scale_max : float
         Clip of the stiffness scales k_f, k_r inside the model [-].
     mu_min, mu_max : float
-        Clip of mu inside the model [-].
+        Clip of mu inside the model [-] (mu_min 0.3: wet asphalt is ~0.5, packed snow ~0.3;
+        lower let mu explain a saturating axle by itself, :mod:`.adaptive`; on ice, ~0.1,
+        lower it).
     """
 
     stiffness_load: StiffnessLoad = "power"
@@ -186,7 +188,7 @@ class ModelOptions:
     adaptive: bool = True
     scale_min: float = 0.3
     scale_max: float = 3.0
-    mu_min: float = 0.1
+    mu_min: float = 0.3
     mu_max: float = 1.6
 
     def __post_init__(self) -> None:

@@ -1,0 +1,104 @@
+"""A bank of two filters: "the file is right" and "the file is wrong", weighted by the data.
+
+The adaptive filter (friction and stiffness scales as states, :mod:`.adaptive`) is what makes
+the robust estimator right on a car that does not match its parameter file. Where the file *is*
+right, the adaptation costs accuracy: its first excitations move k and mu by 5-10 % (they also
+absorb what the four-wheel model gets wrong), and beta follows. Measured on the robustness grid
+(seeds 0-1, docs/robust.md): the same filter with the parameters fixed at the file's values
+gives 0.011-0.027 deg on the nominal cells where the adaptive one gives 0.026-0.053 deg, and
+loses by a factor of 3-10 on every mismatched cell.
+
+The two are run side by side on the same data (a multiple-model bank: Magill 1965;
+Bar-Shalom, Li and Kirubarajan 2001, sec. 11.6; the "autonomous multiple-model" estimator of
+Li and Jilkov 2005), and combined by their posterior probabilities:
+
+* each filter's one-step predictive likelihood of the sample, from its own innovation nu and
+  innovation covariance S (the vehicle outputs and the pose fix together):
+  ln L = -(nu^T S^-1 nu + ln det(2 pi S)) / 2. The adapted filter's S carries its parameter
+  uncertainty, so its extra freedom is paid for (the predictive likelihood is the Bayesian
+  evidence, which penalises a model that fits only because it is flexible);
+* a Markov switch between the two hypotheses at ``switch_rate`` [1/s] (probability
+  switch_rate dt per sample), so that neither can lock out: a car whose tires change (warm-up,
+  a wet road) moves the weight within ~1/switch_rate seconds;
+* the combined state and covariance are the moments of the mixture,
+  x = w x_a + (1 - w) x_f, P = w P_a + (1 - w) P_f + w (1 - w) d d^T with d = x_a - x_f,
+  so the reported uncertainty includes the disagreement of the two hypotheses.
+
+The fixed filter has no parameter states; in the mixture its parameters are the file's
+(ln mu_file, ln 1, ln 1) with zero variance.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sideslip._jit import njit
+
+Array = NDArray[np.float64]
+
+
+@njit
+def mode_probabilities(loglik_a: Array, loglik_b: Array, informative: NDArray[np.bool_],
+                       dt: Array, switch_rate: float, prior_a: float) -> Array:
+    """Posterior probability of hypothesis a after each sample (n,).
+
+    Parameters
+    ----------
+    loglik_a, loglik_b : ndarray, shape (n,)
+        ln of each filter's predictive likelihood of the sample.
+    informative : ndarray of bool, shape (n,)
+        Samples on which both filters updated on the same measurements (others leave the
+        probabilities to the switch alone).
+    dt : ndarray, shape (n,)
+        Time since the previous sample [s] (the first entry is ignored).
+    switch_rate : float
+        Rate of the Markov switch between the hypotheses [1/s].
+    prior_a : float
+        Probability of a before the first sample, in (0, 1).
+    """
+    n = loglik_a.size
+    out = np.empty(n)
+    p = prior_a
+    for k in range(n):
+        if k > 0:
+            pi = min(switch_rate * dt[k], 0.5)
+            p = (1.0 - pi) * p + pi * (1.0 - p)
+        if informative[k]:
+            diff = loglik_a[k] - loglik_b[k]
+            if math.isfinite(diff):
+                # log-odds, clipped: 30 is a probability of 1e-13, past which the switch alone
+                # must bring it back
+                lo = math.log(p) - math.log1p(-p) + diff
+                lo = min(max(lo, -30.0), 30.0)
+                p = 1.0 / (1.0 + math.exp(-lo))
+        out[k] = p
+    return out
+
+
+def mixture_moments(w: Array, x_a: Array, p_a: Array, x_b: Array, p_b: Array,
+                    angle: int = -1) -> tuple[Array, Array]:
+    """Mean and covariance of the two-component mixture with weights w, 1 - w.
+
+    Parameters
+    ----------
+    w : ndarray, shape (N,)
+        Weight of a.
+    x_a, x_b : ndarray, shape (N, n)
+        Means.
+    p_a, p_b : ndarray, shape (N, n, n)
+        Covariances.
+    angle : int
+        Index of a state that is an angle (its difference is wrapped to (-pi, pi]); -1 for
+        none.
+    """
+    d = x_a - x_b
+    if angle >= 0:
+        d[:, angle] = np.angle(np.exp(1j * d[:, angle]))
+    x = x_b + w[:, None] * d
+    wb = (w * (1.0 - w))[:, None, None]
+    p = (w[:, None, None] * p_a + (1.0 - w)[:, None, None] * p_b
+         + wb * d[:, :, None] * d[:, None, :])
+    return x, p
