@@ -14,10 +14,16 @@ Run:  python bench/throughput.py [--hours 1.0] [--keep DIR]
   several) so that other load on a shared machine does not count; wall time is printed too.
 * End to end: ``sideslip estimate`` as a subprocess (the real CLI: start-up, imports, read,
   filter, kinematic beta, write) on a ``--hours`` long 100 Hz log built by concatenating
-  simulated maneuvers with continuous time, as CSV and as Parquet; wall time (warm: the second
+  simulated maneuvers with continuous time, as CSV and as Parquet, and ``--method robust`` on
+  the Parquet file; wall time (warm: the second
   of two runs, so the JIT cache and the page cache are warm) and the child's peak RSS
   (``/usr/bin/time -v`` when present, else ``resource.getrusage(RUSAGE_CHILDREN)`` in a fresh
   wrapper process per measurement).
+* Sigma-point filters (``method="ukf"``, 8 states; ``"robust"``, 14 states with the pose):
+  steps/s of ``run_ukf`` / ``run_robust`` per backend on a simulated slalom (the numpy
+  reference, ``RobustFilter.step`` per sample, and the compiled loop of
+  :mod:`sideslip.estimators.compiled_robust`), their ratio from the same run, and the compiled
+  robust loop alone on the long log.
 * The truth simulator: simulated seconds per wall second at its integration rate.
 
 Floors (the issue "Speed"): compiled >= 1.5 M steps/s and >= 100x filterpy; Parquet end to end
@@ -184,18 +190,49 @@ def bench_filterpy(ekf, t, u, z, n: int) -> tuple[float, float] | str:
     return (n - 1) / cpu, (n - 1) / wall
 
 
-def bench_sigma_point(method: str, seconds: float = 20.0) -> tuple[float, float]:
+def bench_sigma_point(method: str, backend: str, seconds: float = 20.0) -> tuple[float, float]:
     """Steps/s of a sigma-point filter (``ukf``: 8 states; ``robust``: 14 states with the pose)
-    through its public ``run_*`` on the first ``seconds`` of a simulated slalom."""
+    through its public ``run_*`` with ``backend`` on the first ``seconds`` of a simulated
+    slalom (the whole call: channels, pose track, the loop, the Estimates)."""
     import sideslip
     from sideslip.estimators.robust_filter import run_robust, run_ukf
 
     rec = sideslip.simulate("slalom", "punto", seed=0).without_truth()
     rec = rec.slice(rec.t[0], rec.t[0] + seconds)
     run = run_ukf if method == "ukf" else run_robust
-    run(rec, "punto")  # warm: imports, caches
-    cpu, wall = best_of(lambda: run(rec, "punto"), 2)
+    run(rec, "punto", backend=backend)  # warm: imports, caches, the JIT cache
+    cpu, wall = best_of(lambda: run(rec, "punto", backend=backend),
+                        5 if backend == "numba" else 2)
     return (len(rec) - 1) / cpu, (len(rec) - 1) / wall
+
+
+def bench_robust_loop(rec) -> tuple[float, float]:
+    """Steps/s of the compiled robust loop alone (no channel preparation, no Estimates) over
+    the long log, with the pose: the figure of a 1-hour log."""
+    from sideslip.estimators.compiled_robust import run_compiled
+    from sideslip.estimators.gnss import pose_track
+    from sideslip.estimators.robust_filter import RobustFilter
+    from sideslip.physics.kinematics import speed_from_rear_wheels
+
+    f = RobustFilter("punto")
+    f.set_rate(100.0)
+    vx = speed_from_rear_wheels(rec["omega_rl"], rec["omega_rr"], f.vehicle.tires.wheel_radius)
+    u = f.inputs(rec["steer"], rec["ax"], rec["ay"])
+    z = f.measurements(rec["yaw_rate"], vx, rec["ax"], rec["ay"])
+    track = pose_track(rec)
+    n = min(len(rec), 60_000)
+    t = np.array(rec.t[:n])
+    out = f._run_arrays(n)
+    cpu, wall = best_of(lambda: run_compiled(f, t, u[:n], z[:n], _head(track, n), out), 2)
+    return (n - 1) / cpu, (n - 1) / wall
+
+
+def _head(track, n: int):
+    from sideslip.estimators.gnss import PoseTrack
+
+    return PoseTrack(heading=track.heading[:n], pos_x=track.pos_x[:n], pos_y=track.pos_y[:n],
+                     position_fresh=track.position_fresh[:n],
+                     heading_fresh=track.heading_fresh[:n])
 
 
 # --- end to end ------------------------------------------------------------------------------
@@ -223,19 +260,23 @@ def run_cli(args: list[str]) -> tuple[float, float]:
 
 
 def bench_end_to_end(rec, folder: Path) -> list[tuple[str, float, float, float]]:
+    """``sideslip estimate`` (the EKF) on the log as Parquet and CSV, and ``--method robust``
+    on the Parquet file: (label, wall [s], peak RSS [bytes], time to write the input [s])."""
     from sideslip.io.tables import write_recording
 
     rows = []
-    for kind in ("parquet", "csv"):
+    for kind, method in (("parquet", "ekf"), ("csv", "ekf"), ("parquet", "robust")):
         src = folder / f"hour.{kind}"
         w0 = time.perf_counter()
-        write_recording(rec, src)
+        if not src.exists():
+            write_recording(rec, src)
         written = time.perf_counter() - w0
-        out = folder / f"estimates.{kind}"
-        args = ["estimate", str(src), "--vehicle", "punto", "--out", str(out)]
+        out = folder / f"estimates-{method}.{kind}"
+        args = ["estimate", str(src), "--vehicle", "punto", "--method", method, "--out",
+                str(out)]
         run_cli(args)  # cold: fills the JIT cache and the page cache
         wall, rss = min(run_cli(args) for _ in range(2))
-        rows.append((kind, wall, rss, written))
+        rows.append((kind if method == "ekf" else f"{kind}, {method}", wall, rss, written))
     return rows
 
 
@@ -294,20 +335,27 @@ def main() -> None:
         print(f"  compiled / filterpy         {comp_cpu / fp[0]:12.0f}x   (floor 100x)")
     print(f"  compiled / numpy            {comp_cpu / np_cpu:12.0f}x")
     print(f"  compiled floor 1.5 M/s      {'met' if comp_cpu >= 1.5e6 else 'NOT met'}")
-    print("sigma-point filters, steps/s (numpy, CPU time; wall time in brackets)")
+    print("sigma-point filters, steps/s through run_ukf / run_robust (CPU time; wall time in "
+          "brackets)")
     for method in ("ukf", "robust"):
-        cpu, wall = bench_sigma_point(method)
-        print(f"  {method:<8} {cpu:12,.0f}  ({wall:,.0f})   compiled EKF / {method} "
+        cpu, wall = bench_sigma_point(method, "numpy")
+        fast_cpu, fast_wall = bench_sigma_point(method, "numba")
+        print(f"  {method:<8} numpy    {cpu:12,.0f}  ({wall:,.0f})   compiled EKF / {method} "
               f"{comp_cpu / cpu:,.0f}x")
+        print(f"  {method:<8} compiled {fast_cpu:12,.0f}  ({fast_wall:,.0f})   compiled / numpy "
+              f"{fast_cpu / cpu:,.0f}x")
+    loop_cpu, loop_wall = bench_robust_loop(rec)
+    print(f"  robust compiled loop alone, 100 Hz with pose {loop_cpu:12,.0f}  ({loop_wall:,.0f})"
+          f"   1 h at 100 Hz: {360_000 / loop_cpu:.1f} s")
 
     folder = args.keep or Path(tempfile.mkdtemp(prefix="sideslip-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
     try:
         print(f"\nsideslip --help: {bench_cli_startup():.2f} s")
         print(f"sideslip estimate, {n} samples, warm (wall time incl. start-up, read, write)")
-        for kind, wall, rss, written in bench_end_to_end(rec, folder):
-            size = (folder / f"hour.{kind}").stat().st_size / 1e6
-            print(f"  {kind:<8} {wall:6.2f} s   peak RSS {rss / 1e6:6.0f} MB = "
+        for label, wall, rss, written in bench_end_to_end(rec, folder):
+            size = (folder / f"hour.{label.split(',')[0]}").stat().st_size / 1e6
+            print(f"  {label:<16} {wall:6.2f} s   peak RSS {rss / 1e6:6.0f} MB = "
                   f"{rss / n:5.0f} B/sample   (input {size:.0f} MB, written in {written:.1f} s)")
     finally:
         if args.keep is None:

@@ -34,6 +34,13 @@ ESTIMATORS: dict[str, tuple[str, str, str]] = {
 }
 #: Names accepted by ``method``.
 METHODS: tuple[str, ...] = tuple(ESTIMATORS)
+#: The piece-by-piece variant of each estimator (``run_pieces(recording, vehicle, noise,
+#: rows=...)``, the pieces concatenated exactly the whole run's estimates), for streaming.
+_PIECES: dict[str, tuple[str, str]] = {
+    "ekf": ("sideslip.estimators.paper_ekf", "run_ekf_pieces"),
+    "ukf": ("sideslip.estimators.robust_filter", "run_ukf_pieces"),
+    "robust": ("sideslip.estimators.robust_filter", "run_robust_pieces"),
+}
 
 
 def simulate(maneuver: str = "paper-sine", vehicle: str | Path | VehicleParams = "punto",
@@ -106,11 +113,12 @@ def estimate_to_file(recording: Recording, out: str | Path,
     """Estimate as :func:`estimate` does and write the estimates to ``out``, piece by piece.
 
     The file is the one ``save_estimates(estimate(recording, ...), out)`` writes (same
-    columns, values and metadata), but the whole-log estimates are never held: the EKF runs
-    ``rows`` samples at a time with the filter carried over
-    (:meth:`~sideslip.estimators.paper_ekf.PaperEKF.run_pieces`) and each piece is written as
-    it comes (:class:`~sideslip.io.writers.EstimatesWriter`). The other methods (slow Python
-    filters) run whole and are written in pieces. Atomic: an error leaves no file.
+    columns, values and metadata), but the whole-log estimates are never held: the filter runs
+    ``rows`` samples at a time with its state carried over
+    (:meth:`~sideslip.estimators.paper_ekf.PaperEKF.run_pieces`,
+    :meth:`~sideslip.estimators.robust_filter.RobustFilter.run_pieces`) and each piece is
+    written as it comes (:class:`~sideslip.io.writers.EstimatesWriter`). Atomic: an error
+    leaves no file.
 
     Parameters
     ----------
@@ -193,15 +201,18 @@ class _Job:
         return run(self.recording, self.params, noise=noise)  # type: ignore[no-any-return]
 
     def run_pieces(self, noise: NoiseSpec | None, rows: int) -> Iterator[Estimates]:
-        """The method's estimates ``rows`` samples at a time (the EKF runs piece by piece)."""
-        if self.method != "ekf":
+        """The method's estimates ``rows`` samples at a time: the filter runs piece by piece
+        with its state carried over (a method without that runs whole and is cut)."""
+        from importlib import import_module
+
+        found = _PIECES.get(self.method)
+        if found is None:  # pragma: no cover - every method has pieces
             whole = self.run_whole(noise)
             for a in range(0, len(whole), rows):
                 yield whole.rows(a, a + rows)
             return
-        from sideslip.estimators.paper_ekf import run_ekf_pieces
-
-        yield from run_ekf_pieces(self.recording, self.params, noise, rows=rows)
+        run = getattr(import_module(found[0]), found[1])
+        yield from run(self.recording, self.params, noise, rows=rows)
 
     def finish(self, est: Estimates, start: int) -> Estimates:
         """Samples ``start:start + len(est)`` with the kinematic beta and the metadata."""

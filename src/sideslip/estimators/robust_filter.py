@@ -64,6 +64,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
@@ -83,12 +84,13 @@ from sideslip.estimators.adaptive import (
 from sideslip.estimators.gnss import (
     HEADING_FLOOR,
     POSITION_FLOOR,
+    PoseTrack,
     pose_innovation,
     pose_measurement,
     pose_noise,
     pose_track,
 )
-from sideslip.estimators.paper_ekf import EkfConfig
+from sideslip.estimators.paper_ekf import BACKENDS, EkfConfig
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_model import (
     Layout,
@@ -692,12 +694,45 @@ class RobustFilter:
         return kalman.symmetrise(p * np.outer(scale, scale))
 
     # --- batch ------------------------------------------------------------------------------
-    def run(self, recording: Recording) -> Estimates:
-        """Filter a whole recording by driving :meth:`step`; returns an :class:`Estimates`.
+    def run(self, recording: Recording, *, backend: str = "auto") -> Estimates:
+        """Filter a whole recording; returns an :class:`Estimates`.
 
         Channels as :meth:`PaperEKF.run`, plus ``pos_x``, ``pos_y``, ``heading`` (or
         ``quat_*``) and ``gnss_fresh`` when present and ``config.use_gnss``.
+
+        Parameters
+        ----------
+        recording : Recording
+        backend : {"auto", "numpy", "numba"}
+            ``"numpy"`` drives :meth:`step` (the reference); ``"numba"`` the compiled loop of
+            :mod:`.compiled_robust` (an error without numba); ``"auto"`` the compiled loop when
+            numba is importable, else numpy. Both give the same numbers to round-off; the one
+            used is ``metadata["backend"]``.
         """
+        return next(self.run_pieces(recording, rows=max(len(recording), 1), backend=backend))
+
+    def run_pieces(self, recording: Recording, *, rows: int = 65_536,
+                   backend: str = "auto") -> Iterator[Estimates]:
+        """Filter a recording piece by piece: yields the estimates of ``rows`` samples at a time.
+
+        The filter carries over from one piece to the next, so the pieces, concatenated, are
+        exactly the estimates of :meth:`run` (same numbers, not just close), while only one
+        piece's results are held at a time (the augmented covariance alone is 1.6 kB per
+        sample): a long log can be estimated and written in bounded memory.
+
+        Parameters
+        ----------
+        recording : Recording
+            As for :meth:`run`.
+        rows : int
+            Samples per piece (the last piece may be shorter), >= 1.
+        backend : {"auto", "numpy", "numba"}
+            As for :meth:`run`.
+        """
+        if backend not in BACKENDS:
+            raise SideslipError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
+            raise SideslipError(f"rows must be a positive integer, got {rows!r}")
         recording.require(("steer", "yaw_rate", "ax", "ay"))
         if recording.has("omega_rl", "omega_rr"):
             vx = speed_from_rear_wheels(recording["omega_rl"], recording["omega_rr"],
@@ -712,26 +747,62 @@ class RobustFilter:
         track = pose_track(recording) if self._config.use_gnss else None
         want_pose = track is not None and self._config.model.pose
         if source != self._vx_source or want_pose != self._layout.has_pose:
-            return RobustFilter(self._vehicle, self._noise, self._config, vx_source=source,
-                                with_pose=want_pose).run(recording)
+            yield from RobustFilter(self._vehicle, self._noise, self._config, vx_source=source,
+                                    with_pose=want_pose).run_pieces(recording, rows=rows,
+                                                                    backend=backend)
+            return
         t = recording.t
         if t.size > 1:
             self.set_rate(1.0 / float(np.median(np.diff(t))))
         ax, ay = recording["ax"], recording["ay"]
         u_all = self.inputs(recording["steer"], ax, ay)
         z_all = self.measurements(recording["yaw_rate"], vx, ax, ay)
-        n, nx = t.size, self._layout.n
-        xs = np.empty((n, nx))
-        ps = np.empty((n, nx, nx))
-        innov = np.zeros((n, N_OUTPUTS))
-        s_all = np.empty((n, N_OUTPUTS, N_OUTPUTS))
-        pose_innov = np.zeros((n, 3))
-        nis = np.zeros(n)
-        dof = np.zeros(n)
-        valid = np.zeros(n, dtype=bool)
-        reason = np.empty(n)
-        active = np.empty(n, dtype=bool)
-        exc = np.zeros((n, 2), dtype=bool)
+        if backend == "auto":
+            from sideslip._jit import HAVE_NUMBA
+
+            backend = "numba" if HAVE_NUMBA else "numpy"
+        carry: Any = None
+        state: RobustState | None = None
+        if backend == "numba":
+            from sideslip.estimators.compiled_robust import new_carry, run_compiled
+
+            carry = new_carry(self._layout.n, self._window)
+        n = t.size
+        for start in range(0, n, rows):
+            sl = slice(start, min(start + rows, n))
+            piece = None if track is None else PoseTrack(
+                heading=track.heading[sl], pos_x=track.pos_x[sl], pos_y=track.pos_y[sl],
+                position_fresh=track.position_fresh[sl], heading_fresh=track.heading_fresh[sl])
+            out = self._run_arrays(sl.stop - sl.start)
+            if backend == "numba":
+                run_compiled(self, t[sl], u_all[sl], z_all[sl], piece, out, carry)
+            else:
+                t_prev = float(t[start - 1]) if start else None
+                state = self._run_numpy(t[sl], u_all[sl], z_all[sl], piece, out, state, t_prev)
+            xs, ps, innov, s_all, pose_innov, nis, dof, valid, reason, active, exc = out
+            est = self._estimates(t[sl], u_all[sl], xs, ps, innov, s_all, pose_innov, nis, dof,
+                                  valid, reason, active, exc, source)
+            yield Estimates(columns=est.columns, metadata={**est.metadata, "backend": backend},
+                            extras=est.extras)
+
+    def _run_arrays(self, n: int) -> tuple[Array, ...]:
+        """The per-sample arrays of a run of ``n`` samples, as both backends fill them:
+        xs, ps, innov, s_all, pose_innov, nis, dof, valid, reason, active, exc."""
+        nx = self._layout.n
+        return (np.empty((n, nx)), np.empty((n, nx, nx)), np.zeros((n, N_OUTPUTS)),
+                np.empty((n, N_OUTPUTS, N_OUTPUTS)), np.zeros((n, 3)), np.zeros(n), np.zeros(n),
+                np.zeros(n, dtype=bool), np.empty(n), np.empty(n, dtype=bool),
+                np.zeros((n, 2), dtype=bool))
+
+    def _run_numpy(self, t: Array, u_all: Array, z_all: Array, track: PoseTrack | None,
+                   out: tuple[Array, ...], state: RobustState | None = None,
+                   t_prev: float | None = None) -> RobustState:
+        """The reference loop: :meth:`step` per sample, results into ``out``
+        (:meth:`_run_arrays`); returns the state after the last sample. With ``state`` (the
+        filter at time ``t_prev``, after an earlier piece) the first sample is an ordinary step
+        from it."""
+        xs, ps, innov, s_all, pose_innov, nis, dof, valid, reason, active, exc = out
+        n = t.size
 
         def pose_at(k: int) -> PoseSample | None:
             if track is None or not self._layout.has_pose:
@@ -740,14 +811,18 @@ class RobustFilter:
                               heading=bool(track.heading_fresh[k]),
                               position=bool(track.position_fresh[k]))
 
-        state = self.initial_state(u_all[0], z_all[0], pose_at(0))
-        xs[0], ps[0], s_all[0], active[0] = state.x, state.P, self._r, state.active
-        reason[0] = RobustReason.SETTLING if state.active else RobustReason.LOW_SPEED
-        valid[0] = state.active and self._config.base.settle_time <= 0.0
-        dts = np.diff(t)
         step = self.step
-        for k in range(1, n):
-            state, info = step(state, u_all[k], z_all[k], float(dts[k - 1]), pose_at(k))
+        if state is None or t_prev is None:
+            state = self.initial_state(u_all[0], z_all[0], pose_at(0))
+            xs[0], ps[0], s_all[0], active[0] = state.x, state.P, self._r, state.active
+            reason[0] = RobustReason.SETTLING if state.active else RobustReason.LOW_SPEED
+            valid[0] = state.active and self._config.base.settle_time <= 0.0
+            k0 = 1
+        else:
+            k0 = 0
+        for k in range(k0, n):
+            dt = float(t[k] - t[k - 1]) if k else float(t[0] - t_prev)  # type: ignore[operator]
+            state, info = step(state, u_all[k], z_all[k], dt, pose_at(k))
             xs[k] = state.x
             ps[k] = state.P
             innov[k] = info.innovation
@@ -759,8 +834,7 @@ class RobustFilter:
             reason[k] = info.reason
             active[k] = state.active
             exc[k] = (info.excited_stiffness, info.excited_friction)
-        return self._estimates(t, u_all, xs, ps, innov, s_all, pose_innov, nis, dof, valid,
-                               reason, active, exc, source)
+        return state
 
     def _beta_rate(self, xs: Array, steer: Array) -> Array:
         """d beta/dt of the states (N, n) [rad/s]: ay_model / Vx - r (``beta_rate_consider``).
@@ -889,7 +963,8 @@ def _noise(recording: Recording, noise: NoiseSpec | None) -> NoiseSpec:
 
 
 def run_ukf(recording: Recording, vehicle: VehicleParams | str,
-            noise: NoiseSpec | None = None, config: RobustConfig | None = None) -> Estimates:
+            noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
+            backend: str = "auto") -> Estimates:
     """The plain UKF on the paper's model over a recording (``method="ukf"``).
 
     Parameters
@@ -901,13 +976,17 @@ def run_ukf(recording: Recording, vehicle: VehicleParams | str,
         Default: the recording's metadata noise, else the paper's.
     config : RobustConfig, optional
         Default :meth:`RobustConfig.ukf`.
+    backend : {"auto", "numpy", "numba"}
+        As for :meth:`RobustFilter.run`.
     """
     cfg = RobustConfig.ukf() if config is None else config
-    return RobustFilter(vehicle, _noise(recording, noise), cfg, with_pose=False).run(recording)
+    return RobustFilter(vehicle, _noise(recording, noise), cfg,
+                        with_pose=False).run(recording, backend=backend)
 
 
 def run_robust(recording: Recording, vehicle: VehicleParams | str,
-               noise: NoiseSpec | None = None, config: RobustConfig | None = None) -> Estimates:
+               noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
+               backend: str = "auto") -> Estimates:
     """The robust estimator over a recording (``method="robust"``; module docstring).
 
     Uses position and heading when the recording has them; works without.
@@ -920,6 +999,28 @@ def run_robust(recording: Recording, vehicle: VehicleParams | str,
         Default: the recording's metadata noise, else the paper's.
     config : RobustConfig, optional
         Default :meth:`RobustConfig.robust`.
+    backend : {"auto", "numpy", "numba"}
+        As for :meth:`RobustFilter.run`.
     """
     cfg = RobustConfig.robust() if config is None else config
-    return RobustFilter(vehicle, _noise(recording, noise), cfg).run(recording)
+    return RobustFilter(vehicle, _noise(recording, noise), cfg).run(recording, backend=backend)
+
+
+def run_ukf_pieces(recording: Recording, vehicle: VehicleParams | str,
+                   noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
+                   rows: int = 65_536, backend: str = "auto") -> Iterator[Estimates]:
+    """:func:`run_ukf` a piece of ``rows`` samples at a time (:meth:`RobustFilter.run_pieces`):
+    the pieces, concatenated, are exactly its estimates."""
+    cfg = RobustConfig.ukf() if config is None else config
+    return RobustFilter(vehicle, _noise(recording, noise), cfg,
+                        with_pose=False).run_pieces(recording, rows=rows, backend=backend)
+
+
+def run_robust_pieces(recording: Recording, vehicle: VehicleParams | str,
+                      noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
+                      rows: int = 65_536, backend: str = "auto") -> Iterator[Estimates]:
+    """:func:`run_robust` a piece of ``rows`` samples at a time
+    (:meth:`RobustFilter.run_pieces`): the pieces, concatenated, are exactly its estimates."""
+    cfg = RobustConfig.robust() if config is None else config
+    return RobustFilter(vehicle, _noise(recording, noise), cfg).run_pieces(recording, rows=rows,
+                                                                            backend=backend)

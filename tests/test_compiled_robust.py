@@ -1,0 +1,365 @@
+"""The compiled robust/UKF loop (numba) against the numpy reference: the same estimates.
+
+Criterion (as for the compiled EKF): every column and extra of the estimates, the augmented
+state and covariance included, agrees to 1e-9 of that quantity's largest magnitude over the run;
+the discrete outputs (valid, reason, the excitation flags) agree exactly. The runs are short
+(4-14 s of data): both loops do the same maths in a different order, so they differ at
+round-off, which a stable filter does not amplify, but a branch of the filter (an excitation
+threshold, the NIS alarm) that one of them took on a value within round-off of its threshold
+would make them differ by more; over these runs none does.
+
+Cases: the robust estimator with the pose (100 Hz fixes, 10 Hz fixes, a heading that wraps
+through +-pi), without it, the plain UKF, 20 Hz (five sub-steps per sample), launches and stops
+(parking with hysteresis, settling, restarts), non-finite measurements and inputs (resets,
+injected into the filter's arrays: a Recording refuses them), a
+truth with half the file's yaw inertia (the NIS monitor fires), and the model options: per-axle
+stiffness, Dugoff's curve with the sin-atan load law and a constant relaxation length, no
+adaptation with a curved Magic Formula, the lateral model error, no quasi-steady gate, and
+sigma-point weights with a negative centre weight.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+import pytest
+
+import sideslip
+from sideslip._jit import HAVE_NUMBA
+from sideslip.errors import SideslipError
+from sideslip.estimates import Estimates
+from sideslip.estimators import compiled_robust
+from sideslip.estimators.adaptive import AdaptationConfig
+from sideslip.estimators.gnss import PoseTrack, pose_track
+from sideslip.estimators.kinematic import wrap_angle
+from sideslip.estimators.robust_filter import (
+    RobustConfig,
+    RobustFilter,
+    RobustReason,
+    run_robust,
+    run_ukf,
+)
+from sideslip.estimators.robust_model import ModelOptions
+from sideslip.estimators.ukf import safe_cholesky
+from sideslip.params import NoiseSpec, load_vehicle
+from sideslip.physics.kinematics import speed_from_rear_wheels
+from sideslip.recording import Recording
+from test_robust import _kinematic_recording
+
+pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="the compiled backend needs numba")
+
+VEHICLE = load_vehicle("punto")
+DISCRETE = ("valid", "reason")
+
+
+@functools.cache
+def _sim(maneuver: str, seed: int = 3, rate: float = 100.0, gnss_rate: float = 0.0,
+         yaw_inertia: float = 1.0) -> Recording:
+    truth = VEHICLE
+    if yaw_inertia != 1.0:
+        body = dataclasses.replace(VEHICLE.body, yaw_inertia=VEHICLE.body.yaw_inertia
+                                   * yaw_inertia)
+        truth = dataclasses.replace(VEHICLE, body=body)
+    noise = NoiseSpec(gnss_rate=gnss_rate) if gnss_rate else None
+    return sideslip.simulate(maneuver, vehicle=truth, seed=seed, rate=rate, noise=noise)
+
+
+def _launches() -> Recording:
+    """Standstill, a launch, a crawl between the two thresholds, a stop and a second launch."""
+    rate = 100.0
+    t = np.arange(int(16 * rate)) / rate
+    speed = np.interp(t, [0, 1, 4, 7, 8, 9.5, 10.5, 11.5, 14, 16],
+                      [0, 0, 12, 12, 3.2, 3.2, 1.0, 0.0, 10, 10])
+    return _kinematic_recording(speed, 0.1 * np.sin(2 * np.pi * 0.3 * t), rate)
+
+
+def _non_finite_inputs(f: RobustFilter, rec: Recording):
+    """t, u, z and the pose track of ``rec`` with NaN gyro samples, an inf load, a NaN steer
+    angle and a NaN speed (a Recording refuses non-finite channels, so they are injected into
+    the filter's own arrays, as a caller of ``step`` could pass them)."""
+    f.set_rate(100.0)
+    vx = speed_from_rear_wheels(rec["omega_rl"], rec["omega_rr"], VEHICLE.tires.wheel_radius)
+    u = f.inputs(rec["steer"], rec["ax"], rec["ay"])
+    z = f.measurements(rec["yaw_rate"], vx, rec["ax"], rec["ay"])
+    n = len(rec)
+    z[[n // 5, n // 5 + 1], 0] = np.nan
+    u[n // 3, 2] = np.inf
+    u[n // 2, 0] = np.nan
+    z[2 * n // 3, 1] = np.nan
+    return np.array(rec.t), u, z, pose_track(rec)
+
+
+def _heading_wrap() -> Recording:
+    """The pose rotated so that the logged heading crosses +-pi during the run."""
+    rec = _sim("paper-sine")
+    rot = math.pi - float(np.mean(rec["heading"]))
+    c, s = math.cos(rot), math.sin(rot)
+    x, y = rec["pos_x"], rec["pos_y"]
+    chans = {k: rec[k] for k in rec.channels if not k.startswith("quat_")}
+    chans.update(heading=wrap_angle(rec["heading"] + rot), pos_x=c * x - s * y,
+                 pos_y=s * x + c * y)
+    return Recording(t=rec.t, channels=chans, metadata=dict(rec.metadata))
+
+
+def _robust(**changes) -> RobustConfig:
+    return RobustConfig.robust(**changes)
+
+
+CASES = {
+    "robust-pose": (lambda: _sim("paper-sine"), _robust()),
+    "robust-no-pose": (lambda: _sim("paper-sine"), _robust(use_gnss=False)),
+    "ukf": (lambda: _sim("paper-sine"), RobustConfig.ukf()),
+    "robust-20Hz": (lambda: _sim("slalom", rate=20.0), _robust()),
+    "gnss-10Hz": (lambda: _sim("step", gnss_rate=10.0), _robust()),
+    "heading-wrap": (_heading_wrap, _robust()),
+    "launches": (_launches, _robust()),
+    "launches-ukf": (_launches, RobustConfig.ukf()),
+    "non-finite": (lambda: _sim("lane-change"), _robust()),
+    "half-yaw-inertia": (lambda: _sim("paper-sine", seed=1, yaw_inertia=0.5), _robust()),
+    "per-axle": (lambda: _sim("sine-dwell"), _robust(model=ModelOptions(stiffness_split="axle"))),
+    "dugoff-pacejka": (lambda: _sim("sine-dwell"), _robust(
+        model=ModelOptions(lateral_curve="dugoff", stiffness_load="pacejka",
+                           relaxation_follows_stiffness=False),
+        lateral_model_error=0.05,
+        adaptation=AdaptationConfig(max_yaw_accel=math.inf, friction_steady=False,
+                                    min_utilisation=0.3))),
+    "fixed-curved-magic": (lambda: _sim("lane-change"), _robust(
+        model=ModelOptions(adaptive=False, magic_curvature=-0.5), nis_window=0.05)),
+    "negative-centre-weight": (lambda: _sim("lane-change"), _robust(sigma_alpha=0.8)),
+}
+
+#: The reasons each case must produce (it exercises what it claims).
+EXPECTED = {
+    "launches": {RobustReason.LOW_SPEED, RobustReason.SETTLING, RobustReason.OK},
+    "launches-ukf": {RobustReason.LOW_SPEED, RobustReason.SETTLING, RobustReason.OK},
+    "non-finite": {RobustReason.RESET, RobustReason.LOW_SPEED, RobustReason.OK},
+    "half-yaw-inertia": {RobustReason.NIS_ALARM, RobustReason.OK},
+}
+
+
+def _assert_close(x: np.ndarray, y: np.ndarray, name: str) -> None:
+    """|x - y| <= 1e-9 max |x|; non-finite entries (the non-finite case's samples) must be
+    the same in both."""
+    np.testing.assert_array_equal(np.isfinite(x), np.isfinite(y), err_msg=name)
+    ok = np.isfinite(x)
+    np.testing.assert_array_equal(x[~ok], y[~ok], err_msg=name)
+    if not ok.any():
+        return
+    scale = max(float(np.abs(x[ok]).max()), 1e-300)
+    err = float(np.abs(x[ok] - y[ok]).max()) / scale
+    assert err <= 1e-9, f"{name}: {err:.2e} of its largest magnitude"
+
+
+def _assert_same(a, b) -> None:
+    assert set(a.columns) == set(b.columns)
+    for name in a.columns:
+        if name in DISCRETE:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+        else:
+            _assert_close(a[name], b[name], name)
+    assert set(a.extras) == set(b.extras)
+    for name in a.extras:
+        x, y = np.asarray(a.extras[name]), np.asarray(b.extras[name])
+        if name == "excitation":
+            np.testing.assert_array_equal(x, y, err_msg=name)
+        else:
+            _assert_close(x, y, f"extras[{name!r}]")
+
+
+@functools.cache
+def _runs(case: str):
+    make, cfg = CASES[case]
+    rec = make()
+    f = RobustFilter(VEHICLE, NoiseSpec(), cfg)
+    if case != "non-finite":
+        return rec, f, f.run(rec, backend="numpy"), f.run(rec, backend="numba")
+    t, u, z, track = _non_finite_inputs(f, rec)
+    ref, fast = f._run_arrays(t.size), f._run_arrays(t.size)
+    with np.errstate(all="ignore"):  # numpy warns on the way to a reset
+        f._run_numpy(t, u, z, track, ref)
+        compiled_robust.run_compiled(f, t, u, z, track, fast)
+        est = [f._estimates(t, u, *out, "wheels") for out in (ref, fast)]
+    return rec, f, *(Estimates(columns=e.columns, metadata={**e.metadata, "backend": b},
+                               extras=e.extras)
+                     for e, b in zip(est, ("numpy", "numba"), strict=True))
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_compiled_equals_numpy(case: str) -> None:
+    rec, _, ref, fast = _runs(case)
+    assert ref.metadata["backend"] == "numpy" and fast.metadata["backend"] == "numba"
+    assert ref.metadata["gnss"] == fast.metadata["gnss"]
+    _assert_same(ref, fast)
+    reasons = set(np.unique(ref["reason"]).astype(int))
+    assert EXPECTED.get(case, {RobustReason.OK}) <= reasons, (case, reasons)
+    if case == "non-finite":
+        n = len(rec)
+        for k in (n // 5, n // 3, n // 2):
+            assert ref["reason"][k] == RobustReason.RESET, k
+        assert ref["reason"][2 * n // 3] == RobustReason.LOW_SPEED
+
+
+def test_cases_cover_the_layouts_and_the_asynchronous_fixes() -> None:
+    assert _runs("robust-pose")[1].layout.n == 14 and _runs("robust-pose")[2].metadata["gnss"]
+    assert _runs("robust-no-pose")[1].layout.n == 11
+    assert _runs("ukf")[1].layout.n == 8
+    pose = _runs("gnss-10Hz")[2].extras["pose_innovations"]
+    assert 0.05 < np.mean(pose[:, 1] != 0.0) < 0.2   # position fixes on ~1 sample in 10
+    heading = _runs("heading-wrap")[0]["heading"]
+    assert np.any(np.abs(np.diff(heading)) > math.pi)  # the logged heading wraps
+    exc = _runs("robust-pose")[2].extras["excitation"]
+    assert exc[:, 0].any() and not exc[:, 0].all()     # the gate opens and closes
+
+
+def test_run_ukf_and_run_robust_pass_the_backend() -> None:
+    rec = _sim("paper-sine")
+    assert run_robust(rec, VEHICLE).metadata["backend"] == "numba"  # "auto" with numba
+    assert run_ukf(rec, VEHICLE, backend="numba").metadata["backend"] == "numba"
+    assert run_ukf(rec, VEHICLE, backend="numba").metadata["method"] == "ukf"
+    with pytest.raises(SideslipError, match="backend"):
+        run_robust(rec, VEHICLE, backend="fortran")
+
+
+def test_reason_codes_match_the_enum() -> None:
+    assert (compiled_robust._OK, compiled_robust._LOW_SPEED, compiled_robust._SETTLING,
+            compiled_robust._RESET, compiled_robust._NIS_ALARM) == tuple(
+        int(r) for r in RobustReason)
+
+
+def _concatenated(pieces) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    pieces = list(pieces)
+    cols = {name: np.concatenate([p[name] for p in pieces]) for name in pieces[0].columns}
+    extras = {name: np.concatenate([p.extras[name] for p in pieces])
+              for name in pieces[0].extras}
+    return cols, extras
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("case", ["launches", "gnss-10Hz", "half-yaw-inertia"])
+def test_pieces_are_exactly_one_run(case: str, backend: str) -> None:
+    """Piece boundaries every 97 samples (inside parking, settling, resets and NIS windows):
+    the concatenated pieces are bit for bit the run over the whole log."""
+    rec, f, ref, fast = _runs(case)
+    whole = fast if backend == "numba" else ref
+    with np.errstate(all="ignore"):
+        pieces = list(f.run_pieces(rec, rows=97, backend=backend))
+    assert [len(p) for p in pieces[:-1]] == [97] * (len(pieces) - 1)
+    assert sum(len(p) for p in pieces) == len(rec)
+    cols, extras = _concatenated(pieces)
+    assert set(cols) == set(whole.columns) and set(extras) == set(whole.extras)
+    for name, col in cols.items():
+        np.testing.assert_array_equal(col, whole[name], err_msg=name)
+    for name, arr in extras.items():
+        np.testing.assert_array_equal(arr, whole.extras[name], err_msg=name)
+
+
+def test_pieces_carry_through_resets() -> None:
+    """The non-finite case in two pieces (split inside the reset sequence): the carry makes
+    them bit for bit the whole run, in both backends."""
+    rec, f, _, fast = _runs("non-finite")
+    t, u, z, track = _non_finite_inputs(f, rec)
+    cut = len(rec) // 5 + 1
+    halves = [slice(0, cut), slice(cut, len(rec))]
+    tracks = [PoseTrack(heading=track.heading[sl], pos_x=track.pos_x[sl],
+                        pos_y=track.pos_y[sl], position_fresh=track.position_fresh[sl],
+                        heading_fresh=track.heading_fresh[sl]) for sl in halves]
+    carry = compiled_robust.new_carry(f.layout.n, f._window)
+    whole_np = f._run_arrays(t.size)
+    parts_np = [f._run_arrays(sl.stop - sl.start) for sl in halves]
+    parts_nb = [f._run_arrays(sl.stop - sl.start) for sl in halves]
+    with np.errstate(all="ignore"):
+        f._run_numpy(t, u, z, track, whole_np)
+        state = f._run_numpy(t[halves[0]], u[halves[0]], z[halves[0]], tracks[0], parts_np[0])
+        f._run_numpy(t[halves[1]], u[halves[1]], z[halves[1]], tracks[1], parts_np[1], state,
+                     float(t[cut - 1]))
+        for sl, tr, out in zip(halves, tracks, parts_nb, strict=True):
+            compiled_robust.run_compiled(f, t[sl], u[sl], z[sl], tr, out, carry)
+    whole_nb = [fast.extras["augmented_state"], fast.extras["augmented_covariance"]]
+    for i, whole in ((0, whole_nb[0]), (1, whole_nb[1])):
+        np.testing.assert_array_equal(np.concatenate([p[i] for p in parts_nb]), whole)
+    for i in range(len(whole_np)):
+        np.testing.assert_array_equal(np.concatenate([p[i] for p in parts_np]), whole_np[i])
+
+
+def test_pieces_reject_bad_sizes_and_carries() -> None:
+    rec, f, _, _ = _runs("robust-pose")
+    for rows in (0, -5, 2.5, True):
+        with pytest.raises(SideslipError, match="rows"):
+            next(f.run_pieces(rec, rows=rows))  # type: ignore[arg-type]
+    g = RobustFilter(VEHICLE, with_pose=False)
+    n = len(rec)
+    with pytest.raises(SideslipError, match="carry"):
+        compiled_robust.run_compiled(g, rec.t, np.zeros((n, 5)), np.zeros((n, 4)), None,
+                                     g._run_arrays(n), np.zeros(3))
+
+
+def test_covariance_is_exactly_symmetric() -> None:
+    """The compiled loop mirrors the upper triangle: P is symmetric bit for bit."""
+    p = np.asarray(_runs("half-yaw-inertia")[3].extras["augmented_covariance"])
+    assert p.shape[1:] == (14, 14)
+    np.testing.assert_array_equal(p, np.swapaxes(p, 1, 2))
+
+
+# --- the hand-written linear algebra and helpers ----------------------------------------------
+
+def test_cholesky_and_its_fallbacks_match_safe_cholesky() -> None:
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(14, 14))
+    spd = a @ a.T + 0.1 * np.eye(14)
+    lo = np.zeros((14, 14))
+    assert compiled_robust._safe_cholesky(spd, 14, lo)
+    np.testing.assert_allclose(lo, np.linalg.cholesky(spd), rtol=1e-12, atol=1e-12)
+    # rank-deficient (a jitter succeeds) and slightly indefinite (the eigenvalue clip): as
+    # the reference
+    v = rng.normal(size=(14, 3))
+    w, vec = np.linalg.eigh(spd)
+    w[0] = -1e-3 * w[-1]
+    for bad in (v @ v.T, (vec * w) @ vec.T):
+        bad = 0.5 * (bad + bad.T)
+        assert not compiled_robust._cholesky(bad, 14, 0.0, np.zeros((14, 14)))
+        assert compiled_robust._safe_cholesky(bad, 14, lo)
+        np.testing.assert_allclose(lo, safe_cholesky(bad), rtol=1e-9, atol=1e-9)
+    # negative definite: every eigenvalue clipped to 1e-6 of the floor level 1e-300, as the
+    # reference (the factor is ~1e-153 I; its off-diagonal is round-off, compared as such)
+    assert compiled_robust._safe_cholesky(-spd, 14, lo)
+    ref = safe_cholesky(-spd)
+    np.testing.assert_allclose(lo, ref, rtol=0.0, atol=1e-9 * float(np.abs(ref).max()))
+    assert not compiled_robust._cholesky(np.full((3, 3), np.nan), 3, 0.0, np.zeros((3, 3)))
+
+
+def test_lu_solve_matches_numpy_and_detects_singular() -> None:
+    rng = np.random.default_rng(6)
+    a = rng.normal(size=(7, 7))
+    b = rng.normal(size=(7, 15))
+    work, sol = a.copy(), b.copy()
+    assert compiled_robust._lu_solve(work, 7, sol, 15)
+    np.testing.assert_allclose(sol, np.linalg.solve(a, b), rtol=1e-10, atol=1e-10)
+    singular = a.copy()
+    singular[3] = singular[1]
+    singular[:, 0] = 0.0
+    assert not compiled_robust._lu_solve(singular, 7, b.copy(), 15)
+
+
+def test_wrap_and_window_sum_match_numpy() -> None:
+    angles = np.array([0.0, math.pi, -math.pi, 3 * math.pi, 7.5, -7.5, 1e-17, -1e-17, 2e3])
+    for a in angles:
+        assert compiled_robust._wrap(a) == float(wrap_angle(np.asarray(a))), a
+    assert math.isnan(compiled_robust._wrap(math.nan))
+    rng = np.random.default_rng(7)
+    for w in (5, 8, 13, 100, 128):
+        vals = rng.exponential(size=w)
+        assert compiled_robust._window_sum(vals, w) == pytest.approx(vals.sum(), rel=1e-14)
+
+
+def test_finite_check_sees_nan_and_inf() -> None:
+    x, p = np.ones(14), np.eye(14)
+    assert compiled_robust._finite(0.5, x, p, 14)
+    assert not compiled_robust._finite(np.inf, x, p, 14)
+    for i, j in ((0, 0), (2, 11), (13, 13)):
+        for bad in (np.nan, np.inf, -np.inf):
+            q = p.copy()
+            q[i, j] = q[j, i] = bad
+            assert not compiled_robust._finite(0.5, x, q, 14)
