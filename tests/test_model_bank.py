@@ -35,8 +35,8 @@ def test_without_switching_the_probability_is_bayes_rule() -> None:
 def test_switching_alone_relaxes_toward_one_half_at_the_switch_rate() -> None:
     n, dt, rate = 500, 0.01, 0.5
     p = _probabilities(np.zeros(n), informative=np.zeros(n, bool), dt=dt, rate=rate, prior=0.9)
-    # p_k - 1/2 = (1 - 2 rate dt)^k (p_0 - 1/2): the first sample is not switched
-    k = np.arange(n)
+    # p_k - 1/2 = (1 - 2 rate dt)^(k+1) (p_prior - 1/2): every sample is switched over its dt
+    k = np.arange(1, n + 1)
     np.testing.assert_allclose(p - 0.5, 0.4 * (1.0 - 2.0 * rate * dt) ** k, rtol=1e-12)
 
 

@@ -53,19 +53,19 @@ def mode_probabilities(loglik_a: Array, loglik_b: Array, informative: NDArray[np
         Samples on which both filters updated on the same measurements (others leave the
         probabilities to the switch alone).
     dt : ndarray, shape (n,)
-        Time since the previous sample [s] (the first entry is ignored).
+        Time since the previous sample [s] (0 for the first sample of a run; a piece that
+        continues a run gives the time since the previous piece's last sample).
     switch_rate : float
         Rate of the Markov switch between the hypotheses [1/s].
     prior_a : float
-        Probability of a before the first sample, in (0, 1).
+        Probability of a before the first sample (or after the previous piece), in (0, 1).
     """
     n = loglik_a.size
     out = np.empty(n)
     p = prior_a
     for k in range(n):
-        if k > 0:
-            pi = min(switch_rate * dt[k], 0.5)
-            p = (1.0 - pi) * p + pi * (1.0 - p)
+        pi = min(switch_rate * dt[k], 0.5)
+        p = (1.0 - pi) * p + pi * (1.0 - p)
         if informative[k]:
             diff = loglik_a[k] - loglik_b[k]
             if math.isfinite(diff):
@@ -99,6 +99,7 @@ def mixture_moments(w: Array, x_a: Array, p_a: Array, x_b: Array, p_b: Array,
         d[:, angle] = np.angle(np.exp(1j * d[:, angle]))
     x = x_b + w[:, None] * d
     wb = (w * (1.0 - w))[:, None, None]
+    # d d^T first: (w d_i) d_j and (w d_j) d_i differ at round-off, d_i d_j = d_j d_i exactly
     p = (w[:, None, None] * p_a + (1.0 - w)[:, None, None] * p_b
-         + wb * d[:, :, None] * d[:, None, :])
+         + wb * (d[:, :, None] * d[:, None, :]))
     return x, p

@@ -67,6 +67,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
@@ -86,13 +87,14 @@ from sideslip.estimators.adaptive import (
 from sideslip.estimators.gnss import (
     HEADING_FLOOR,
     POSITION_FLOOR,
+    PoseTrack,
     pose_innovation,
     pose_measurement,
     pose_noise,
     pose_track,
 )
 from sideslip.estimators.model_bank import mixture_moments, mode_probabilities
-from sideslip.estimators.paper_ekf import EkfConfig
+from sideslip.estimators.paper_ekf import BACKENDS, EkfConfig
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_model import (
     Layout,
@@ -720,19 +722,64 @@ class RobustFilter:
         return kalman.symmetrise(p * np.outer(scale, scale))
 
     # --- batch ------------------------------------------------------------------------------
-    def run(self, recording: Recording) -> Estimates:
-        """Filter a whole recording by driving :meth:`step`; returns an :class:`Estimates`.
+    def run(self, recording: Recording, *, backend: str = "auto") -> Estimates:
+        """Filter a whole recording; returns an :class:`Estimates`.
 
         Channels as :meth:`PaperEKF.run`, plus ``pos_x``, ``pos_y``, ``heading`` (or
         ``quat_*``) and ``gnss_fresh`` when present and ``config.use_gnss``. With
         ``config.model_bank`` (and the parameter block) the result is the mixture of this
         filter and its fixed-parameter twin (:mod:`.model_bank`).
+
+        Parameters
+        ----------
+        recording : Recording
+        backend : {"auto", "numpy", "numba"}
+            ``"numpy"`` drives :meth:`step` (the reference); ``"numba"`` the compiled loop of
+            :mod:`.compiled_robust` (an error without numba); ``"auto"`` the compiled loop when
+            numba is importable, else numpy. Both give the same numbers to round-off; the one
+            used is ``metadata["backend"]``.
         """
+        return next(self.run_pieces(recording, rows=max(len(recording), 1), backend=backend))
+
+    def run_pieces(self, recording: Recording, *, rows: int = 65_536,
+                   backend: str = "auto") -> Iterator[Estimates]:
+        """Filter a recording piece by piece: yields the estimates of ``rows`` samples at a time.
+
+        The filter (and the bank's probability) carries over from one piece to the next, so the
+        pieces, concatenated, are exactly the estimates of :meth:`run` (same numbers, not just
+        close), while only one piece's results are held at a time (the augmented covariance
+        alone is 1.6 kB per sample): a long log can be estimated and written in bounded memory.
+
+        Parameters
+        ----------
+        recording : Recording
+            As for :meth:`run`.
+        rows : int
+            Samples per piece (the last piece may be shorter), >= 1.
+        backend : {"auto", "numpy", "numba"}
+            As for :meth:`run`.
+        """
+        if backend not in BACKENDS:
+            raise SideslipError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
+            raise SideslipError(f"rows must be a positive integer, got {rows!r}")
         flt = self._matching(recording)
-        run = flt._filter(recording)
-        if flt._config.model_bank and flt._layout.adaptive:
-            run = flt._bank(run, flt._fixed_twin()._filter(recording))
-        return flt._estimates(run)
+        if backend == "auto":
+            from sideslip._jit import HAVE_NUMBA
+
+            backend = "numba" if HAVE_NUMBA else "numpy"
+        bank = flt._config.model_bank and flt._layout.adaptive
+        filters = [flt, flt._fixed_twin()] if bank else [flt]
+        prior, t_prev = flt._config.bank_prior, None
+        for runs in zip(*(f._passes(recording, rows, backend) for f in filters), strict=True):
+            run = runs[0]
+            if bank:
+                run = flt._bank(run, runs[1], prior, t_prev)
+                prior = float(run.bank_weight[-1])  # type: ignore[index]
+            t_prev = float(run.t[-1])
+            est = flt._estimates(run)
+            yield Estimates(columns=est.columns, metadata={**est.metadata, "backend": backend},
+                            extras=est.extras)
 
     def _matching(self, recording: Recording) -> RobustFilter:
         """This filter, or one like it with the recording's Vx source and pose channels."""
@@ -759,8 +806,9 @@ class RobustFilter:
         return RobustFilter(self._vehicle, self._noise, twin, vx_source=self._vx_source,
                             with_pose=self._layout.has_pose)
 
-    def _filter(self, recording: Recording) -> _Run:
-        """The per-sample arrays of one pass over ``recording`` (matching layout)."""
+    def _passes(self, recording: Recording, rows: int, backend: str) -> Iterator[_Run]:
+        """One pass of this filter (its layout matching ``recording``) over the recording, as
+        the per-sample arrays of ``rows`` samples at a time."""
         if self._vx_source == "wheels":
             vx = speed_from_rear_wheels(recording["omega_rl"], recording["omega_rr"],
                                         self._vehicle.tires.wheel_radius)
@@ -773,8 +821,41 @@ class RobustFilter:
         ax, ay = recording["ax"], recording["ay"]
         u_all = self.inputs(recording["steer"], ax, ay)
         z_all = self.measurements(recording["yaw_rate"], vx, ax, ay)
-        n, nx = t.size, self._layout.n
-        run = _Run.empty(t, u_all, nx, self._vx_source)
+        carry: Any = None
+        state: RobustState | None = None
+        if backend == "numba":
+            from sideslip.estimators.compiled_robust import new_carry, run_compiled
+
+            carry = new_carry(self._layout.n, self._window)
+        n = t.size
+        for start in range(0, n, rows):
+            sl = slice(start, min(start + rows, n))
+            piece = None if track is None else PoseTrack(
+                heading=track.heading[sl], pos_x=track.pos_x[sl], pos_y=track.pos_y[sl],
+                position_fresh=track.position_fresh[sl], heading_fresh=track.heading_fresh[sl])
+            run = _Run.empty(t[sl], u_all[sl], self._layout.n, self._vx_source)
+            if backend == "numba":
+                run_compiled(self, t[sl], u_all[sl], z_all[sl], piece, run.outputs(), carry)
+            else:
+                t_prev = float(t[start - 1]) if start else None
+                state = self._run_numpy(t[sl], u_all[sl], z_all[sl], piece, run.outputs(),
+                                        state, t_prev)
+            yield run
+
+    def _run_arrays(self, n: int) -> tuple[NDArray[Any], ...]:
+        """Fresh output arrays of ``n`` samples for a backend (:meth:`_Run.outputs`)."""
+        return _Run.empty(np.zeros(n), np.zeros((n, 5)), self._layout.n,
+                          self._vx_source).outputs()
+
+    def _run_numpy(self, t: Array, u_all: Array, z_all: Array, track: PoseTrack | None,
+                   out: tuple[NDArray[Any], ...], state: RobustState | None = None,
+                   t_prev: float | None = None) -> RobustState:
+        """The reference loop: :meth:`step` per sample, results into ``out``
+        (:meth:`_Run.outputs`); returns the state after the last sample. With ``state`` (the
+        filter at time ``t_prev``, after an earlier piece) the first sample is an ordinary step
+        from it."""
+        xs, ps, innov, s_all, pose_innov, nis, dof, valid, reason, active, exc, loglik = out
+        n = t.size
 
         def pose_at(k: int) -> PoseSample | None:
             if track is None:
@@ -783,37 +864,44 @@ class RobustFilter:
                               heading=bool(track.heading_fresh[k]),
                               position=bool(track.position_fresh[k]))
 
-        state = self.initial_state(u_all[0], z_all[0], pose_at(0))
-        run.xs[0], run.ps[0], run.s_all[0], run.active[0] = state.x, state.P, self._r, \
-            state.active
-        run.reason[0] = RobustReason.SETTLING if state.active else RobustReason.LOW_SPEED
-        run.valid[0] = state.active and self._config.base.settle_time <= 0.0
-        dts = np.diff(t)
         step = self.step
-        for k in range(1, n):
-            state, info = step(state, u_all[k], z_all[k], float(dts[k - 1]), pose_at(k))
-            run.xs[k] = state.x
-            run.ps[k] = state.P
-            run.innov[k] = info.innovation
-            run.s_all[k] = info.innovation_cov
-            run.pose_innov[k] = info.pose_innovation
-            run.nis[k] = info.nis
-            run.dof[k] = info.dof
-            run.loglik[k] = info.loglik
-            run.valid[k] = info.valid
-            run.reason[k] = info.reason
-            run.active[k] = state.active
-            run.exc[k] = (info.excited_stiffness, info.excited_friction)
-        return run
+        if state is None or t_prev is None:
+            state = self.initial_state(u_all[0], z_all[0], pose_at(0))
+            xs[0], ps[0], s_all[0], active[0] = state.x, state.P, self._r, state.active
+            reason[0] = RobustReason.SETTLING if state.active else RobustReason.LOW_SPEED
+            valid[0] = state.active and self._config.base.settle_time <= 0.0
+            k0 = 1
+        else:
+            k0 = 0
+        for k in range(k0, n):
+            dt = float(t[k] - t[k - 1]) if k else float(t[0] - t_prev)  # type: ignore[operator]
+            state, info = step(state, u_all[k], z_all[k], dt, pose_at(k))
+            xs[k] = state.x
+            ps[k] = state.P
+            innov[k] = info.innovation
+            s_all[k] = info.innovation_cov
+            pose_innov[k] = info.pose_innovation
+            nis[k] = info.nis
+            dof[k] = info.dof
+            valid[k] = info.valid
+            reason[k] = info.reason
+            active[k] = state.active
+            exc[k] = (info.excited_stiffness, info.excited_friction)
+            loglik[k] = info.loglik
+        return state
 
-    def _bank(self, adaptive: _Run, fixed: _Run) -> _Run:
+    def _bank(self, adaptive: _Run, fixed: _Run, prior: float,
+              t_prev: float | None = None) -> _Run:
         """The mixture of this (adaptive) filter's run and its fixed twin's (module
-        :mod:`.model_bank`): mixed state and covariance, the adaptive filter's innovations."""
+        :mod:`.model_bank`): mixed state and covariance, the adaptive filter's innovations.
+        ``prior``: the adaptive hypothesis' probability after the sample at ``t_prev`` (the
+        previous piece's last; None for the first piece)."""
         lay = self._layout
         informative = (adaptive.dof > 0) & (adaptive.dof == fixed.dof)
-        dt = np.diff(adaptive.t, prepend=adaptive.t[:1])
+        t = adaptive.t
+        dt = np.diff(t, prepend=t[:1] if t_prev is None else np.array([t_prev]))
         w = mode_probabilities(adaptive.loglik, fixed.loglik, informative, dt,
-                               self._config.switch_rate, self._config.bank_prior)
+                               self._config.switch_rate, prior)
         n, nx = adaptive.xs.shape
         x_f = np.zeros((n, nx))
         x_f[:, :fixed.xs.shape[1]] = fixed.xs
@@ -935,6 +1023,12 @@ class _Run:
     source: str
     bank_weight: Array | None = None
 
+    def outputs(self) -> tuple[NDArray[Any], ...]:
+        """The arrays both backends fill, in their order: xs, ps, innov, s_all, pose_innov,
+        nis, dof, valid, reason, active, exc, loglik."""
+        return (self.xs, self.ps, self.innov, self.s_all, self.pose_innov, self.nis, self.dof,
+                self.valid, self.reason, self.active, self.exc, self.loglik)
+
     @classmethod
     def empty(cls, t: Array, u: Array, nx: int, source: str) -> _Run:
         n = t.size
@@ -988,7 +1082,8 @@ def _noise(recording: Recording, noise: NoiseSpec | None) -> NoiseSpec:
 
 
 def run_ukf(recording: Recording, vehicle: VehicleParams | str,
-            noise: NoiseSpec | None = None, config: RobustConfig | None = None) -> Estimates:
+            noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
+            backend: str = "auto") -> Estimates:
     """The plain UKF on the paper's model over a recording (``method="ukf"``).
 
     Parameters
@@ -1000,13 +1095,17 @@ def run_ukf(recording: Recording, vehicle: VehicleParams | str,
         Default: the recording's metadata noise, else the paper's.
     config : RobustConfig, optional
         Default :meth:`RobustConfig.ukf`.
+    backend : {"auto", "numpy", "numba"}
+        As for :meth:`RobustFilter.run`.
     """
     cfg = RobustConfig.ukf() if config is None else config
-    return RobustFilter(vehicle, _noise(recording, noise), cfg, with_pose=False).run(recording)
+    return RobustFilter(vehicle, _noise(recording, noise), cfg,
+                        with_pose=False).run(recording, backend=backend)
 
 
 def run_robust(recording: Recording, vehicle: VehicleParams | str,
-               noise: NoiseSpec | None = None, config: RobustConfig | None = None) -> Estimates:
+               noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
+               backend: str = "auto") -> Estimates:
     """The robust estimator over a recording (``method="robust"``; module docstring).
 
     Uses position and heading when the recording has them; works without.
@@ -1019,6 +1118,28 @@ def run_robust(recording: Recording, vehicle: VehicleParams | str,
         Default: the recording's metadata noise, else the paper's.
     config : RobustConfig, optional
         Default :meth:`RobustConfig.robust`.
+    backend : {"auto", "numpy", "numba"}
+        As for :meth:`RobustFilter.run`.
     """
     cfg = RobustConfig.robust() if config is None else config
-    return RobustFilter(vehicle, _noise(recording, noise), cfg).run(recording)
+    return RobustFilter(vehicle, _noise(recording, noise), cfg).run(recording, backend=backend)
+
+
+def run_ukf_pieces(recording: Recording, vehicle: VehicleParams | str,
+                   noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
+                   rows: int = 65_536, backend: str = "auto") -> Iterator[Estimates]:
+    """:func:`run_ukf` a piece of ``rows`` samples at a time (:meth:`RobustFilter.run_pieces`):
+    the pieces, concatenated, are exactly its estimates."""
+    cfg = RobustConfig.ukf() if config is None else config
+    return RobustFilter(vehicle, _noise(recording, noise), cfg,
+                        with_pose=False).run_pieces(recording, rows=rows, backend=backend)
+
+
+def run_robust_pieces(recording: Recording, vehicle: VehicleParams | str,
+                      noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
+                      rows: int = 65_536, backend: str = "auto") -> Iterator[Estimates]:
+    """:func:`run_robust` a piece of ``rows`` samples at a time
+    (:meth:`RobustFilter.run_pieces`): the pieces, concatenated, are exactly its estimates."""
+    cfg = RobustConfig.robust() if config is None else config
+    return RobustFilter(vehicle, _noise(recording, noise), cfg).run_pieces(recording, rows=rows,
+                                                                            backend=backend)

@@ -44,7 +44,8 @@ def dugoff_lambda(
     fz = np.maximum(np.asarray(fz, dtype=float), 0.0)
     demand = 2.0 * np.hypot(np.asarray(c_sigma) * s, np.asarray(c_alpha) * tan_a)
     supply = np.asarray(mu) * fz * (1.0 + s)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # a sub-normal demand overflows to +inf: the same limit as no slip
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return np.where(demand > 0.0, supply / np.where(demand > 0.0, demand, 1.0), np.inf)
 
 
