@@ -34,7 +34,9 @@ e = beta(t - dt) - beta(t) ~ -dt d beta/dt) plus a few per cent of beta in stead
 3 times the error where the model fits. The terms are "consider" terms (Schmidt 1966): they
 widen the reported band without driving the gain. The coefficients were fitted on one seed of
 the robustness grid (121 cells: 113-118 inside [85, 99] % coverage on seeds 0 and 1, against
-41-80 with sigma_P alone) and are verified on all five seeds (docs/robust.md).
+41-80 with sigma_P alone) and are verified on all five seeds (docs/robust.md). With the
+two-filter bank (``model_bank``) they are applied to the mixed state and are conservative
+there: 94 of 121 cells inside, the 27 outside all at 99.0-99.8 %.
 
 Time update: sigma points of (x, P) (:class:`ukf.SigmaWeights`, alpha = 1, beta = 2, kappa = 0,
 all covariance weights positive), each propagated by the sub-stepped transition
