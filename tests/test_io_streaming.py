@@ -103,14 +103,17 @@ def test_stream_warns_as_estimate_does(rec: Recording, tmp_path: Path) -> None:
         estimate_to_file(rec, tmp_path / "s.csv", vehicle="punto", rows=ROWS)
 
 
-def test_other_methods_are_written_in_pieces(rec: Recording, tmp_path: Path) -> None:
-    short = rec.slice(0.0, 1.5)
+@pytest.mark.parametrize("method", ["ukf", "robust"])
+def test_other_methods_are_written_in_pieces(rec: Recording, tmp_path: Path,
+                                             method: str) -> None:
+    # robust: the two-filter bank, its probability carried from piece to piece
+    short = rec.slice(0.0, 2.5)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        save_estimates(sideslip.estimate(short, method="ukf"), tmp_path / "whole.csv")
-        written = estimate_to_file(short, tmp_path / "stream.csv", method="ukf", rows=ROWS)
+        save_estimates(sideslip.estimate(short, method=method), tmp_path / "whole.csv")
+        written = estimate_to_file(short, tmp_path / "stream.csv", method=method, rows=ROWS)
     assert (tmp_path / "stream.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
-    assert written.metadata["method"] == "ukf"
+    assert written.metadata["method"] == method
 
 
 def test_mcap_stream_equals_the_whole_file(whole: Estimates, tmp_path: Path) -> None:
