@@ -120,6 +120,15 @@ AVAILABILITY_CHANNELS: tuple[str, ...] = ("avail_yaw_rate", "avail_vx", "avail_a
 #: Backends of :meth:`PaperEKF.run`.
 BACKENDS: tuple[str, ...] = ("auto", "numpy", "numba")
 
+
+def check_piece_options(backend: str, rows: int) -> None:
+    """A clear error for a ``backend`` or piece size ``rows`` that ``run_pieces`` cannot use."""
+    if backend not in BACKENDS:
+        raise SideslipError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
+        raise SideslipError(f"rows must be a positive integer, got {rows!r}")
+
+
 _ALL = np.ones(N_OUTPUTS, dtype=bool)
 _ALL.setflags(write=False)
 _NO_OUTLIERS = (0.0, 0.0, 0.0, 0.0)
@@ -677,10 +686,7 @@ class PaperEKF:
         backend : {"auto", "numpy", "numba"}
             As for :meth:`run`.
         """
-        if backend not in BACKENDS:
-            raise SideslipError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-        if not isinstance(rows, int) or rows < 1:
-            raise SideslipError(f"rows must be a positive integer, got {rows!r}")
+        check_piece_options(backend, rows)
         recording.require(("steer", "yaw_rate", "ax", "ay"))
         source = _vx_source(recording)
         if source != self._vx_source:

@@ -95,7 +95,7 @@ from sideslip.estimators.gnss import (
     pose_track,
 )
 from sideslip.estimators.model_bank import mixture_moments, mode_probabilities
-from sideslip.estimators.paper_ekf import BACKENDS, EkfConfig
+from sideslip.estimators.paper_ekf import EkfConfig, check_piece_options
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_model import (
     Layout,
@@ -760,10 +760,7 @@ class RobustFilter:
         backend : {"auto", "numpy", "numba"}
             As for :meth:`run`.
         """
-        if backend not in BACKENDS:
-            raise SideslipError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-        if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
-            raise SideslipError(f"rows must be a positive integer, got {rows!r}")
+        check_piece_options(backend, rows)
         flt = self._matching(recording)
         if backend == "auto":
             from sideslip._jit import HAVE_NUMBA
