@@ -47,6 +47,8 @@ Where the compiled loop does the same maths differently (round-off level only):
   exactly singular S); the Joseph form P = (I - K H) P^- (I - K H)^T + K R K^T is evaluated as
   M + N K^T with M = P^- - K (H P^-) and N = K S - (H P^-)^T (an identity for any K, also with
   the frozen rows of K zeroed);
+* the log-likelihood of an update (for the two-filter bank, :mod:`.model_bank`) takes ln det S
+  from the LU pivots of that solve (numpy's ``slogdet``: LAPACK's LU of S);
 * the NIS window's sum is an 8-way (pairwise) sum like numpy's; the chi-square bounds of every
   possible summed dof are tabulated once per run with the reference's own function;
 * LLVM may fuse multiply-adds (``_FASTMATH``), nothing else, so the NaN/inf checks keep their
