@@ -250,3 +250,17 @@ def test_rows_and_concatenate_round_trip(whole: Estimates) -> None:
         assert _same_bits(back[name], whole[name]), name
     with pytest.raises(SideslipError, match="nothing to concatenate"):
         Estimates.concatenate([])
+
+
+def test_default_piece_size_follows_the_method(tmp_path: Path) -> None:
+    # the sigma-point filters hold 14 x 14 covariances per sample: smaller default pieces
+    from sideslip.api import PIECE_ROWS
+
+    pytest.importorskip("pyarrow")
+    rec = sideslip.simulate("circle", vehicle="punto", seed=0, duration=25.0).without_truth()
+    n = len(rec)
+    assert PIECE_ROWS["robust"] < n <= PIECE_ROWS["ekf"]
+    for method in ("ekf", "robust"):
+        estimate_to_file(rec, tmp_path / f"{method}.parquet", method=method)
+        _, groups = _parquet(tmp_path / f"{method}.parquet")
+        assert groups == -(-n // PIECE_ROWS[method]), method

@@ -34,6 +34,9 @@ ESTIMATORS: dict[str, tuple[str, str, str]] = {
 }
 #: Names accepted by ``method``.
 METHODS: tuple[str, ...] = tuple(ESTIMATORS)
+#: Default samples per piece of :func:`estimate_to_file` (the sigma-point filters carry
+#: 14 x 14 covariances per sample, the EKF 8 x 8).
+PIECE_ROWS: dict[str, int] = {"ekf": 8_192, "ukf": 2_048, "robust": 2_048}
 #: The piece-by-piece variant of each estimator (``run_pieces(recording, vehicle, noise,
 #: rows=...)``, the pieces concatenated exactly the whole run's estimates), for streaming.
 _PIECES: dict[str, tuple[str, str]] = {
@@ -108,7 +111,7 @@ def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto"
 
 def estimate_to_file(recording: Recording, out: str | Path,
                      vehicle: str | Path | VehicleParams = "punto", method: str = "ekf",
-                     noise: NoiseSpec | None = None, *, rows: int = 8_192,
+                     noise: NoiseSpec | None = None, *, rows: int | None = None,
                      time_offset: float = 0.0) -> WrittenEstimates:
     """Estimate as :func:`estimate` does and write the estimates to ``out``, piece by piece.
 
@@ -133,10 +136,12 @@ def estimate_to_file(recording: Recording, out: str | Path,
         As for :func:`estimate`.
     noise : NoiseSpec, optional
         As for :func:`estimate`.
-    rows : int
-        Samples per piece (>= 1). Memory grows with it, ~0.5 kB per sample of a piece; the
-        default keeps a 1-hour 100 Hz log under 1 kB per sample in all, at no measurable
-        cost in time. Parquet: one row group per piece.
+    rows : int, optional
+        Samples per piece (>= 1). Memory grows with it: ~0.5 kB per sample of a piece for the
+        EKF, ~18 kB for ``robust`` (two filters' 14 x 14 and 11 x 11 covariances and their
+        mixture). Default 8 192 for ``ekf``, 2 048 for ``ukf`` and ``robust``: a 1-hour 100 Hz
+        log stays near 1 kB per sample in all (measured: ekf 0.83 kB; robust 1.02 kB, against
+        1.33 kB with 8 192), at no measurable cost in time. Parquet: one row group per piece.
     time_offset : float
         [s] added to ``t`` for MCAP and MF4 time stamps (``recording.metadata["time_offset"]``).
 
@@ -152,6 +157,8 @@ def estimate_to_file(recording: Recording, out: str | Path,
     """
     from sideslip.io.writers import EstimatesWriter
 
+    if rows is None:
+        rows = PIECE_ROWS.get(method, PIECE_ROWS["ekf"])
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
     writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
