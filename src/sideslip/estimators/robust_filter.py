@@ -202,7 +202,10 @@ class RobustConfig:
     model_bank : bool
         With the parameter block: run a second filter with the parameters fixed at the file's
         values beside the adaptive one and report their probability-weighted mixture
-        (:mod:`.model_bank`).
+        (:mod:`.model_bank`). Batch only (:meth:`RobustFilter.run`, ``run_pieces``): the online
+        :meth:`RobustFilter.step` advances one filter; an online bank runs two filters, the
+        second from :meth:`RobustFilter._fixed_twin`, and mixes them with
+        :func:`.model_bank.mode_probabilities` and :func:`.model_bank.mixture_moments`.
     switch_rate : float
         Markov switch rate between the two hypotheses of the bank [1/s].
     bank_prior : float
