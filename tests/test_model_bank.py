@@ -119,7 +119,7 @@ def test_bank_leans_on_the_file_when_it_is_right() -> None:
 
 def test_fixed_twin_has_no_parameter_block_and_the_same_pose() -> None:
     flt = RobustFilter(VEHICLE, with_pose=True)
-    twin = flt._fixed_twin()
+    twin = flt.fixed_twin()
     assert flt.layout.adaptive and not twin.layout.adaptive
     assert twin.layout.has_pose and twin.layout.n == flt.layout.n - 3
     assert not twin.config.model_bank

@@ -204,7 +204,7 @@ class RobustConfig:
         values beside the adaptive one and report their probability-weighted mixture
         (:mod:`.model_bank`). Batch only (:meth:`RobustFilter.run`, ``run_pieces``): the online
         :meth:`RobustFilter.step` advances one filter; an online bank runs two filters, the
-        second from :meth:`RobustFilter._fixed_twin`, and mixes them with
+        second from :meth:`RobustFilter.fixed_twin`, and mixes them with
         :func:`.model_bank.mode_probabilities` and :func:`.model_bank.mixture_moments`.
     switch_rate : float
         Markov switch rate between the two hypotheses of the bank [1/s].
@@ -770,7 +770,7 @@ class RobustFilter:
 
             backend = "numba" if HAVE_NUMBA else "numpy"
         bank = flt._config.model_bank and flt._layout.adaptive
-        filters = [flt, flt._fixed_twin()] if bank else [flt]
+        filters = [flt, flt.fixed_twin()] if bank else [flt]
         prior, t_prev = flt._config.bank_prior, None
         for runs in zip(*(f._passes(recording, rows, backend) for f in filters), strict=True):
             run = runs[0]
@@ -799,7 +799,7 @@ class RobustFilter:
         return RobustFilter(self._vehicle, self._noise, self._config, vx_source=source,
                             with_pose=want_pose)
 
-    def _fixed_twin(self) -> RobustFilter:
+    def fixed_twin(self) -> RobustFilter:
         """The same filter with the parameters fixed at the file's values (no block)."""
         cfg = self._config
         twin = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, adaptive=False),
