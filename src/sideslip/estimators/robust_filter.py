@@ -94,6 +94,7 @@ from sideslip.estimators.gnss import (
     pose_noise,
     pose_track,
 )
+from sideslip.estimators.kinematic import has_pose
 from sideslip.estimators.model_bank import mixture_moments, mode_probabilities
 from sideslip.estimators.paper_ekf import EkfConfig, check_piece_options
 from sideslip.estimators.paper_model import force_matrix
@@ -771,8 +772,10 @@ class RobustFilter:
             backend = "numba" if HAVE_NUMBA else "numpy"
         bank = flt._config.model_bank and flt._layout.adaptive
         filters = [flt, flt.fixed_twin()] if bank else [flt]
+        # the twin has the same vehicle, Vx source and pose block: the same u, z and fixes
+        inputs = flt._inputs_of(recording)
         prior, t_prev = flt._config.bank_prior, None
-        for runs in zip(*(f._passes(recording, rows, backend) for f in filters), strict=True):
+        for runs in zip(*(f._passes(inputs, rows, backend) for f in filters), strict=True):
             run = runs[0]
             if bank:
                 run = flt._bank(run, runs[1], prior, t_prev)
@@ -792,8 +795,7 @@ class RobustFilter:
         else:
             raise SideslipError(f"{recording.source}: missing channel 'omega_rl'/'omega_rr' "
                                 "(rear wheel speeds) or 'vx' (the filter needs a measured Vx)")
-        want_pose = (self._config.use_gnss and self._config.model.pose
-                     and pose_track(recording) is not None)
+        want_pose = self._config.use_gnss and self._config.model.pose and has_pose(recording)
         if source == self._vx_source and want_pose == self._layout.has_pose:
             return self
         return RobustFilter(self._vehicle, self._noise, self._config, vx_source=source,
@@ -807,21 +809,26 @@ class RobustFilter:
         return RobustFilter(self._vehicle, self._noise, twin, vx_source=self._vx_source,
                             with_pose=self._layout.has_pose)
 
-    def _passes(self, recording: Recording, rows: int, backend: str) -> Iterator[_Run]:
-        """One pass of this filter (its layout matching ``recording``) over the recording, as
-        the per-sample arrays of ``rows`` samples at a time."""
+    def _inputs_of(self, recording: Recording) -> tuple[Array, Array, Array, PoseTrack | None]:
+        """t, u, z and the pose fixes (None without the pose block) of ``recording`` for this
+        filter's layout."""
         if self._vx_source == "wheels":
             vx = speed_from_rear_wheels(recording["omega_rl"], recording["omega_rr"],
                                         self._vehicle.tires.wheel_radius)
         else:
             vx = recording["vx"]
         track = pose_track(recording) if self._layout.has_pose else None
-        t = recording.t
+        ax, ay = recording["ax"], recording["ay"]
+        return (recording.t, self.inputs(recording["steer"], ax, ay),
+                self.measurements(recording["yaw_rate"], vx, ax, ay), track)
+
+    def _passes(self, inputs: tuple[Array, Array, Array, PoseTrack | None], rows: int,
+                backend: str) -> Iterator[_Run]:
+        """One pass of this filter over ``inputs`` (:meth:`_inputs_of`), as the per-sample
+        arrays of ``rows`` samples at a time."""
+        t, u_all, z_all, track = inputs
         if t.size > 1:
             self.set_rate(1.0 / float(np.median(np.diff(t))))
-        ax, ay = recording["ax"], recording["ay"]
-        u_all = self.inputs(recording["steer"], ax, ay)
-        z_all = self.measurements(recording["yaw_rate"], vx, ax, ay)
         carry: Any = None
         state: RobustState | None = None
         if backend == "numba":
