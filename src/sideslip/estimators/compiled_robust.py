@@ -971,6 +971,16 @@ def _start(k: int, u_all: NDArray[np.float64], z_all: NDArray[np.float64],
     return running
 
 
+@_inline
+def _store_state(k: int, x: NDArray[np.float64], p: NDArray[np.float64], n: int,
+                 o_x: NDArray[np.float64], o_p: NDArray[np.float64]) -> None:
+    """Row k of the state and covariance outputs."""
+    for i in range(n):
+        o_x[k, i] = x[i]
+        for j in range(n):
+            o_p[k, i, j] = p[i, j]
+
+
 @njit
 def _no_update(k: int, reason: int, active: bool, x: NDArray[np.float64],
                p: NDArray[np.float64], n: int, v: NDArray[np.float64],
@@ -979,8 +989,9 @@ def _no_update(k: int, reason: int, active: bool, x: NDArray[np.float64],
                o_pose: NDArray[np.float64], o_nis: NDArray[np.float64],
                o_dof: NDArray[np.float64], o_valid: NDArray[np.bool_],
                o_reason: NDArray[np.float64], o_active: NDArray[np.bool_],
-               o_exc: NDArray[np.bool_]) -> None:
-    """Sample k without an update (RobustFilter._no_update): the state, zeros and S = R."""
+               o_exc: NDArray[np.bool_], o_ll: NDArray[np.float64]) -> None:
+    """Sample k without an update (RobustFilter._no_update): the state, zeros, S = R and a
+    log-likelihood of 0."""
     for i in range(4):
         o_innov[k, i] = 0.0
         for j in range(4):
@@ -995,10 +1006,8 @@ def _no_update(k: int, reason: int, active: bool, x: NDArray[np.float64],
     o_active[k] = active
     o_exc[k, 0] = False
     o_exc[k, 1] = False
-    for i in range(n):
-        o_x[k, i] = x[i]
-        for j in range(n):
-            o_p[k, i, j] = p[i, j]
+    o_ll[k] = 0.0
+    _store_state(k, x, p, n, o_x, o_p)
 
 
 # --- the loop ------------------------------------------------------------------------------------
@@ -1077,7 +1086,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         # first sample (RobustFilter.run: initial_state without a previous state)
         active = _start(0, u_all, z_all, pose_z, False, False, iv, s, v, x, p)
         _no_update(0, _SETTLING if active else _LOW_SPEED, active, x, p, n, v, o_x, o_p,
-                   o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active, o_exc)
+                   o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
         o_valid[0] = active and settle <= 0.0
         age = 0.0
         wpos = 0
@@ -1097,13 +1106,13 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             active = False
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
             _no_update(k, _LOW_SPEED, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose,
-                       o_nis, o_dof, o_valid, o_reason, o_active, o_exc)
+                       o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
         if not active:
             active = _start(k, u_all, z_all, pose_z, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
             _no_update(k, _SETTLING, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose,
-                       o_nis, o_dof, o_valid, o_reason, o_active, o_exc)
+                       o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
 
         # --- per-sample constants: steer, the force matrix, H, load factors --------------------
@@ -1176,7 +1185,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             active = _start(k, u_all, z_all, pose_z, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
             _no_update(k, _RESET, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
-                       o_dof, o_valid, o_reason, o_active, o_exc)
+                       o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
 
         # --- measurement rows, innovation, S --------------------------------------------------
@@ -1238,7 +1247,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             active = _start(k, u_all, z_all, pose_z, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
             _no_update(k, _RESET, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
-                       o_dof, o_valid, o_reason, o_active, o_exc)
+                       o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
         if adapt:
             # project the parameters onto the model's range
@@ -1298,10 +1307,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         o_active[k] = True
         o_exc[k, 0] = exc_s
         o_exc[k, 1] = exc_f
-        for i in range(n):
-            o_x[k, i] = x[i]
-            for j in range(n):
-                o_p[k, i, j] = p[i, j]
+        _store_state(k, x, p, n, o_x, o_p)
 
     # the filter after the last sample, for the next piece
     if n_samples > 0:
