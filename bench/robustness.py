@@ -118,7 +118,7 @@ ROBUST_SOURCES = ("estimators/robust_filter.py", "estimators/robust_model.py",
                   "estimators/adaptive.py", "estimators/gnss.py", "estimators/ukf.py",
                   "estimators/paper_model.py", "estimators/kalman.py", "estimators/tuning.py",
                   "estimators/state.py", "estimators/model_bank.py",
-                  "estimators/compiled_robust.py")
+                  "estimators/compiled_robust.py", "estimators/beta_budget.py")
 
 
 def _code(path: Path) -> bytes:

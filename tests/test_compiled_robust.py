@@ -182,7 +182,7 @@ def _runs(case: str):
     with np.errstate(all="ignore"):  # numpy warns on the way to a reset
         f._run_numpy(t, u, z, track, ref.outputs())
         compiled_robust.run_compiled(f, t, u, z, track, fast.outputs())
-        est = [f._estimates(run) for run in (ref, fast)]
+        est = [f._estimates(run)[0] for run in (ref, fast)]
     return rec, f, *(Estimates(columns=e.columns, metadata={**e.metadata, "backend": b},
                                extras=e.extras)
                      for e, b in zip(est, ("numpy", "numba"), strict=True))

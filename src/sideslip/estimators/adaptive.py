@@ -10,8 +10,13 @@ Observability and the excitation test
   straight every slip angle and force is ~0 and they are unobservable (any k explains zero
   force at zero slip). Excited when the lateral acceleration of the a-priori estimate,
   |r Vx| (the yaw rate and speed states, far less noisy than the raw accelerometer), is at
-  least ``min_lateral_accel`` (default 1.0 m/s^2, ~0.1 g) and the speed is above
-  ``min_speed`` (5 m/s).
+  least ``min_lateral_accel`` (default 0.5 m/s^2, ~0.05 g) and the speed is above
+  ``min_speed`` (5 m/s). The gate only has to keep the scales still on a straight: below it
+  the slip angles are noise-level and the unscented update gives k a small gain by itself.
+  1.0 m/s^2 (the previous default) kept the circle of the robustness grid, which starts at
+  6 m/s and 0.9 m/s^2, from adapting for its first 8 s, while a file with stiffness x0.7 put
+  beta 0.15 deg off; 0.5 brought the grid's mean from 0.042 to 0.040 deg and its lowest
+  coverage from 86 to 89 % (0.3: 0.040 deg, 89 %; docs/robust.md).
 * **Friction** mu. The Dugoff force does not depend on mu at all while 2 C |tan alpha| <= mu Fz
   (lambda >= 1, utilisation |Fy| / (mu Fz) <= 0.5), and the Magic Formula curve of the robust
   default (:mod:`.robust_model`) only weakly (mu sets its curvature, which is small at low
@@ -36,6 +41,10 @@ Observability and the excitation test
   seeds 0-1), 0.121 -> 0.067-0.074 deg (suv). 0.1 rad/s^2 starves the adaptation, 0.2-0.4
   are within seed noise of each other; 0.5 adapts a softer truth (stiffness x0.7) faster in
   the sinusoidal maneuvers (slalom, lane-change 0.06-0.09 vs 0.08-0.12 deg at 0.3).
+
+Nothing is excited while the filter settles (the ``settle_time`` after a start or restart,
+whose samples are not ``valid``): its state is then still the first measurements', and at
+22 m/s the first yaw-rate sample's noise alone gave |r Vx| up to 0.7 m/s^2 on a straight.
 
 While not excited the parameter is *frozen*: the intensity of its random walk is exactly 0
 and its rows of the Kalman gain are set to 0 (a Schmidt "consider" update,
@@ -101,7 +110,7 @@ class AdaptationConfig:
     friction_rate: float = 0.02
     stiffness_prior_std: float = 0.25
     friction_prior_std: float = 0.35
-    min_lateral_accel: float = 1.0
+    min_lateral_accel: float = 0.5
     min_speed: float = 5.0
     min_utilisation: float = 0.45
     max_stiffness_utilisation: float = float("inf")

@@ -828,10 +828,11 @@ def _moments(pts: NDArray[np.float64], npts: int, n: int, wm0: float, wm1: float
 @_inline
 def _process_noise(x: NDArray[np.float64], fz: Quad, dt: float, cd: float, sd: float,
                    iv: NDArray[np.int64], s: NDArray[np.float64], v: NDArray[np.float64],
-                   qd: NDArray[np.float64], frozen: NDArray[np.bool_]) -> tuple[bool, bool]:
+                   qd: NDArray[np.float64], frozen: NDArray[np.bool_],
+                   settled: bool) -> tuple[bool, bool]:
     """Diagonal Q_k into ``qd`` (RobustFilter.process_cov at the prior state ``x``), the
-    parameters that are not excited marked ``frozen``; returns the excitation (stiffness,
-    friction)."""
+    parameters that are not excited (or all, while not ``settled``) marked ``frozen``;
+    returns the excitation (stiffness, friction)."""
     for i in range(8):
         qd[i] = v[V_Q, i] * dt
     for i in range(4):
@@ -848,6 +849,8 @@ def _process_noise(x: NDArray[np.float64], fz: Quad, dt: float, cd: float, sd: f
         return False, False
     lmu = iv[I_LMU]
     exc_s, exc_f = _excitation(x, fz, cd, sd, iv, s, v)
+    if not settled:
+        exc_s = exc_f = False
     qd[lmu] = s[P_Q_FRIC] * dt if exc_f else 0.0
     qd[lmu + 1] = s[P_Q_STIFF] * dt if exc_s else 0.0
     qd[lmu + 2] = s[P_Q_STIFF] * dt if exc_s else 0.0
@@ -1178,7 +1181,8 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                     pts[ip, ipx] = st[9]
                     pts[ip, ipy] = st[10]
             _moments(pts, npts, n, wm0, wm1, wc0, wc1, xp, pp)
-            exc_s, exc_f = _process_noise(x, fz, dt, cd, sd, iv, s, v, qd, frozen)
+            exc_s, exc_f = _process_noise(x, fz, dt, cd, sd, iv, s, v, qd, frozen,
+                                          age + dt >= settle)
             for i in range(n):
                 pp[i, i] += qd[i]
         if not ok:

@@ -24,18 +24,22 @@ Two configurations of one filter (:class:`RobustFilter`):
 
 Reported beta_std
 -----------------
-beta_std^2 = (beta_noise_scale sigma_P)^2 + (beta_consider beta)^2
-+ (beta_rate_consider d beta/dt)^2 + beta_std_floor^2, with sigma_P^2 = d beta P d beta^T the
-propagated variance, d beta/dt = ay_model / Vx - r from the filter's own states (never the
-truth). Defaults 0.1, 0.03, 0.25 s, 0: the error of the four-wheel model is dynamic (a
-timing error: roll-lagged load transfer and transient slip that Eq 1 and Eq 10 get wrong,
+beta_std^2 = (beta_noise_scale sigma_rest)^2 + (beta_friction_scale sigma_mu)^2
++ (beta_consider beta)^2 + (beta_rate_consider <d beta/dt>)^2 + beta_std_floor^2, with
+sigma_P^2 = d beta P d beta^T the propagated variance split into the part the friction state
+explains, sigma_mu^2 (:func:`.beta_budget.explained_variance`), and the rest, sigma_rest^2;
+d beta/dt = ay_model / Vx - r from the filter's own states (never the truth) through a causal
+low-pass of ``beta_rate_smoothing`` (:func:`.beta_budget.lowpass`). Defaults 0.1, 1, 0.025,
+0.25 s, 0.1 s, 0: the error of the four-wheel model is dynamic (a timing error: roll-lagged
+load transfer and transient slip that Eq 1 and Eq 10 get wrong,
 e = beta(t - dt) - beta(t) ~ -dt d beta/dt) plus a few per cent of beta in steady cornering
 (tire shape), while the propagated P, driven by a Q budgeted for mismatched files, is several
-times the error where the model fits. The terms are "consider" terms (Schmidt 1966): they
-widen the reported band without driving the gain. The coefficients are applied to the bank's
-mixed state (``model_bank``) and were chosen among 15 variants on the full robustness grid
-(110 of 121 cells inside [85, 99] % coverage, none below; the previous 0.3, 0.03, 0.2 s,
-fitted for the adaptive filter alone, gave 94): in-sample, docs/robust.md says so.
+times the error where the model fits; the friction state's variance is its prior less what
+the data taught it, and is kept. The terms are "consider" terms (Schmidt 1966): they widen the
+reported band without driving the gain. They are applied to the bank's mixed state
+(``model_bank``); on the full robustness grid 114 of 121 cells are inside [85, 99] % coverage,
+none below (the previous 0.1 sigma_P, 0.03 beta, 0.25 s unsmoothed: 110). The coefficients
+were chosen on that grid: in-sample, docs/robust.md says so.
 
 Time update: sigma points of (x, P) (:class:`ukf.SigmaWeights`, alpha = 1, beta = 2, kappa = 0,
 all covariance weights positive), each propagated by the sub-stepped transition
@@ -85,6 +89,7 @@ from sideslip.estimators.adaptive import (
     parameter_noise,
     parameter_prior,
 )
+from sideslip.estimators.beta_budget import explained_variance, lowpass
 from sideslip.estimators.gnss import (
     HEADING_FLOOR,
     POSITION_FLOOR,
@@ -177,10 +182,20 @@ class RobustConfig:
         shifted in time by that much (roll-lagged load transfer and tire relaxation that Eq 1
         and Eq 10 get wrong). d beta/dt is the filter's own, from its states:
         ay_model / Vx - r, with ay_model the force states' lateral acceleration (the model's
-        prediction of the ay measurement), so it is smooth, not the noisy accelerometer's.
+        prediction of the ay measurement), smoother than the accelerometer's.
+    beta_rate_smoothing : float
+        Time constant [s] of the causal first-order low-pass applied to that d beta/dt before
+        it enters the timing term (0: none; :func:`.beta_budget.lowpass`). The force states
+        still carry some accelerometer noise, which, squared, widened every steady turn.
     beta_noise_scale : float
         Factor on the propagated (noise-driven) standard deviation of beta [-] (1: as
-        propagated; the robust default 0.1, module docstring).
+        propagated; the robust default 0.1, module docstring), on the part that the friction
+        state does not explain (``beta_friction_scale``).
+    beta_friction_scale : float
+        Factor on the part of the propagated beta variance that the friction state's
+        uncertainty explains (:func:`.beta_budget.explained_variance`; with the parameter
+        block only) [-]. Equal to ``beta_noise_scale`` it changes nothing; the robust default
+        is 1, full scale (module docstring).
     beta_std_floor : float
         Constant model-error floor of beta_std in quadrature [rad].
     heading_noise, position_noise : float
@@ -222,7 +237,9 @@ class RobustConfig:
     lateral_model_error: float = 0.0
     beta_consider: float = 0.0
     beta_rate_consider: float = 0.0
+    beta_rate_smoothing: float = 0.0
     beta_noise_scale: float = 1.0
+    beta_friction_scale: float = 1.0
     beta_std_floor: float = 0.0
     heading_noise: float = math.radians(0.02)
     position_noise: float = 0.01
@@ -244,7 +261,8 @@ class RobustConfig:
 
     def __post_init__(self) -> None:
         for name in ("lateral_model_error", "beta_consider", "beta_rate_consider",
-                     "beta_noise_scale", "beta_std_floor", "heading_noise", "position_noise",
+                     "beta_rate_smoothing", "beta_noise_scale", "beta_friction_scale",
+                     "beta_std_floor", "heading_noise", "position_noise",
                      "heading_floor", "position_floor", "init_heading_std", "init_position_std",
                      "nis_window", "inflation_max"):
             check_positive("RobustConfig", name, getattr(self, name), allow_zero=True)
@@ -265,8 +283,9 @@ class RobustConfig:
     @classmethod
     def robust(cls, **changes: Any) -> RobustConfig:
         """The robust estimator's defaults (with ``changes`` applied)."""
-        return dataclasses.replace(cls(base=ROBUST_BASE, beta_consider=0.03,
-                                       beta_rate_consider=0.25, beta_noise_scale=0.1,
+        return dataclasses.replace(cls(base=ROBUST_BASE, beta_consider=0.025,
+                                       beta_rate_consider=0.25, beta_rate_smoothing=0.1,
+                                       beta_noise_scale=0.1, beta_friction_scale=1.0,
                                        model_bank=True),
                                    **changes)
 
@@ -483,8 +502,13 @@ class RobustFilter:
                                               for v in (yaw_rate, vx, ax, ay))), axis=-1)
 
     # --- noise ------------------------------------------------------------------------------
-    def process_cov(self, x: Array, u: Array, dt: float) -> tuple[Array, bool, bool]:
-        """Q_k (n, n) at the prior state ``x`` and the excitation outcome (stiffness, mu)."""
+    def process_cov(self, x: Array, u: Array, dt: float,
+                    settled: bool = True) -> tuple[Array, bool, bool]:
+        """Q_k (n, n) at the prior state ``x`` and the excitation outcome (stiffness, mu).
+
+        Nothing is excited while the filter is not ``settled`` (the sample ends within
+        ``settle_time`` of a (re)start): its state is then still the first measurements',
+        whose yaw-rate noise times the speed can pass the lateral-acceleration gate."""
         lay, cfg = self._layout, self._config
         q = np.zeros(lay.n)
         q[:N_STATES] = np.diag(process_noise(self._q_const, self._q_load, u[FZ], dt))
@@ -503,6 +527,8 @@ class RobustFilter:
                 yaw_accel = float(g[2] @ x[int(State.FY_FL):int(State.FX_FRONT) + 1]
                                   / self._model.yaw_inertia)
             exc = excitation(x, u[FZ], mu, cfg.adaptation, yaw_accel)
+            if not settled:
+                exc = dataclasses.replace(exc, stiffness=False, friction=False)
             q += parameter_noise(lay, exc, cfg.adaptation, dt)
             exc_s, exc_f = exc.stiffness, exc.friction
         return np.diag(q), exc_s, exc_f
@@ -584,7 +610,8 @@ class RobustFilter:
         pts = sigma_points(state.x, state.P, self._weights)
         moved = transition_batch(pts, u, dt, self._model, n_sub)
         x_pred, p_pred = unscented_moments(moved, self._weights)
-        q, exc_s, exc_f = self.process_cov(state.x, u, dt)
+        settled = state.age + dt >= self._config.base.settle_time
+        q, exc_s, exc_f = self.process_cov(state.x, u, dt, settled)
         return x_pred, kalman.symmetrise(p_pred + q), exc_s, exc_f
 
     def step(self, state: RobustState, u: Array, z: Array, dt: float,
@@ -774,14 +801,14 @@ class RobustFilter:
         filters = [flt, flt.fixed_twin()] if bank else [flt]
         # the twin has the same vehicle, Vx source and pose block: the same u, z and fixes
         inputs = flt._inputs_of(recording)
-        prior, t_prev = flt._config.bank_prior, None
+        prior, t_prev, rate_prev = flt._config.bank_prior, None, math.nan
         for runs in zip(*(f._passes(inputs, rows, backend) for f in filters), strict=True):
             run = runs[0]
             if bank:
                 run = flt._bank(run, runs[1], prior, t_prev)
                 prior = float(run.bank_weight[-1])  # type: ignore[index]
+            est, rate_prev = flt._estimates(run, t_prev, rate_prev)
             t_prev = float(run.t[-1])
-            est = flt._estimates(run)
             yield Estimates(columns=est.columns, metadata={**est.metadata, "backend": backend},
                             extras=est.extras)
 
@@ -937,7 +964,37 @@ class RobustFilter:
         return np.asarray(fy_body / self._model.mass / vx - xs[:, State.YAW_RATE],
                           dtype=np.float64)
 
-    def _estimates(self, run: _Run) -> Estimates:
+    def _beta_variance(self, run: _Run, beta: Array, t_prev: float | None,
+                       rate_prev: float) -> tuple[Array, float]:
+        """The reported variance of beta (N,) (module docstring, "Reported beta_std") and the
+        last smoothed d beta/dt, which the next piece of a run continues from (``rate_prev``,
+        NaN for the first piece; ``t_prev`` its time)."""
+        cfg, lay, xs, ps = self._config, self._layout, run.xs, run.ps
+        vx, vy = xs[:, State.VX], xs[:, State.VY]
+        v2 = np.maximum(vx**2 + vy**2, 1e-12)
+        jac = np.stack([-vy / v2, vx / v2], axis=-1)
+        body = slice(State.VX, State.VY + 1)
+        propagated = np.einsum("ni,nij,nj->n", jac, ps[:, body, body], jac)
+        friction = np.zeros_like(propagated)
+        if lay.adaptive:
+            friction = explained_variance(jac, ps[:, body, lay.log_mu],
+                                          ps[:, lay.log_mu, lay.log_mu])
+        var = (cfg.beta_noise_scale**2 * np.maximum(propagated - friction, 0.0)
+               + cfg.beta_friction_scale**2 * friction
+               + (cfg.beta_consider * beta) ** 2 + cfg.beta_std_floor**2)
+        if cfg.beta_rate_consider > 0.0:
+            rate = self._beta_rate(xs, run.u[:, Input.STEER])
+            if cfg.beta_rate_smoothing > 0.0:
+                rate = lowpass(rate, run.t, cfg.beta_rate_smoothing,
+                               math.nan if t_prev is None else t_prev, rate_prev)
+            var += (cfg.beta_rate_consider * rate) ** 2
+            rate_prev = float(rate[-1]) if rate.size else rate_prev
+        return var, rate_prev
+
+    def _estimates(self, run: _Run, t_prev: float | None = None,
+                   rate_prev: float = math.nan) -> tuple[Estimates, float]:
+        """The estimates of one pass (or piece) and the state :meth:`_beta_variance` carries
+        to the next piece (``t_prev``: the previous piece's last time, None for the first)."""
         veh, cfg, lay = self._vehicle, self._config, self._layout
         t, u, xs, ps, valid, active = run.t, run.u, run.xs, run.ps, run.valid, run.active
         body = veh.body
@@ -948,13 +1005,7 @@ class RobustFilter:
         std = np.sqrt(np.maximum(np.einsum("nii->ni", ps), 0.0))
         beta_kin = np.arctan(body.cg_to_rear_axle * np.tan(steer) / veh.wheelbase)
         beta = np.where(active, sideslip_angle(vx, vy), beta_kin)
-        v2 = np.maximum(vx**2 + vy**2, 1e-12)
-        jac = np.stack([-vy / v2, vx / v2], axis=-1)
-        sub = ps[:, State.VX:State.VY + 1, State.VX:State.VY + 1]
-        beta_var = (cfg.beta_noise_scale**2 * np.einsum("ni,nij,nj->n", jac, sub, jac)
-                    + (cfg.beta_consider * beta) ** 2 + cfg.beta_std_floor**2)
-        if cfg.beta_rate_consider > 0.0:
-            beta_var += (cfg.beta_rate_consider * self._beta_rate(xs, steer)) ** 2
+        beta_var, rate_prev = self._beta_variance(run, beta, t_prev, rate_prev)
         beta_std = np.where(active, np.sqrt(np.maximum(beta_var, 0.0)),
                             cfg.base.low_speed_beta_std)
         alpha = slip_angles(vx, vy, r, steer, body.cg_to_front_axle, body.cg_to_rear_axle,
@@ -1006,7 +1057,7 @@ class RobustFilter:
         if run.bank_weight is not None:
             cols["adaptive_probability"] = run.bank_weight
             metadata["model_bank"] = True
-        return Estimates(columns=cols, metadata=metadata, extras=extras)
+        return Estimates(columns=cols, metadata=metadata, extras=extras), rate_prev
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

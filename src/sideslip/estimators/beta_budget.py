@@ -1,0 +1,77 @@
+"""Pieces of the robust filter's reported beta_std budget (``robust_filter``, "Reported beta_std").
+
+Two pieces need more than one line:
+
+* :func:`lowpass`: the causal first-order low-pass of the filter's d beta/dt that the timing
+  term uses. d beta/dt = ay_model / Vx - r is computed from the force states, which carry the
+  accelerometer's noise through the gain; squared, that noise is a positive bias that widened
+  the band on every steady turn (the sports car's steady circle at 6 m/s: median timing term
+  0.09 deg against a 0.02 deg error). A 0.1 s time constant removes it and keeps the transients
+  (the 0.15 s steer ramp of ISO 7401).
+* :func:`explained_variance`: the part of the propagated beta variance that the uncertainty of
+  one state explains, kept at full scale for the friction state while the rest of the
+  propagated variance is scaled down (``beta_noise_scale``): that scale stands for a process
+  noise budgeted for mismatched files, which overstates the body states' error where the
+  model fits, while the friction state's variance is its prior (a wet road halves mu) less
+  what the data have taught it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sideslip._jit import njit
+
+Array = NDArray[np.float64]
+
+
+@njit
+def lowpass(x: Array, t: Array, tau: float, t_prev: float, y_prev: float) -> Array:
+    """Causal first-order low-pass of ``x`` sampled at ``t`` (n,), time constant ``tau`` [s].
+
+    y_k = y_(k-1) + (1 - exp(-dt_k / tau)) (x_k - y_(k-1)), exact for an input held over each
+    step, so uneven sampling and gaps need no special case. A NaN input holds the output.
+
+    Parameters
+    ----------
+    x, t : ndarray, shape (n,)
+        Signal and its sample times [s].
+    tau : float
+        Time constant [s], > 0.
+    t_prev, y_prev : float
+        Time and output of the sample before ``t[0]`` (a piece continuing a run); NaN for
+        none: the output then starts at ``x[0]``.
+    """
+    n = x.size
+    y = np.empty(n)
+    last, t_last = y_prev, t_prev
+    for k in range(n):
+        if not math.isfinite(last):
+            last = x[k]
+        elif math.isfinite(x[k]):
+            a = 1.0 - math.exp(-max(t[k] - t_last, 0.0) / tau)
+            last = last + a * (x[k] - last)
+        t_last = t[k]
+        y[k] = last
+    return y
+
+
+def explained_variance(jac: Array, cross: Array, var: Array) -> Array:
+    """Variance of a linearised output explained by one state's uncertainty (N,).
+
+    For an output g with gradient ``jac`` over some states, their cross-covariance ``cross``
+    with a state theta and theta's variance ``var``, this is (jac . cross)^2 / var: the
+    variance of g that conditioning on theta would remove (the regression of g on theta). It
+    is at most g's own variance (Cauchy-Schwarz), and 0 where ``var`` is 0.
+
+    Parameters
+    ----------
+    jac, cross : ndarray, shape (N, m)
+    var : ndarray, shape (N,)
+    """
+    c = np.einsum("ni,ni->n", jac, cross)
+    safe = np.where(var > 0.0, var, 1.0)
+    return np.asarray(np.where(var > 0.0, c * c / safe, 0.0), dtype=np.float64)
