@@ -323,8 +323,22 @@ def aggregate(results: list[dict[str, Any]], names: tuple[str, ...]) -> dict[tup
                 continue
             entry[name] = {k: float(np.nanmean([v[k] for v in vals])) for k in vals[0]}
             entry[name]["max"] = float(np.nanmax([v["max"] for v in vals]))
+            # per seed, in run order, for paired comparisons (NaN where not scored)
+            entry[name]["rmse_runs"] = [r["scores"][name]["rmse"] if name in r["scores"]
+                                        else float("nan") for r in ok]
         agg[cell] = entry
     return agg
+
+
+def _paired(entry: dict[str, Any], a: str, b: str) -> str:
+    """The per-seed difference of a's and b's RMSE on one cell: mean, standard error, wins."""
+    d = np.array(entry[a]["rmse_runs"]) - np.array(entry[b]["rmse_runs"])
+    d = d[np.isfinite(d)]
+    if d.size < 2:
+        return ""
+    se = float(np.std(d, ddof=1) / np.sqrt(d.size))
+    return (f" (per seed {np.mean(d):+.4f} +- {se:.4f} s.e., better on "
+            f"{int(np.sum(d < 0))}/{d.size} seeds)")
 
 
 def fmt(x: float, spec: str = ".3f") -> str:
@@ -387,7 +401,7 @@ def report(agg: dict[tuple[str, str, str], dict[str, Any]], default: str,
     s.append(f"* never worse than the best baseline (incl. the paper's EKF): "
              f"{'holds' if not worse else f'FAILS on {len(worse)} cells'}")
     for c, b, a, bb in sorted(worse):
-        s.append(f"  * {' / '.join(c)}: {a:.3f} vs {b} {bb:.3f}")
+        s.append(f"  * {' / '.join(c)}: {a:.3f} vs {b} {bb:.3f}{_paired(agg[c], default, b)}")
     s.append(f"* +-2 sigma coverage in [85, 99] % on every cell: "
              f"{'holds' if not cov_bad else f'FAILS on {len(cov_bad)} cells'}")
     for c, v in sorted(cov_bad):
