@@ -119,6 +119,8 @@ CASES = {
     "launches": (_launches, _robust()),
     "launches-ukf": (_launches, RobustConfig.ukf()),
     "non-finite": (lambda: _sim("lane-change"), _robust()),
+    # the restarts take held 10 Hz fixes (the stale-fix variance)
+    "non-finite-10Hz": (lambda: _sim("lane-change", gnss_rate=10.0), _robust()),
     "half-yaw-inertia": (lambda: _sim("paper-sine", seed=1, yaw_inertia=0.5), _robust()),
     "per-axle": (lambda: _sim("sine-dwell"), _robust(model=ModelOptions(stiffness_split="axle"))),
     "dugoff-pacejka": (lambda: _sim("sine-dwell"), _robust(
@@ -137,6 +139,7 @@ EXPECTED = {
     "launches": {RobustReason.LOW_SPEED, RobustReason.SETTLING, RobustReason.OK},
     "launches-ukf": {RobustReason.LOW_SPEED, RobustReason.SETTLING, RobustReason.OK},
     "non-finite": {RobustReason.RESET, RobustReason.LOW_SPEED, RobustReason.OK},
+    "non-finite-10Hz": {RobustReason.RESET, RobustReason.LOW_SPEED, RobustReason.OK},
     "half-yaw-inertia": {RobustReason.NIS_ALARM, RobustReason.OK},
 }
 
@@ -175,7 +178,7 @@ def _runs(case: str):
     make, cfg = CASES[case]
     rec = make()
     f = RobustFilter(VEHICLE, NoiseSpec(), cfg)
-    if case != "non-finite":
+    if not case.startswith("non-finite"):
         return rec, f, f.run(rec, backend="numpy"), f.run(rec, backend="numba")
     t, u, z, track = _non_finite_inputs(f, rec)
     ref, fast = (_Run.empty(t, u, f.layout.n, "wheels") for _ in range(2))
@@ -196,7 +199,7 @@ def test_compiled_equals_numpy(case: str) -> None:
     _assert_same(ref, fast)
     reasons = set(np.unique(ref["reason"]).astype(int))
     assert EXPECTED.get(case, {RobustReason.OK}) <= reasons, (case, reasons)
-    if case == "non-finite":
+    if case.startswith("non-finite"):
         n = len(rec)
         for k in (n // 5, n // 3, n // 2):
             assert ref["reason"][k] == RobustReason.RESET, k

@@ -13,6 +13,7 @@ import sideslip
 from sideslip.estimators.adaptive import AdaptationConfig, excitation
 from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.robust_filter import (
+    PoseSample,
     RobustConfig,
     RobustFilter,
     RobustReason,
@@ -271,6 +272,30 @@ def test_gnss_at_a_lower_rate_uses_fresh_fixes_only() -> None:
     assert e10 < 0.3 * _rmse_deg(sideslip.estimate(rec, VEHICLE, method="ekf"), rec)
     # over seeds 0-2 a 10 Hz GNSS still beats no fusion: measured 0.085 vs 0.21 deg
     assert _mean_rmse_over_seeds(10.0) < 0.6 * _mean_rmse_over_seeds(10.0, NO_GNSS)
+
+
+def test_a_restart_widens_a_held_fix_by_how_far_the_car_can_have_moved() -> None:
+    """Initial pose variance: the fix's R and the extra init std, plus (Vx age)^2 on X, Y and
+    (r age)^2 on psi for a fix that is not fresh on the restarting sample."""
+    f = RobustFilter(VEHICLE, NoiseSpec(), RobustConfig.robust())
+    cfg, lay = f.config, f.layout
+    u = np.array([0.02, 4000.0, 4000.0, 3500.0, 3500.0])
+    z = np.array([0.3, 15.0, 0.0, 4.5])  # r [rad/s], Vx [m/s], ax, ay
+    held = PoseSample(z=np.array([0.5, 10.0, -3.0]), heading=False, position=False)
+    fresh = dataclasses.replace(held, heading=True, position=True)
+    p_fresh = f.initial_state(u, z, fresh).P
+    p_held = f.initial_state(u, z, held).P
+    age = cfg.stale_fix_age
+    assert age == 0.2
+    assert p_held[lay.pos_x, lay.pos_x] - p_fresh[lay.pos_x, lay.pos_x] == pytest.approx(
+        (15.0 * age) ** 2, rel=1e-12)  # 3 m: a 10 Hz fix at 15 m/s is up to 1.5 m behind
+    assert p_held[lay.pos_y, lay.pos_y] - p_fresh[lay.pos_y, lay.pos_y] == pytest.approx(
+        (15.0 * age) ** 2, rel=1e-12)
+    assert p_held[lay.heading, lay.heading] - p_fresh[lay.heading, lay.heading] == \
+        pytest.approx((0.3 * age) ** 2, rel=1e-12)
+    assert p_fresh[lay.pos_x, lay.pos_x] == pytest.approx(
+        f._pose_std[1] ** 2 + cfg.init_position_std**2, rel=1e-12)
+    np.testing.assert_array_equal(f.initial_state(u, z, held).x, f.initial_state(u, z, fresh).x)
 
 
 def test_without_pose_channels_the_filter_still_runs() -> None:

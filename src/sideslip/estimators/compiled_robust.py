@@ -111,8 +111,8 @@ P_MIN_LAT, P_AD_MIN_SPEED, P_MIN_UTIL, P_MAX_STIFF_UTIL, P_MAX_YAW = 21, 22, 23,
 P_EXPONENT, P_PACEJKA, P_PACEJKA_NORM, P_SHAPE, P_CURVATURE = 26, 27, 28, 29, 30
 P_SCALE_MIN, P_SCALE_MAX, P_MU_MIN, P_MU_MAX = 31, 32, 33, 34
 P_W_SCALE, P_WM0, P_WM1, P_WC0, P_WC1 = 35, 36, 37, 38, 39
-P_INFLATION_MAX, P_PRIOR_STIFF, P_PRIOR_FRIC = 40, 41, 42
-N_PARAMS = 43
+P_INFLATION_MAX, P_PRIOR_STIFF, P_PRIOR_FRIC, P_STALE_AGE = 40, 41, 42, 43
+N_PARAMS = 44
 
 # --- rows of the vector parameters (columns: wheels, states or the three parameters) ---------
 V_WX, V_WY, V_STEERED, V_C0, V_FZ0, V_Q, V_R, V_P0, V_POSE_R, V_POSE_P0 = range(10)
@@ -213,6 +213,7 @@ def pack_parameters(f: RobustFilter) -> tuple[NDArray[np.int64], Array, Array, A
     s[P_INFLATION_MAX] = cfg.inflation_max
     s[P_PRIOR_STIFF] = ad.stiffness_prior_std ** 2
     s[P_PRIOR_FRIC] = ad.friction_prior_std ** 2
+    s[P_STALE_AGE] = cfg.stale_fix_age
     v = np.zeros((N_VECTORS, max(lay.n, 8)))
     v[V_WX, :4] = model.wheel_x
     v[V_WY, :4] = model.wheel_y
@@ -909,12 +910,12 @@ def _update(xp: NDArray[np.float64], pp: NDArray[np.float64], hp: NDArray[np.flo
 
 @njit
 def _start(k: int, u_all: NDArray[np.float64], z_all: NDArray[np.float64],
-           pose_z: NDArray[np.float64], parked: bool, have_prev: bool, iv: NDArray[np.int64],
-           s: NDArray[np.float64], v: NDArray[np.float64], x: NDArray[np.float64],
-           p: NDArray[np.float64]) -> bool:
+           pose_z: NDArray[np.float64], fresh: NDArray[np.bool_], parked: bool,
+           have_prev: bool, iv: NDArray[np.int64], s: NDArray[np.float64],
+           v: NDArray[np.float64], x: NDArray[np.float64], p: NDArray[np.float64]) -> bool:
     """RobustFilter.initial_state at sample k (or its parked variant, ``parked``) into x, P in
-    place; the parameters and their covariance survive from x, P when ``have_prev``. Returns
-    whether the filter runs."""
+    place; the parameters and their covariance survive from x, P when ``have_prev``. A held
+    (not ``fresh``) fix gets the std of its age. Returns whether the filter runs."""
     n = iv[I_N]
     md = _model(iv, s, v)
     lmu = iv[I_LMU]
@@ -943,10 +944,18 @@ def _start(k: int, u_all: NDArray[np.float64], z_all: NDArray[np.float64],
         x[2] = z1 * s[P_B] * math.tan(steer) / s[P_L]
     x[7] = m * z2
     if md.pose:
+        ih = iv[I_HEAD]
         for a in range(3):
-            idx = iv[I_HEAD] + a
-            x[idx] = pose_z[k, a]
-            p[idx, idx] = v[V_POSE_P0, a]
+            x[ih + a] = pose_z[k, a]
+            p[ih + a, ih + a] = v[V_POSE_P0, a]
+        age = s[P_STALE_AGE]
+        if age > 0.0:
+            if not fresh[k, 0]:
+                p[ih, ih] += (z0 * age) ** 2
+            if not fresh[k, 1]:
+                moved = z1 * age
+                p[ih + 1, ih + 1] += moved ** 2
+                p[ih + 2, ih + 2] += moved ** 2
     if md.adapt:
         if have_prev:
             for a in range(3):
@@ -1087,7 +1096,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         k0 = 0
     else:
         # first sample (RobustFilter.run: initial_state without a previous state)
-        active = _start(0, u_all, z_all, pose_z, False, False, iv, s, v, x, p)
+        active = _start(0, u_all, z_all, pose_z, fresh, False, False, iv, s, v, x, p)
         _no_update(0, _SETTLING if active else _LOW_SPEED, active, x, p, n, v, o_x, o_p,
                    o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
         o_valid[0] = active and settle <= 0.0
@@ -1105,14 +1114,14 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         fz = (u_all[k, 1], u_all[k, 2], u_all[k, 3], u_all[k, 4])
         # --- low speed: park below min_speed (running) / min_speed + hysteresis (parked) ----
         if not zvx >= (min_speed if active else restart_speed):
-            _start(k, u_all, z_all, pose_z, True, True, iv, s, v, x, p)
+            _start(k, u_all, z_all, pose_z, fresh, True, True, iv, s, v, x, p)
             active = False
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
             _no_update(k, _LOW_SPEED, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose,
                        o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
         if not active:
-            active = _start(k, u_all, z_all, pose_z, False, True, iv, s, v, x, p)
+            active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
             _no_update(k, _SETTLING, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose,
                        o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
@@ -1186,7 +1195,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             for i in range(n):
                 pp[i, i] += qd[i]
         if not ok:
-            active = _start(k, u_all, z_all, pose_z, False, True, iv, s, v, x, p)
+            active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
             _no_update(k, _RESET, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
                        o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
@@ -1248,7 +1257,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         ok, nis = _update(xp, pp, hp, s_mat, nu, m, n, frozen, lu, rhs, kt, nt)
         ok = ok and _finite(nis, xp, pp, n) and xp[1] > 0.0
         if not ok:
-            active = _start(k, u_all, z_all, pose_z, False, True, iv, s, v, x, p)
+            active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
             _no_update(k, _RESET, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
                        o_dof, o_valid, o_reason, o_active, o_exc, o_ll)

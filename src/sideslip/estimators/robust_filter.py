@@ -205,6 +205,14 @@ class RobustConfig:
         Floors of the pose R [rad], [m] (:mod:`.gnss`).
     init_heading_std, init_position_std : float
         Extra initial std of psi [rad] and X, Y [m] over the fix's own R.
+    stale_fix_age : float
+        Age [s] a (re)start assumes for a held fix, one that is not fresh on that sample: the
+        initial variance of psi gets (r stale_fix_age)^2 and X, Y get (Vx stale_fix_age)^2
+        (measured r and Vx), the distance the car can have turned and moved since. 0.2 s
+        covers a 5 Hz GNSS. 0 takes the held fix at face value (the previous behaviour: at
+        10 Hz and 15 m/s that is a fix up to 1.5 m behind with a 5 cm std, and the first fresh
+        fix then pulls the whole state; measured beta RMSE in the 2 s after a restart 0.071
+        deg against 0.067 with 0.1 or 0.2 s, docs/robust.md).
     sigma_alpha, sigma_beta, sigma_kappa : float
         Scaled sigma-point parameters (:mod:`.ukf`).
     nis_monitor : bool
@@ -247,6 +255,7 @@ class RobustConfig:
     position_floor: float = POSITION_FLOOR
     init_heading_std: float = math.radians(0.5)
     init_position_std: float = 0.05
+    stale_fix_age: float = 0.2
     sigma_alpha: float = 1.0
     sigma_beta: float = 2.0
     sigma_kappa: float = 0.0
@@ -264,6 +273,7 @@ class RobustConfig:
                      "beta_rate_smoothing", "beta_noise_scale", "beta_friction_scale",
                      "beta_std_floor", "heading_noise", "position_noise",
                      "heading_floor", "position_floor", "init_heading_std", "init_position_std",
+                     "stale_fix_age",
                      "nis_window", "inflation_max"):
             check_positive("RobustConfig", name, getattr(self, name), allow_zero=True)
         if not 0.5 < self.nis_quantile < 1.0:
@@ -576,6 +586,15 @@ class RobustFilter:
                                                                      lay.pos_y]]
             idx = [lay.heading, lay.pos_x, lay.pos_y]
             p[idx, idx] = std**2 + extra**2
+            if pose is not None and cfg.stale_fix_age > 0.0:
+                # a held fix is up to stale_fix_age old: the car has moved on since
+                age = cfg.stale_fix_age
+                if not pose.heading:
+                    p[lay.heading, lay.heading] += (float(z[Output.YAW_RATE]) * age) ** 2
+                if not pose.position:
+                    moved = float(z[Output.VX]) * age
+                    p[lay.pos_x, lay.pos_x] += moved**2
+                    p[lay.pos_y, lay.pos_y] += moved**2
         if lay.adaptive:
             ps = lay.params
             if previous is not None:
