@@ -76,6 +76,7 @@ from numpy.typing import NDArray
 from sideslip._jit import HAVE_NUMBA
 from sideslip.errors import SideslipError
 from sideslip.estimators.compiled_ekf import _inline, njit
+from sideslip.estimators.model_bank import LN_2PI
 
 if TYPE_CHECKING:
     from sideslip.estimators.gnss import PoseTrack
@@ -85,7 +86,6 @@ Array = NDArray[np.float64]
 
 #: The largest finite float64.
 _FLOAT_MAX = float(np.finfo(np.float64).max)
-_LN_2PI = math.log(2.0 * math.pi)
 
 #: Largest kick increment of the heading [rad] for which cos and sin of the increment are
 #: taken from their Taylor series (to the 8th/9th power: the first omitted term is below
@@ -1314,7 +1314,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         logdet = 0.0
         for o in range(m):
             logdet += math.log(abs(lu[o, o]))
-        o_ll[k] = -0.5 * (nis + logdet + m * _LN_2PI)
+        o_ll[k] = -0.5 * (nis + logdet + m * LN_2PI)
         o_valid[k] = valid
         o_reason[k] = reason
         o_active[k] = True

@@ -39,6 +39,10 @@ from sideslip._jit import njit
 
 Array = NDArray[np.float64]
 
+#: ln(2 pi), of the Gaussian predictive log-likelihood ln L = -(nu^T S^-1 nu + ln det S
+#: + m ln 2 pi) / 2 that both backends of the robust filter report for the bank.
+LN_2PI = math.log(2.0 * math.pi)
+
 
 @njit
 def mode_probabilities(loglik_a: Array, loglik_b: Array, informative: NDArray[np.bool_],

@@ -100,7 +100,7 @@ from sideslip.estimators.gnss import (
     pose_track,
 )
 from sideslip.estimators.kinematic import has_pose
-from sideslip.estimators.model_bank import mixture_moments, mode_probabilities
+from sideslip.estimators.model_bank import LN_2PI, mixture_moments, mode_probabilities
 from sideslip.estimators.paper_ekf import EkfConfig, check_piece_options
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_model import (
@@ -131,8 +131,6 @@ from sideslip.physics.wheels import WHEELS
 from sideslip.recording import Recording
 
 Array = NDArray[np.float64]
-
-_LN_2PI = math.log(2.0 * math.pi)
 
 
 class RobustReason(IntEnum):
@@ -738,7 +736,7 @@ class RobustFilter:
                     if valid:
                         reason = RobustReason.NIS_ALARM
         _, logdet = np.linalg.slogdet(s)
-        loglik = -0.5 * (nis + float(logdet) + dof * _LN_2PI)
+        loglik = -0.5 * (nis + float(logdet) + dof * LN_2PI)
         info = RobustStepInfo(innovation=nu_veh, innovation_cov=s[:4, :4],
                               pose_innovation=nu_pose, nis=nis, dof=dof, valid=valid,
                               reason=reason, excited_stiffness=exc_s, excited_friction=exc_f,
