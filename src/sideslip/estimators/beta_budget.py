@@ -32,8 +32,9 @@ Array = NDArray[np.float64]
 def lowpass(x: Array, t: Array, tau: float, t_prev: float, y_prev: float) -> Array:
     """Causal first-order low-pass of ``x`` sampled at ``t`` (n,), time constant ``tau`` [s].
 
-    y_k = y_(k-1) + (1 - exp(-dt_k / tau)) (x_k - y_(k-1)), exact for an input held over each
-    step, so uneven sampling and gaps need no special case. A NaN input holds the output.
+    y_k = y_(k-1) + (1 - exp(-dt_k / tau)) (x_k - y_(k-1)): the exact response to an input
+    that holds x_k over the interval ending at t_k, so uneven sampling and gaps need no special
+    case. A NaN input holds the output.
 
     Parameters
     ----------
