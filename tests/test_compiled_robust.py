@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -258,6 +259,39 @@ def test_pieces_are_exactly_one_run(case: str, backend: str) -> None:
         np.testing.assert_array_equal(col, whole[name], err_msg=name)
     for name, arr in extras.items():
         np.testing.assert_array_equal(arr, whole.extras[name], err_msg=name)
+
+
+def test_the_banks_two_threads_give_the_sequential_numbers(monkeypatch) -> None:
+    """With more than one CPU the bank's two compiled filters run on two threads (the loop
+    releases the GIL); on one CPU in turn. Both give the same numbers, bit for bit."""
+    from sideslip.estimators import robust_filter
+
+    submitted: list[int] = []
+
+    class Spy(ThreadPoolExecutor):
+        def submit(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+            submitted.append(1)
+            return super().submit(*args, **kwargs)
+
+    rec, f, _, _ = _runs("gnss-10Hz")
+    monkeypatch.setattr(robust_filter, "ThreadPoolExecutor", Spy)
+    monkeypatch.setattr(robust_filter, "_cpus", lambda: 2)
+    threaded = f.run(rec, backend="numba")
+    assert len(submitted) == 2  # run() is one piece: a next() of each filter's pass
+    monkeypatch.setattr(robust_filter, "_cpus", lambda: 1)
+    sequential = f.run(rec, backend="numba")
+    assert len(submitted) == 2
+    monkeypatch.setattr(robust_filter, "_cpus", lambda: 2)
+    monkeypatch.setenv("SIDESLIP_BANK_THREADS", "0")
+    f.run(rec, backend="numba")
+    assert len(submitted) == 2
+    monkeypatch.delenv("SIDESLIP_BANK_THREADS")
+    for name in threaded.columns:
+        np.testing.assert_array_equal(threaded[name], sequential[name], err_msg=name)
+    pieces = list(f.run_pieces(rec, rows=131, backend="numba"))
+    assert len(submitted) == 2 + 2 * (len(pieces) + 1)  # each piece, then both passes' ends
+    np.testing.assert_array_equal(np.concatenate([p["beta_std"] for p in pieces]),
+                                  sequential["beta_std"])
 
 
 def test_pieces_carry_through_resets() -> None:

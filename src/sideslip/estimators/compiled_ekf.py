@@ -70,6 +70,16 @@ def njit(func):  # type: ignore[no-untyped-def]
     return numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)(func)
 
 
+def njit_nogil(func):  # type: ignore[no-untyped-def]
+    """:func:`njit` that releases the GIL while it runs, so that two loops can run on two
+    threads at once (the robust bank's two filters). Plain Python without numba."""
+    if not HAVE_NUMBA:
+        return _plain_njit(func)
+    import numba
+
+    return numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH, nogil=True)(func)
+
+
 def _inline(func):  # type: ignore[no-untyped-def]
     """A helper of the loop, inlined into it at compile time (no call, no reference counting
     of its array arguments)."""

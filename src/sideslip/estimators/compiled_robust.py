@@ -75,7 +75,7 @@ from numpy.typing import NDArray
 
 from sideslip._jit import HAVE_NUMBA
 from sideslip.errors import SideslipError
-from sideslip.estimators.compiled_ekf import _inline, njit
+from sideslip.estimators.compiled_ekf import _inline, njit, njit_nogil
 from sideslip.estimators.model_bank import LN_2PI
 
 if TYPE_CHECKING:
@@ -1024,7 +1024,7 @@ def _no_update(k: int, reason: int, active: bool, x: NDArray[np.float64],
 
 # --- the loop ------------------------------------------------------------------------------------
 
-@njit
+@njit_nogil
 def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.float64],
          pose_z: NDArray[np.float64], fresh: NDArray[np.bool_], iv: NDArray[np.int64],
          s: NDArray[np.float64], v: NDArray[np.float64], bounds: NDArray[np.float64],

@@ -70,9 +70,12 @@ adapted parameters and their covariance survive the parking; the pose follows th
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
@@ -799,6 +802,10 @@ class RobustFilter:
         close), while only one piece's results are held at a time (the augmented covariance
         alone is 1.6 kB per sample): a long log can be estimated and written in bounded memory.
 
+        With the bank and the compiled backend, the two filters run on two threads when the
+        process may use more than one CPU, unless the environment sets
+        ``SIDESLIP_BANK_THREADS=0`` (the numbers are the same either way).
+
         Parameters
         ----------
         recording : Recording
@@ -818,13 +825,25 @@ class RobustFilter:
         filters = [flt, flt.fixed_twin()] if bank else [flt]
         # the twin has the same vehicle, Vx source and pose block: the same u, z and fixes
         inputs = flt._inputs_of(recording)
-        prior, t_prev, rate_prev = flt._config.bank_prior, None, math.nan
-        for runs in zip(*(f._passes(inputs, rows, backend) for f in filters), strict=True):
+        # the compiled loop releases the GIL: the bank's two filters run on two threads
+        # (docs/performance.md; SIDESLIP_BANK_THREADS=0 keeps one, for many logs at once)
+        threads = (bank and backend == "numba" and _cpus() > 1
+                   and os.environ.get("SIDESLIP_BANK_THREADS", "1") != "0")
+        with ThreadPoolExecutor(2) if threads else contextlib.nullcontext() as pool:
+            passes = [f._passes(inputs, rows, backend) for f in filters]
+            yield from flt._estimate_passes(_in_step(passes, pool), bank, backend)
+
+    def _estimate_passes(self, pieces: Iterator[tuple[_Run, ...]], bank: bool,
+                         backend: str) -> Iterator[Estimates]:
+        """The estimates of each piece of the passes (this filter's, and its twin's with the
+        bank), the bank's probability and the beta_std budget's low-pass carried along."""
+        prior, t_prev, rate_prev = self._config.bank_prior, None, math.nan
+        for runs in pieces:
             run = runs[0]
             if bank:
-                run = flt._bank(run, runs[1], prior, t_prev)
+                run = self._bank(run, runs[1], prior, t_prev)
                 prior = float(run.bank_weight[-1])  # type: ignore[index]
-            est, rate_prev = flt._estimates(run, t_prev, rate_prev)
+            est, rate_prev = self._estimates(run, t_prev, rate_prev)
             t_prev = float(run.t[-1])
             yield Estimates(columns=est.columns, metadata={**est.metadata, "backend": backend},
                             extras=est.extras)
@@ -1135,6 +1154,31 @@ def _update(x_pred: Array, p_pred: Array, nu: Array, h: Array, r: Array,
     x = x_pred + k @ nu
     p = kalman.joseph_covariance(p_pred, k, h, r)
     return x, p, s, float(nu @ sol[:, -1])
+
+
+def _cpus() -> int:
+    """CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _in_step(passes: list[Iterator[_Run]],
+             pool: ThreadPoolExecutor | None) -> Iterator[tuple[_Run, ...]]:
+    """The filters' passes advanced together, one piece of each at a time; with ``pool``,
+    each piece of the passes on its own thread (each pass only ever on one at a time)."""
+    if pool is None:
+        yield from zip(*passes, strict=True)
+        return
+    while True:
+        futures = [pool.submit(next, p, None) for p in passes]
+        runs = [f.result() for f in futures]
+        if all(r is None for r in runs):
+            return
+        if any(r is None for r in runs):
+            raise RuntimeError("the bank's passes have different lengths")
+        yield tuple(runs)  # type: ignore[arg-type]
 
 
 def _jsonable(cfg: RobustConfig) -> dict[str, Any]:
