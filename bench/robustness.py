@@ -476,6 +476,8 @@ def main(argv: list[str] | None = None) -> int:
     if jobs:
         # the longest runs first, so the last worker does not finish alone
         jobs.sort(key=lambda j: (j[0] != "circle", -len(j[4])))
+        if args.jobs > 1:  # the runs fill the CPUs already: one thread per robust bank
+            os.environ.setdefault("SIDESLIP_BANK_THREADS", "0")
         with mp.get_context("fork").Pool(args.jobs) as pool:
             for i, _ in enumerate(pool.imap_unordered(run_one, jobs, chunksize=1)):
                 if (i + 1) % 10 == 0 or i + 1 == len(jobs):
