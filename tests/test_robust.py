@@ -13,6 +13,7 @@ import sideslip
 from sideslip.estimators.adaptive import AdaptationConfig, excitation
 from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.robust_filter import (
+    NO_POSE_ADAPTATION,
     PoseSample,
     RobustConfig,
     RobustFilter,
@@ -296,6 +297,26 @@ def test_a_restart_widens_a_held_fix_by_how_far_the_car_can_have_moved() -> None
     assert p_fresh[lay.pos_x, lay.pos_x] == pytest.approx(
         f._pose_std[1] ** 2 + cfg.init_position_std**2, rel=1e-12)
     np.testing.assert_array_equal(f.initial_state(u, z, held).x, f.initial_state(u, z, fresh).x)
+
+
+def test_without_the_pose_the_stiffness_level_does_not_run_away() -> None:
+    """The suv's nominal circle without the pose: with the pose gates the scales ran to
+    k_r 2.05, k_f 1.62 near the limit (beta 0.36 deg off, the EKF 0.13); the no-pose gates
+    (no quasi-steady gate, no adaptation above 0.5 utilisation) keep them within 1.2 and beta
+    better than the EKF's (measured 0.094 deg)."""
+    suv = load_vehicle("suv")
+    rec = sideslip.simulate("circle", vehicle=suv, seed=0)
+    cfg = RobustConfig.robust(use_gnss=False)
+    assert RobustFilter(suv, config=cfg, with_pose=False).adaptation == NO_POSE_ADAPTATION
+    assert RobustFilter(suv, with_pose=True).adaptation == AdaptationConfig()
+    single = run_robust(rec, suv, config=dataclasses.replace(cfg, model_bank=False))
+    assert single["stiffness_scale_rear"].max() < 1.3
+    assert single["stiffness_scale_front"].max() < 1.3
+    old = run_robust(rec, suv, config=dataclasses.replace(cfg, model_bank=False,
+                                                          adaptation_without_pose=None))
+    assert old["stiffness_scale_rear"].max() > 1.8  # what the pose gates do here
+    est = run_robust(rec, suv, config=cfg)
+    assert _rmse_deg(est, rec) < 0.8 * _rmse_deg(sideslip.estimate(rec, suv, method="ekf"), rec)
 
 
 def test_without_pose_channels_the_filter_still_runs() -> None:

@@ -42,6 +42,22 @@ Observability and the excitation test
   are within seed noise of each other; 0.5 adapts a softer truth (stiffness x0.7) faster in
   the sinusoidal maneuvers (slalom, lane-change 0.06-0.09 vs 0.08-0.12 deg at 0.3).
 
+Without the pose
+----------------
+The gates above are for a filter with the GNSS/INS pose, which anchors beta. Without it only
+the front/rear *balance* of the stiffness scales is observable in steady cornering: the axle
+forces follow from ay and the moment balance and the slip-angle *difference* from the steer
+angle and r L / Vx, but the level of both slip angles (beta) only from how the car responds in
+transients, which is where the quasi-steady gate freezes k. On the robustness grid's long
+circles the level then ran away near the limit (k_r 2.0, k_f 1.6, mu 0.74 on the suv's
+nominal circle, beta 0.5-0.9 deg off). ``RobustConfig.adaptation_without_pose`` (the robust
+default ``NO_POSE_ADAPTATION``) therefore drops the quasi-steady gate and excites the scales
+only up to 0.5 tire utilisation (``max_stiffness_utilisation``). Measured on the grid without
+the pose (``robust-nognss``): mean 0.125 -> 0.096 deg (the paper's EKF 0.181), worst cell
+0.68 -> 0.49 deg, coverage band 85 -> 93 of 121 cells; no quasi-steady gate alone 0.113 deg
+(worst 0.68), the utilisation gate alone traded cells (circles better, paper-sine x1.4 0.12
+-> 0.38 deg on the suv).
+
 Nothing is excited while the filter settles (the ``settle_time`` after a start or restart,
 whose samples are not ``valid``): its state is then still the first measurements', and at
 22 m/s the first yaw-rate sample's noise alone gave |r Vx| up to 0.7 m/s^2 on a straight.

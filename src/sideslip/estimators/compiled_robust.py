@@ -151,7 +151,7 @@ def pack_parameters(f: RobustFilter) -> tuple[NDArray[np.int64], Array, Array, A
         Chi-square bound of the windowed NIS for every summed dof 0 .. 7 w (w the window).
     """
     cfg, model, lay = f.config, f.model, f.layout
-    veh, opt, ad, base = f.vehicle, model.options, cfg.adaptation, cfg.base
+    veh, opt, ad, base = f.vehicle, model.options, f.adaptation, cfg.base
     r, p0 = f._r, f._p0
     if np.count_nonzero(r - np.diag(np.diag(r))) or np.count_nonzero(p0 - np.diag(np.diag(p0))):
         raise SideslipError("the compiled filter needs a diagonal R and P0")  # pragma: no cover

@@ -163,6 +163,12 @@ class RobustConfig:
         Tire-model extensions and the state blocks.
     adaptation : AdaptationConfig
         Parameter random walks and the excitation test.
+    adaptation_without_pose : AdaptationConfig or None
+        The same for a filter without the pose block (a log without position and heading, or
+        ``use_gnss=False``); None: ``adaptation``. Without the pose only the front/rear balance
+        of the stiffness scales is observable in steady cornering, not their level
+        (:mod:`.adaptive`), so the robust default gates them the other way round: no
+        quasi-steady gate, and no adaptation above 0.5 tire utilisation.
     use_gnss : bool
         Fuse position/heading when the log has them (needs ``model.pose``).
     lateral_model_error : float
@@ -242,6 +248,7 @@ class RobustConfig:
     base: EkfConfig = field(default_factory=EkfConfig)
     model: ModelOptions = field(default_factory=ModelOptions)
     adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
+    adaptation_without_pose: AdaptationConfig | None = None
     use_gnss: bool = True
     lateral_model_error: float = 0.0
     beta_consider: float = 0.0
@@ -297,6 +304,7 @@ class RobustConfig:
         return dataclasses.replace(cls(base=ROBUST_BASE, beta_consider=0.025,
                                        beta_rate_consider=0.25, beta_rate_smoothing=0.1,
                                        beta_noise_scale=0.1, beta_friction_scale=1.0,
+                                       adaptation_without_pose=NO_POSE_ADAPTATION,
                                        model_bank=True),
                                    **changes)
 
@@ -304,6 +312,10 @@ class RobustConfig:
         """The settings as a plain (JSON-able) dict."""
         return dataclasses.asdict(self)
 
+
+#: Adaptation of the robust estimator without the pose (``adaptation_without_pose``;
+#: :mod:`.adaptive`, "Without the pose").
+NO_POSE_ADAPTATION = AdaptationConfig(max_yaw_accel=math.inf, max_stiffness_utilisation=0.5)
 
 #: Process-noise budget of the robust estimator: the paper's, except 0.02 m/s^2 per sqrt(s)
 #: on Vx, Vy (0.05 in the paper's EKF): with the pose anchoring Vy a smaller random walk keeps
@@ -443,6 +455,8 @@ class RobustFilter:
         options = dataclasses.replace(cfg.model, pose=pose)
         self._model = RobustModel.build(self._vehicle, options)
         self._layout = self._model.layout
+        self._adaptation = (cfg.adaptation if pose or cfg.adaptation_without_pose is None
+                            else cfg.adaptation_without_pose)
         if vx_source not in ("wheels", "vx"):
             raise SideslipError(f"vx_source must be 'wheels' or 'vx', got {vx_source!r}")
         self._vx_source = vx_source
@@ -492,6 +506,12 @@ class RobustFilter:
         return self._layout
 
     @property
+    def adaptation(self) -> AdaptationConfig:
+        """The adaptation this filter runs: ``config.adaptation``, or
+        ``config.adaptation_without_pose`` without the pose block."""
+        return self._adaptation
+
+    @property
     def weights(self) -> SigmaWeights:
         """The sigma-point weights."""
         return self._weights
@@ -533,14 +553,14 @@ class RobustFilter:
         if lay.adaptive:
             mu = self._model.scales(x)[0]
             yaw_accel = 0.0
-            if math.isfinite(cfg.adaptation.max_yaw_accel):
+            if math.isfinite(self._adaptation.max_yaw_accel):
                 g = force_matrix(float(u[Input.STEER]), self._model)  # type: ignore[arg-type]
                 yaw_accel = float(g[2] @ x[int(State.FY_FL):int(State.FX_FRONT) + 1]
                                   / self._model.yaw_inertia)
-            exc = excitation(x, u[FZ], mu, cfg.adaptation, yaw_accel)
+            exc = excitation(x, u[FZ], mu, self._adaptation, yaw_accel)
             if not settled:
                 exc = dataclasses.replace(exc, stiffness=False, friction=False)
-            q += parameter_noise(lay, exc, cfg.adaptation, dt)
+            q += parameter_noise(lay, exc, self._adaptation, dt)
             exc_s, exc_f = exc.stiffness, exc.friction
         return np.diag(q), exc_s, exc_f
 
@@ -602,7 +622,7 @@ class RobustFilter:
                 x[ps] = previous.x[ps]
                 p[ps, ps] = previous.P[ps, ps]
             else:
-                p[ps, ps] = np.diag(parameter_prior(lay, cfg.adaptation)[ps])
+                p[ps, ps] = np.diag(parameter_prior(lay, self._adaptation)[ps])
         if running:
             x[FY] = steady_forces(x, u, self._model)
         return RobustState(x=x, P=p, active=running, age=0.0,
