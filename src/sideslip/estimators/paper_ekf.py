@@ -121,12 +121,18 @@ AVAILABILITY_CHANNELS: tuple[str, ...] = ("avail_yaw_rate", "avail_vx", "avail_a
 BACKENDS: tuple[str, ...] = ("auto", "numpy", "numba")
 
 
-def check_piece_options(backend: str, rows: int) -> None:
-    """A clear error for a ``backend`` or piece size ``rows`` that ``run_pieces`` cannot use."""
+def piece_backend(backend: str, rows: int) -> str:
+    """The backend ``run_pieces`` runs (``"auto"``: numba when importable, else numpy), with a
+    clear error for a ``backend`` or piece size ``rows`` it cannot use."""
     if backend not in BACKENDS:
         raise SideslipError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
+    if backend == "auto":
+        from sideslip._jit import HAVE_NUMBA
+
+        return "numba" if HAVE_NUMBA else "numpy"
+    return backend
 
 
 _ALL = np.ones(N_OUTPUTS, dtype=bool)
@@ -686,7 +692,7 @@ class PaperEKF:
         backend : {"auto", "numpy", "numba"}
             As for :meth:`run`.
         """
-        check_piece_options(backend, rows)
+        backend = piece_backend(backend, rows)
         recording.require(("steer", "yaw_rate", "ax", "ay"))
         source = _vx_source(recording)
         if source != self._vx_source:
@@ -696,10 +702,6 @@ class PaperEKF:
             return
         t, u_all, z_all, avail = self._filter_inputs(recording)
         n = t.size
-        if backend == "auto":
-            from sideslip._jit import HAVE_NUMBA
-
-            backend = "numba" if HAVE_NUMBA else "numpy"
         full = n <= rows and n <= self._config.full_covariance_max_samples
         carry: Any = None
         state: EkfState | None = None

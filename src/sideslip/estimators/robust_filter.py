@@ -104,7 +104,7 @@ from sideslip.estimators.gnss import (
 )
 from sideslip.estimators.kinematic import has_pose
 from sideslip.estimators.model_bank import LN_2PI, mixture_moments, mode_probabilities
-from sideslip.estimators.paper_ekf import EkfConfig, check_piece_options
+from sideslip.estimators.paper_ekf import EkfConfig, piece_backend
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_model import (
     Layout,
@@ -835,12 +835,8 @@ class RobustFilter:
         backend : {"auto", "numpy", "numba"}
             As for :meth:`run`.
         """
-        check_piece_options(backend, rows)
+        backend = piece_backend(backend, rows)
         flt = self._matching(recording)
-        if backend == "auto":
-            from sideslip._jit import HAVE_NUMBA
-
-            backend = "numba" if HAVE_NUMBA else "numpy"
         bank = flt._config.model_bank and flt._layout.adaptive
         filters = [flt, flt.fixed_twin()] if bank else [flt]
         # the twin has the same vehicle, Vx source and pose block: the same u, z and fixes
