@@ -113,6 +113,8 @@ def _robust(**changes) -> RobustConfig:
 CASES = {
     "robust-pose": (lambda: _sim("paper-sine"), _robust()),
     "robust-no-pose": (lambda: _sim("paper-sine"), _robust(use_gnss=False)),
+    # the pose with the parameter block of three (no yaw inertia), the quasi-steady gate on
+    "pose-quasi-steady": (lambda: _sim("paper-sine"), _robust(adaptation=AdaptationConfig())),
     "ukf": (lambda: _sim("paper-sine"), RobustConfig.ukf()),
     "robust-20Hz": (lambda: _sim("slalom", rate=20.0), _robust()),
     "gnss-10Hz": (lambda: _sim("step", gnss_rate=10.0), _robust()),
@@ -208,7 +210,8 @@ def test_compiled_equals_numpy(case: str) -> None:
 
 
 def test_cases_cover_the_layouts_and_the_asynchronous_fixes() -> None:
-    assert _runs("robust-pose")[1].layout.n == 14 and _runs("robust-pose")[2].metadata["gnss"]
+    assert _runs("robust-pose")[1].layout.n == 15 and _runs("robust-pose")[2].metadata["gnss"]
+    assert _runs("pose-quasi-steady")[1].layout.n == 14
     assert _runs("robust-no-pose")[1].layout.n == 11
     assert _runs("ukf")[1].layout.n == 8
     pose = _runs("gnss-10Hz")[2].extras["pose_innovations"]
@@ -216,7 +219,9 @@ def test_cases_cover_the_layouts_and_the_asynchronous_fixes() -> None:
     heading = _runs("heading-wrap")[0]["heading"]
     assert np.any(np.abs(np.diff(heading)) > math.pi)  # the logged heading wraps
     exc = _runs("robust-pose")[2].extras["excitation"]
-    assert exc[:, 0].any() and not exc[:, 0].all()     # the gate opens and closes
+    assert exc[:, 0].any() and not exc[:, 0].all()     # the gates open and close
+    assert exc[:, 2].any() and not exc[:, 2].all()
+    assert not _runs("pose-quasi-steady")[2].extras["excitation"][:, 2].any()
 
 
 def test_run_ukf_and_run_robust_pass_the_backend() -> None:
@@ -337,7 +342,7 @@ def test_pieces_reject_bad_sizes_and_carries() -> None:
 def test_covariance_is_exactly_symmetric() -> None:
     """The compiled loop mirrors the upper triangle: P is symmetric bit for bit."""
     p = np.asarray(_runs("half-yaw-inertia")[3].extras["augmented_covariance"])
-    assert p.shape[1:] == (14, 14)
+    assert p.shape[1:] == (15, 15)
     np.testing.assert_array_equal(p, np.swapaxes(p, 1, 2))
 
 

@@ -121,5 +121,5 @@ def test_fixed_twin_has_no_parameter_block_and_the_same_pose() -> None:
     flt = RobustFilter(VEHICLE, with_pose=True)
     twin = flt.fixed_twin()
     assert flt.layout.adaptive and not twin.layout.adaptive
-    assert twin.layout.has_pose and twin.layout.n == flt.layout.n - 3
+    assert twin.layout.has_pose and twin.layout.n == flt.layout.n - flt.layout.n_params == 11
     assert not twin.config.model_bank

@@ -14,6 +14,7 @@ from sideslip.estimators.adaptive import AdaptationConfig, excitation
 from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.robust_filter import (
     NO_POSE_ADAPTATION,
+    POSE_ADAPTATION,
     PoseSample,
     RobustConfig,
     RobustFilter,
@@ -206,9 +207,15 @@ def test_adaptive_states_freeze_on_straight_driving() -> None:
     assert est["stiffness_scale_front"][-1] == pytest.approx(1.0, abs=1e-6)
 
 
+#: The quasi-steady gate of the stiffness scales (an option; the robust default adapts the
+#: yaw inertia instead and has no such gate)
+QUASI_STEADY = RobustConfig.robust(adaptation=AdaptationConfig())
+
+
 def test_quasi_steady_gate_freezes_stiffness_in_yaw_transients() -> None:
     rec = _step_stiff()
-    est = run_robust(rec, VEHICLE)
+    est = run_robust(rec, VEHICLE, config=QUASI_STEADY)
+    assert "log_yaw_inertia" not in est.metadata["states"]
     exc = est.extras["excitation"][:, 0].astype(bool)
     # the truth's yaw acceleration, by finite differences of the true yaw rate
     yaw_acc = np.gradient(rec["true_yaw_rate"], rec.t)
@@ -239,6 +246,53 @@ def test_excitation_test() -> None:
     e = excitation(x, fz, 0.9, cfg, yaw_accel=2.0 * cfg.max_yaw_accel)
     assert not e.stiffness and not e.friction
     assert excitation(x, fz, 0.9, cfg, yaw_accel=0.5 * cfg.max_yaw_accel).stiffness
+    # the yaw-inertia scale: only in yaw transients, only when moving
+    assert not excitation(x, fz, 0.9, cfg, yaw_accel=0.5 * cfg.min_yaw_accel).yaw_inertia
+    assert excitation(x, fz, 0.9, cfg, yaw_accel=-2.0 * cfg.min_yaw_accel).yaw_inertia
+    x[1] = 3.0
+    assert not excitation(x, fz, 0.9, cfg, yaw_accel=2.0 * cfg.min_yaw_accel).yaw_inertia
+
+
+def _iz_scaled(factor: float) -> sideslip.VehicleParams:
+    body = dataclasses.replace(VEHICLE.body, yaw_inertia=VEHICLE.body.yaw_inertia * factor)
+    return dataclasses.replace(VEHICLE, body=body)
+
+
+@functools.cache
+def _yaw_inertia_scale(factor: float) -> tuple[float, float, float]:
+    """Final s_Iz, and the fraction of samples where it is excited during the sine's yaw
+    transients and in its straight lead-in, with the truth's Iz = factor x the file's."""
+    rec = sideslip.simulate("paper-sine", vehicle=_iz_scaled(factor), seed=0)
+    est = run_robust(rec, VEHICLE)
+    exc = est.extras["excitation"][:, 2].astype(bool)
+    yaw_acc = np.abs(np.gradient(rec["true_yaw_rate"], rec.t))
+    gate = AdaptationConfig().min_yaw_accel
+    return (float(est["yaw_inertia_scale"][-1]), float(exc[yaw_acc > 2.0 * gate].mean()),
+            float(exc[rec.t < 0.9].mean()))
+
+
+def test_yaw_inertia_scale_follows_the_truths_inertia() -> None:
+    # the truth simulator's yaw inertia is 0.8 / 1 / 1.25 x the file's; measured 0.86 / 1.04 /
+    # 1.27 (seeds 0-2: 0.85-0.88 / 1.02-1.07 / 1.27-1.31): the model's other errors (no roll
+    # lag in its Eq 1 loads, its tire curve) leave a bias of ~+0.05
+    low, nominal, high = (_yaw_inertia_scale(f)[0] for f in (0.8, 1.0, 1.25))
+    assert low < 0.93 and high > 1.15 and abs(nominal - 1.0) < 0.1
+    assert low < nominal < high
+
+
+def test_yaw_inertia_scale_is_excited_in_yaw_transients_only() -> None:
+    _, transient, straight = _yaw_inertia_scale(1.0)
+    assert transient > 0.9 and straight == 0.0
+
+
+def test_without_the_pose_the_yaw_inertia_is_not_adapted() -> None:
+    # without the pose, beta has no absolute reference and an adapted Iz made the grid worse
+    # (docs/robust.md): NO_POSE_ADAPTATION keeps it at the file's
+    rec = _step_stiff()
+    est = run_robust(rec, VEHICLE, config=NO_GNSS)
+    assert "log_yaw_inertia" not in est.metadata["states"]
+    assert "yaw_inertia_scale" not in est.columns
+    assert "log_yaw_inertia" in run_robust(rec, VEHICLE).metadata["states"]
 
 
 # --- GNSS fusion ---------------------------------------------------------------------------
@@ -308,13 +362,14 @@ def test_without_the_pose_the_stiffness_level_does_not_run_away() -> None:
     rec = sideslip.simulate("circle", vehicle=suv, seed=0)
     cfg = RobustConfig.robust(use_gnss=False)
     assert RobustFilter(suv, config=cfg, with_pose=False).adaptation == NO_POSE_ADAPTATION
-    assert RobustFilter(suv, with_pose=True).adaptation == AdaptationConfig()
+    assert RobustFilter(suv, with_pose=True).adaptation == POSE_ADAPTATION
     single = run_robust(rec, suv, config=dataclasses.replace(cfg, model_bank=False))
     assert single["stiffness_scale_rear"].max() < 1.3
     assert single["stiffness_scale_front"].max() < 1.3
     old = run_robust(rec, suv, config=dataclasses.replace(cfg, model_bank=False,
+                                                          adaptation=AdaptationConfig(),
                                                           adaptation_without_pose=None))
-    assert old["stiffness_scale_rear"].max() > 1.8  # what the pose gates do here
+    assert old["stiffness_scale_rear"].max() > 1.8  # what the quasi-steady pose gates do here
     est = run_robust(rec, suv, config=cfg)
     assert _rmse_deg(est, rec) < 0.8 * _rmse_deg(sideslip.estimate(rec, suv, method="ekf"), rec)
 
@@ -451,7 +506,7 @@ def test_step_is_pure() -> None:
     s1, _ = f.step(s0, u, z, 0.01)
     np.testing.assert_array_equal(s0.x, x0)
     np.testing.assert_array_equal(s0.P, p0)
-    assert s1.x.shape == (f.layout.n,) == (14,)
+    assert s1.x.shape == (f.layout.n,) == (15,)
 
 
 def test_config_validation_names_the_field() -> None:

@@ -42,6 +42,23 @@ Observability and the excitation test
   are within seed noise of each other; 0.5 adapts a softer truth (stiffness x0.7) faster in
   the sinusoidal maneuvers (slalom, lane-change 0.06-0.09 vs 0.08-0.12 deg at 0.3).
 
+Yaw inertia
+-----------
+The paper gives no Iz and a file's is an estimate itself. With ``yaw_inertia`` (on in the
+robust default with the pose, ``robust_filter.POSE_ADAPTATION``) ln s_Iz is a fourth random
+walk, Iz = s_Iz Iz_file in the yaw equation, excited only in yaw transients (the estimate's
+|Mz| / (s_Iz Iz) at least ``min_yaw_accel``, 0.5 rad/s^2, and Vx >= ``min_speed``): in steady
+cornering r' = 0 and Iz is unobservable. It is the complement of the quasi-steady gate and
+replaces it (``POSE_ADAPTATION`` has ``max_yaw_accel = inf``): with the pose fixing beta and the
+measured ay the axle forces, what a transient adds is the moment over Iz, and once that has its
+own state k may adapt in transients too (Wenzel et al. 2006, dual estimation of states and
+inertial parameters). A car 15 % heavier than its file is to this model mostly an Iz error (its
+force states are m_file ay, the yaw moment of those forces 13 % short for the truth's Iz).
+Measured on the robustness grid (docs/robust.md): mean 0.040 -> 0.038 deg, the cells lost to a
+baseline 4 -> 0; with the quasi-steady gate kept 2 were lost (a softer tire's slower moment
+build-up read as a larger Iz while k was held). Without the pose it made the grid worse
+(0.098 deg, max error 4.75 deg), so ``NO_POSE_ADAPTATION`` leaves it out.
+
 Without the pose
 ----------------
 The gates above are for a filter with the GNSS/INS pose, which anchors beta. Without it only
@@ -120,6 +137,15 @@ class AdaptationConfig:
         (``inf``: no gate; module docstring).
     friction_steady : bool
         Apply the quasi-steady gate to mu as well.
+    yaw_inertia : bool
+        Adapt the yaw-inertia scale s_Iz (a state of the parameter block; module docstring).
+    yaw_inertia_rate : float
+        Random-walk intensity of ln s_Iz while excited [1/sqrt(s)].
+    yaw_inertia_prior_std : float
+        Initial std of ln s_Iz [-].
+    min_yaw_accel : float
+        Transient gate of s_Iz: excited only while the yaw acceleration of the estimate is at
+        least this [rad/s^2] (and the speed at least ``min_speed``).
     """
 
     stiffness_rate: float = 0.02
@@ -132,10 +158,15 @@ class AdaptationConfig:
     max_stiffness_utilisation: float = float("inf")
     max_yaw_accel: float = 0.5
     friction_steady: bool = True
+    yaw_inertia: bool = False
+    yaw_inertia_rate: float = 0.02
+    yaw_inertia_prior_std: float = 0.2
+    min_yaw_accel: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("stiffness_rate", "friction_rate", "stiffness_prior_std",
-                     "friction_prior_std", "min_lateral_accel", "min_speed", "min_utilisation"):
+                     "friction_prior_std", "min_lateral_accel", "min_speed", "min_utilisation",
+                     "yaw_inertia_rate", "yaw_inertia_prior_std", "min_yaw_accel"):
             check_positive("AdaptationConfig", name, getattr(self, name), allow_zero=True)
 
 
@@ -153,12 +184,15 @@ class Excitation:
         |r Vx| of the estimate [m/s^2].
     utilisation : float
         max |Fy_i| / (mu Fz_i) of the estimate [-].
+    yaw_inertia : bool
+        The yaw-inertia scale may move.
     """
 
     stiffness: bool
     friction: bool
     lateral_accel: float
     utilisation: float
+    yaw_inertia: bool = False
 
 
 def excitation(x: Array, fz: Array, mu: float, config: AdaptationConfig,
@@ -177,7 +211,9 @@ def excitation(x: Array, fz: Array, mu: float, config: AdaptationConfig,
     steady = abs(yaw_accel) <= config.max_yaw_accel
     stiff = turning and steady and util <= config.max_stiffness_utilisation
     fric = turning and util >= config.min_utilisation and (steady or not config.friction_steady)
-    return Excitation(stiffness=stiff, friction=fric, lateral_accel=lat, utilisation=util)
+    inertia = moving and abs(yaw_accel) >= config.min_yaw_accel
+    return Excitation(stiffness=stiff, friction=fric, lateral_accel=lat, utilisation=util,
+                      yaw_inertia=inertia)
 
 
 def parameter_noise(layout: Layout, exc: Excitation, config: AdaptationConfig,
@@ -191,6 +227,8 @@ def parameter_noise(layout: Layout, exc: Excitation, config: AdaptationConfig,
     if exc.stiffness:
         q[layout.log_stiffness_front] = config.stiffness_rate**2 * dt
         q[layout.log_stiffness_rear] = config.stiffness_rate**2 * dt
+    if exc.yaw_inertia and layout.log_yaw_inertia >= 0:
+        q[layout.log_yaw_inertia] = config.yaw_inertia_rate**2 * dt
     return q
 
 
@@ -201,4 +239,6 @@ def parameter_prior(layout: Layout, config: AdaptationConfig) -> Array:
         p[layout.log_mu] = config.friction_prior_std**2
         p[layout.log_stiffness_front] = config.stiffness_prior_std**2
         p[layout.log_stiffness_rear] = config.stiffness_prior_std**2
+    if layout.log_yaw_inertia >= 0:
+        p[layout.log_yaw_inertia] = config.yaw_inertia_prior_std**2
     return p

@@ -100,7 +100,8 @@ I_N, I_POSE, I_ADAPT, I_HEAD, I_PX, I_PY, I_LMU, I_LKF, I_LKR = 0, 1, 2, 3, 4, 5
 I_MAGIC, I_LOAD, I_AXLE, I_FOLLOW, I_MONITOR, I_WINDOW, I_YAW_GATE, I_FRIC_STEADY = (
     9, 10, 11, 12, 13, 14, 15, 16)
 I_LATERAL = 17
-N_INTS = 18
+I_LIZ = 18  # ln s_Iz (the last of the parameter block), -1 when it is not a state
+N_INTS = 19
 
 # --- layout of the scalar parameter vector ---------------------------------------------------
 (P_MASS, P_IZ, P_A, P_B, P_L, P_C_REAR_AXLE, P_MU, P_SIGMA, P_GUARD, P_INV_MASS,
@@ -112,11 +113,12 @@ P_EXPONENT, P_PACEJKA, P_PACEJKA_NORM, P_SHAPE, P_CURVATURE = 26, 27, 28, 29, 30
 P_SCALE_MIN, P_SCALE_MAX, P_MU_MIN, P_MU_MAX = 31, 32, 33, 34
 P_W_SCALE, P_WM0, P_WM1, P_WC0, P_WC1 = 35, 36, 37, 38, 39
 P_INFLATION_MAX, P_PRIOR_STIFF, P_PRIOR_FRIC, P_STALE_AGE = 40, 41, 42, 43
-N_PARAMS = 44
+P_Q_IZ, P_PRIOR_IZ, P_MIN_YAW, P_IZ_MIN, P_IZ_MAX = 44, 45, 46, 47, 48
+N_PARAMS = 49
 
 # --- rows of the vector parameters (columns: wheels, states or the three parameters) ---------
 V_WX, V_WY, V_STEERED, V_C0, V_FZ0, V_Q, V_R, V_P0, V_POSE_R, V_POSE_P0 = range(10)
-V_LO, V_HI = 10, 11  # bounds of [ln mu, ln k_f, ln k_r]
+V_LO, V_HI = 10, 11  # bounds of [ln mu, ln k_f, ln k_r(, ln s_Iz)]
 N_VECTORS = 12
 
 # --- layout of the carry between pieces of a log ---------------------------------------------
@@ -172,6 +174,7 @@ def pack_parameters(f: RobustFilter) -> tuple[NDArray[np.int64], Array, Array, A
     ints[I_YAW_GATE] = math.isfinite(ad.max_yaw_accel)
     ints[I_FRIC_STEADY] = ad.friction_steady
     ints[I_LATERAL] = cfg.lateral_model_error > 0.0
+    ints[I_LIZ] = lay.log_yaw_inertia
     s = np.zeros(N_PARAMS)
     s[P_MASS] = model.mass
     s[P_IZ] = model.yaw_inertia
@@ -214,6 +217,10 @@ def pack_parameters(f: RobustFilter) -> tuple[NDArray[np.int64], Array, Array, A
     s[P_PRIOR_STIFF] = ad.stiffness_prior_std ** 2
     s[P_PRIOR_FRIC] = ad.friction_prior_std ** 2
     s[P_STALE_AGE] = cfg.stale_fix_age
+    s[P_Q_IZ] = ad.yaw_inertia_rate ** 2
+    s[P_PRIOR_IZ] = ad.yaw_inertia_prior_std ** 2
+    s[P_MIN_YAW] = ad.min_yaw_accel
+    s[P_IZ_MIN], s[P_IZ_MAX] = opt.yaw_inertia_min, opt.yaw_inertia_max
     v = np.zeros((N_VECTORS, max(lay.n, 8)))
     v[V_WX, :4] = model.wheel_x
     v[V_WY, :4] = model.wheel_y
@@ -227,8 +234,8 @@ def pack_parameters(f: RobustFilter) -> tuple[NDArray[np.int64], Array, Array, A
     extra = np.array([cfg.init_heading_std, cfg.init_position_std, cfg.init_position_std])
     v[V_POSE_P0, :3] = f._pose_std ** 2 + extra ** 2
     lo, hi = model.parameter_bounds()
-    v[V_LO, :3] = lo
-    v[V_HI, :3] = hi
+    v[V_LO, :lo.size] = lo
+    v[V_HI, :hi.size] = hi
     bounds = np.zeros(7 * w + 1)
     for dof in range(1, bounds.size):
         bounds[dof] = f._chi2_bound(dof)
@@ -462,14 +469,15 @@ def _relax_tire(i: int, r: float, vx: float, vy: float, fy: float, tan_d: float,
 
 @_inline
 def _kick(r: float, vx: float, vy: float, f0: float, f1: float, f2: float, f3: float,
-          f4: float, tau: float, g: tuple[Quad, Quad, Quad, Quad]
+          f4: float, tau: float, g: tuple[Quad, Quad, Quad, Quad], inv_siz: float
           ) -> tuple[float, float, float, float]:
     """Body states over ``tau`` with the forces frozen (robust_model._body_kick): (r, Vx, Vy)
     after the kick and the mid-point yaw rate r_m (for the pose). ``g``: the force matrix scaled
     to accelerations, as its rows Fx_body / m, Fy_body / m, Mz / Iz over the four Fy (three
-    quads) and the three coefficients of Fx_front (a quad, the last entry unused)."""
+    quads) and the three coefficients of Fx_front (a quad, the last entry unused); the yaw row
+    is for the file's Iz, ``inv_siz`` is 1 / s_Iz of the point."""
     gx, gy, gz, gf = g[0], g[1], g[2], g[3]
-    mz = gz[0] * f0 + gz[1] * f1 + gz[2] * f2 + gz[3] * f3 + gf[2] * f4
+    mz = (gz[0] * f0 + gz[1] * f1 + gz[2] * f2 + gz[3] * f3 + gf[2] * f4) * inv_siz
     fxb = gx[0] * f0 + gx[1] * f1 + gx[2] * f2 + gx[3] * f3 + gf[0] * f4
     fyb = gy[0] * f0 + gy[1] * f1 + gy[2] * f2 + gy[3] * f3 + gf[1] * f4
     r_m = r + 0.5 * tau * mz
@@ -510,16 +518,16 @@ def _pose_kick(psi: float, px: float, py: float, dpsi: float, vx: float, vy: flo
 @_inline
 def _propagate(st: tuple[float, ...], nsub: int, h: float, tan_d: float,
                g: tuple[Quad, Quad, Quad, Quad], tcs: tuple[Quad, Quad, Quad],
-               md: _Model, cos0: float, sin0: float) -> tuple[float, ...]:
+               md: _Model, cos0: float, sin0: float, inv_siz: float) -> tuple[float, ...]:
     """One sigma point over the interval: ``nsub`` Strang sub-steps (body h/2, forces h, body
     h/2; robust_model.transition_batch). ``st`` = (r, Vx, Vy, Fy x4, Fx_front, psi, X, Y)
     (the pose zeros without the pose block); cos0, sin0: cos and sin of its psi; ``tcs`` its
-    tire constants (:func:`_tire_constants`)."""
+    tire constants (:func:`_tire_constants`); inv_siz: 1 / its s_Iz."""
     r, vx, vy, f0, f1, f2, f3, f4, psi, px, py = st
     dpsi = 0.0
     tau = 0.5 * h
     for _ in range(nsub):
-        r_new, vx_new, vy_new, r_m = _kick(r, vx, vy, f0, f1, f2, f3, f4, tau, g)
+        r_new, vx_new, vy_new, r_m = _kick(r, vx, vy, f0, f1, f2, f3, f4, tau, g, inv_siz)
         if md.pose:
             psi, px, py, dpsi = _pose_kick(psi, px, py, dpsi, vx, vy, vx_new, vy_new, r_m,
                                            tau, cos0, sin0)
@@ -528,7 +536,7 @@ def _propagate(st: tuple[float, ...], nsub: int, h: float, tan_d: float,
         f1, e = _relax_tire(1, r, vx, vy, f1, tan_d, tcs, e, md)
         f2, e = _relax_tire(2, r, vx, vy, f2, tan_d, tcs, e, md)
         f3, e = _relax_tire(3, r, vx, vy, f3, tan_d, tcs, e, md)
-        r_new, vx_new, vy_new, r_m = _kick(r, vx, vy, f0, f1, f2, f3, f4, tau, g)
+        r_new, vx_new, vy_new, r_m = _kick(r, vx, vy, f0, f1, f2, f3, f4, tau, g, inv_siz)
         if md.pose:
             psi, px, py, dpsi = _pose_kick(psi, px, py, dpsi, vx, vy, vx_new, vy_new, r_m,
                                            tau, cos0, sin0)
@@ -651,18 +659,21 @@ def _safe_cholesky(a: NDArray[np.float64], n: int, lo: NDArray[np.float64]) -> b
 
 @_inline
 def _excitation(x: NDArray[np.float64], fz: Quad, cd: float, sd: float, iv: NDArray[np.int64],
-                s: NDArray[np.float64], v: NDArray[np.float64]) -> tuple[bool, bool]:
-    """The excitation test of adaptive.excitation at the prior state (stiffness, friction)."""
+                s: NDArray[np.float64], v: NDArray[np.float64]) -> tuple[bool, bool, bool]:
+    """The excitation test of adaptive.excitation at the prior state (stiffness, friction,
+    yaw inertia)."""
     mu = math.exp(_clip(x[iv[I_LMU]], v[V_LO, 0], v[V_HI, 0]))  # RobustModel.scales
     yaw_accel = 0.0
-    if iv[I_YAW_GATE] == 1:
+    liz = iv[I_LIZ]
+    if iv[I_YAW_GATE] == 1 or liz >= 0:
         mz = 0.0
         for i in range(4):
             c = cd if i < 2 else 1.0
             sn = sd if i < 2 else 0.0
             mz += (v[V_WX, i] * c + v[V_WY, i] * sn) * x[3 + i]
         mz += s[P_A] * sd * x[7]
-        yaw_accel = mz / s[P_IZ]
+        siz = _clip(math.exp(x[liz]), s[P_IZ_MIN], s[P_IZ_MAX]) if liz >= 0 else 1.0
+        yaw_accel = mz / (s[P_IZ] * siz)
     vx = x[1]
     lat = abs(x[0] * vx)
     util = 0.0
@@ -681,7 +692,8 @@ def _excitation(x: NDArray[np.float64], fz: Quad, cd: float, sd: float, iv: NDAr
     steady = abs(yaw_accel) <= s[P_MAX_YAW]
     stiff = turning and steady and util <= s[P_MAX_STIFF_UTIL]
     fric = turning and util >= s[P_MIN_UTIL] and (steady or iv[I_FRIC_STEADY] == 0)
-    return stiff, fric
+    inertia = moving and abs(yaw_accel) >= s[P_MIN_YAW]
+    return stiff, fric, inertia
 
 
 @_inline
@@ -830,10 +842,10 @@ def _moments(pts: NDArray[np.float64], npts: int, n: int, wm0: float, wm1: float
 def _process_noise(x: NDArray[np.float64], fz: Quad, dt: float, cd: float, sd: float,
                    iv: NDArray[np.int64], s: NDArray[np.float64], v: NDArray[np.float64],
                    qd: NDArray[np.float64], frozen: NDArray[np.bool_],
-                   settled: bool) -> tuple[bool, bool]:
+                   settled: bool) -> tuple[bool, bool, bool]:
     """Diagonal Q_k into ``qd`` (RobustFilter.process_cov at the prior state ``x``), the
     parameters that are not excited (or all, while not ``settled``) marked ``frozen``;
-    returns the excitation (stiffness, friction)."""
+    returns the excitation (stiffness, friction, yaw inertia)."""
     for i in range(8):
         qd[i] = v[V_Q, i] * dt
     for i in range(4):
@@ -847,9 +859,11 @@ def _process_noise(x: NDArray[np.float64], fz: Quad, dt: float, cd: float, sd: f
         qd[iv[I_PX]] = s[P_Q_POS] * dt
         qd[iv[I_PY]] = s[P_Q_POS] * dt
     if iv[I_ADAPT] == 0:
-        return False, False
-    lmu = iv[I_LMU]
-    exc_s, exc_f = _excitation(x, fz, cd, sd, iv, s, v)
+        return False, False, False
+    lmu, liz = iv[I_LMU], iv[I_LIZ]
+    exc_s, exc_f, exc_i = _excitation(x, fz, cd, sd, iv, s, v)
+    if not settled or liz < 0:
+        exc_i = False
     if not settled:
         exc_s = exc_f = False
     qd[lmu] = s[P_Q_FRIC] * dt if exc_f else 0.0
@@ -858,7 +872,10 @@ def _process_noise(x: NDArray[np.float64], fz: Quad, dt: float, cd: float, sd: f
     frozen[lmu] = not exc_f
     frozen[lmu + 1] = not exc_s
     frozen[lmu + 2] = not exc_s
-    return exc_s, exc_f
+    if liz >= 0:
+        qd[liz] = s[P_Q_IZ] * dt if exc_i else 0.0
+        frozen[liz] = not exc_i
+    return exc_s, exc_f, exc_i
 
 
 @_inline
@@ -918,13 +935,14 @@ def _start(k: int, u_all: NDArray[np.float64], z_all: NDArray[np.float64],
     (not ``fresh``) fix gets the std of its age. Returns whether the filter runs."""
     n = iv[I_N]
     md = _model(iv, s, v)
-    lmu = iv[I_LMU]
-    keep = np.zeros(3)
-    keep_p = np.zeros((3, 3))
+    lmu, liz = iv[I_LMU], iv[I_LIZ]
+    npar = 4 if liz >= 0 else 3
+    keep = np.zeros(4)
+    keep_p = np.zeros((4, 4))
     if md.adapt and have_prev:
-        for a in range(3):
+        for a in range(npar):
             keep[a] = x[lmu + a]
-            for b in range(3):
+            for b in range(npar):
                 keep_p[a, b] = p[lmu + a, lmu + b]
     z0, z1, z2 = z_all[k, 0], z_all[k, 1], z_all[k, 2]
     steer = u_all[k, 0]
@@ -958,14 +976,16 @@ def _start(k: int, u_all: NDArray[np.float64], z_all: NDArray[np.float64],
                 p[ih + 2, ih + 2] += moved ** 2
     if md.adapt:
         if have_prev:
-            for a in range(3):
+            for a in range(npar):
                 x[lmu + a] = keep[a]
-                for b in range(3):
+                for b in range(npar):
                     p[lmu + a, lmu + b] = keep_p[a, b]
         else:
             p[lmu, lmu] = s[P_PRIOR_FRIC]
             p[lmu + 1, lmu + 1] = s[P_PRIOR_STIFF]
             p[lmu + 2, lmu + 2] = s[P_PRIOR_STIFF]
+            if liz >= 0:
+                p[liz, liz] = s[P_PRIOR_IZ]
     if running:
         # steady forces of the model's curve at this state (robust_model.steady_forces)
         fz = (u_all[k, 1], u_all[k, 2], u_all[k, 3], u_all[k, 4])
@@ -1018,6 +1038,7 @@ def _no_update(k: int, reason: int, active: bool, x: NDArray[np.float64],
     o_active[k] = active
     o_exc[k, 0] = False
     o_exc[k, 1] = False
+    o_exc[k, 2] = False
     o_ll[k] = 0.0
     _store_state(k, x, p, n, o_x, o_p)
 
@@ -1040,7 +1061,8 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
     pose, adapt = md.pose, md.adapt
     monitor = iv[I_MONITOR] == 1
     w = iv[I_WINDOW]
-    ih, ipx, ipy, lmu = iv[I_HEAD], iv[I_PX], iv[I_PY], iv[I_LMU]
+    ih, ipx, ipy, lmu, liz = iv[I_HEAD], iv[I_PX], iv[I_PY], iv[I_LMU], iv[I_LIZ]
+    npar = 4 if liz >= 0 else 3
     min_speed = s[P_MIN_SPEED]
     restart_speed = s[P_MIN_SPEED] + s[P_HYST]
     settle = s[P_SETTLE]
@@ -1152,6 +1174,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         # --- predict: sigma points, transition, moments, + Q ---------------------------------
         exc_s = False
         exc_f = False
+        exc_i = False
         ok = _safe_cholesky(p, n, chol)
         if ok:
             for i in range(n):
@@ -1182,7 +1205,10 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                 st = (pts[ip, 0], pts[ip, 1], pts[ip, 2], pts[ip, 3], pts[ip, 4], pts[ip, 5],
                       pts[ip, 6], pts[ip, 7], pts[ip, ih] if pose else 0.0,
                       pts[ip, ipx] if pose else 0.0, pts[ip, ipy] if pose else 0.0)
-                st = _propagate(st, nsub, h, tan_d, g, tcs, md, c0, s0)
+                inv_siz = 1.0
+                if liz >= 0:
+                    inv_siz = 1.0 / _clip(math.exp(pts[ip, liz]), s[P_IZ_MIN], s[P_IZ_MAX])
+                st = _propagate(st, nsub, h, tan_d, g, tcs, md, c0, s0, inv_siz)
                 for i in range(8):
                     pts[ip, i] = st[i]
                 if pose:
@@ -1190,8 +1216,8 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                     pts[ip, ipx] = st[9]
                     pts[ip, ipy] = st[10]
             _moments(pts, npts, n, wm0, wm1, wc0, wc1, xp, pp)
-            exc_s, exc_f = _process_noise(x, fz, dt, cd, sd, iv, s, v, qd, frozen,
-                                          age + dt >= settle)
+            exc_s, exc_f, exc_i = _process_noise(x, fz, dt, cd, sd, iv, s, v, qd, frozen,
+                                                 age + dt >= settle)
             for i in range(n):
                 pp[i, i] += qd[i]
         if not ok:
@@ -1264,7 +1290,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             continue
         if adapt:
             # project the parameters onto the model's range
-            for a in range(3):
+            for a in range(npar):
                 xp[lmu + a] = _clip(xp[lmu + a], v[V_LO, a], v[V_HI, a])
         # the update is accepted: the posterior becomes the state
         x, xp = xp, x
@@ -1320,6 +1346,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         o_active[k] = True
         o_exc[k, 0] = exc_s
         o_exc[k, 1] = exc_f
+        o_exc[k, 2] = exc_i
         _store_state(k, x, p, n, o_x, o_p)
 
     # the filter after the last sample, for the next piece

@@ -88,6 +88,7 @@ from sideslip.estimates import Estimates
 from sideslip.estimators import kalman
 from sideslip.estimators.adaptive import (
     AdaptationConfig,
+    Excitation,
     excitation,
     parameter_noise,
     parameter_prior,
@@ -301,7 +302,8 @@ class RobustConfig:
     @classmethod
     def robust(cls, **changes: Any) -> RobustConfig:
         """The robust estimator's defaults (with ``changes`` applied)."""
-        return dataclasses.replace(cls(base=ROBUST_BASE, beta_consider=0.025,
+        return dataclasses.replace(cls(base=ROBUST_BASE, adaptation=POSE_ADAPTATION,
+                                       beta_consider=0.025,
                                        beta_rate_consider=0.25, beta_rate_smoothing=0.1,
                                        beta_noise_scale=0.1, beta_friction_scale=1.0,
                                        adaptation_without_pose=NO_POSE_ADAPTATION,
@@ -316,6 +318,12 @@ class RobustConfig:
 #: Adaptation of the robust estimator without the pose (``adaptation_without_pose``;
 #: :mod:`.adaptive`, "Without the pose").
 NO_POSE_ADAPTATION = AdaptationConfig(max_yaw_accel=math.inf, max_stiffness_utilisation=0.5)
+
+#: Adaptation of the robust estimator with the pose: the yaw-inertia scale too.
+POSE_ADAPTATION = AdaptationConfig(yaw_inertia=True, max_yaw_accel=math.inf)
+
+#: Nothing excited (parked, settling, or no parameter block).
+_STILL = Excitation(stiffness=False, friction=False, lateral_accel=0.0, utilisation=0.0)
 
 #: Process-noise budget of the robust estimator: the paper's, except 0.02 m/s^2 per sqrt(s)
 #: on Vx, Vy (0.05 in the paper's EKF): with the pose anchoring Vy a smaller random walk keeps
@@ -371,7 +379,7 @@ class RobustStepInfo:
         Its degrees of freedom.
     valid : bool
     reason : RobustReason
-    excited_stiffness, excited_friction : bool
+    excited_stiffness, excited_friction, excited_yaw_inertia : bool
         Outcome of the excitation test.
     loglik : float
         ln of the predictive likelihood of the update's measurements,
@@ -387,6 +395,7 @@ class RobustStepInfo:
     reason: RobustReason
     excited_stiffness: bool = False
     excited_friction: bool = False
+    excited_yaw_inertia: bool = False
     loglik: float = 0.0
 
 
@@ -452,11 +461,12 @@ class RobustFilter:
         self._config = RobustConfig.robust() if config is None else config
         cfg = self._config
         pose = bool(with_pose and cfg.use_gnss and cfg.model.pose)
-        options = dataclasses.replace(cfg.model, pose=pose)
-        self._model = RobustModel.build(self._vehicle, options)
-        self._layout = self._model.layout
         self._adaptation = (cfg.adaptation if pose or cfg.adaptation_without_pose is None
                             else cfg.adaptation_without_pose)
+        options = dataclasses.replace(cfg.model, pose=pose,
+                                      adaptive_yaw_inertia=self._adaptation.yaw_inertia)
+        self._model = RobustModel.build(self._vehicle, options)
+        self._layout = self._model.layout
         if vx_source not in ("wheels", "vx"):
             raise SideslipError(f"vx_source must be 'wheels' or 'vx', got {vx_source!r}")
         self._vx_source = vx_source
@@ -534,8 +544,8 @@ class RobustFilter:
 
     # --- noise ------------------------------------------------------------------------------
     def process_cov(self, x: Array, u: Array, dt: float,
-                    settled: bool = True) -> tuple[Array, bool, bool]:
-        """Q_k (n, n) at the prior state ``x`` and the excitation outcome (stiffness, mu).
+                    settled: bool = True) -> tuple[Array, Excitation]:
+        """Q_k (n, n) at the prior state ``x`` and the excitation outcome.
 
         Nothing is excited while the filter is not ``settled`` (the sample ends within
         ``settle_time`` of a (re)start): its state is then still the first measurements',
@@ -549,20 +559,22 @@ class RobustFilter:
         if lay.has_pose:
             q[lay.heading] = cfg.heading_noise**2 * dt
             q[lay.pos_x] = q[lay.pos_y] = cfg.position_noise**2 * dt
-        exc_s = exc_f = False
+        exc = _STILL
         if lay.adaptive:
             mu = self._model.scales(x)[0]
             yaw_accel = 0.0
-            if math.isfinite(self._adaptation.max_yaw_accel):
+            if math.isfinite(self._adaptation.max_yaw_accel) or lay.log_yaw_inertia >= 0:
                 g = force_matrix(float(u[Input.STEER]), self._model)  # type: ignore[arg-type]
                 yaw_accel = float(g[2] @ x[int(State.FY_FL):int(State.FX_FRONT) + 1]
-                                  / self._model.yaw_inertia)
+                                  / (self._model.yaw_inertia
+                                     * self._model.yaw_inertia_scales(x[None, :])[0]))
             exc = excitation(x, u[FZ], mu, self._adaptation, yaw_accel)
             if not settled:
-                exc = dataclasses.replace(exc, stiffness=False, friction=False)
+                exc = _STILL
+            elif lay.log_yaw_inertia < 0 and exc.yaw_inertia:
+                exc = dataclasses.replace(exc, yaw_inertia=False)
             q += parameter_noise(lay, exc, self._adaptation, dt)
-            exc_s, exc_f = exc.stiffness, exc.friction
-        return np.diag(q), exc_s, exc_f
+        return np.diag(q), exc
 
     def _base_p0(self) -> Array:
         p = np.zeros((self._layout.n, self._layout.n))
@@ -644,15 +656,15 @@ class RobustFilter:
                 self._substeps[dt] = n
         return n
 
-    def predict(self, state: RobustState, u: Array, dt: float) -> tuple[Array, Array, bool, bool]:
+    def predict(self, state: RobustState, u: Array, dt: float) -> tuple[Array, Array, Excitation]:
         """UKF time update: x^-, P^- and the excitation outcome."""
         n_sub = self.substeps(dt)
         pts = sigma_points(state.x, state.P, self._weights)
         moved = transition_batch(pts, u, dt, self._model, n_sub)
         x_pred, p_pred = unscented_moments(moved, self._weights)
         settled = state.age + dt >= self._config.base.settle_time
-        q, exc_s, exc_f = self.process_cov(state.x, u, dt, settled)
-        return x_pred, kalman.symmetrise(p_pred + q), exc_s, exc_f
+        q, exc = self.process_cov(state.x, u, dt, settled)
+        return x_pred, kalman.symmetrise(p_pred + q), exc
 
     def step(self, state: RobustState, u: Array, z: Array, dt: float,
              pose: PoseSample | None = None) -> tuple[RobustState, RobustStepInfo]:
@@ -686,7 +698,7 @@ class RobustFilter:
             return (self.initial_state(u, z, pose, previous=state),
                     self._no_update(RobustReason.SETTLING))
         try:
-            x_pred, p_pred, exc_s, exc_f = self.predict(state, u, dt)
+            x_pred, p_pred, exc = self.predict(state, u, dt)
         except (np.linalg.LinAlgError, FloatingPointError):
             return self.initial_state(u, z, pose, previous=state), \
                 self._no_update(RobustReason.RESET)
@@ -717,10 +729,12 @@ class RobustFilter:
             h_all, nu_all, r_all = h_veh, nu_veh, self._r
         frozen: list[int] = []
         if lay.adaptive:
-            if not exc_s:
+            if not exc.stiffness:
                 frozen += [lay.log_stiffness_front, lay.log_stiffness_rear]
-            if not exc_f:
+            if not exc.friction:
                 frozen.append(lay.log_mu)
+            if lay.log_yaw_inertia >= 0 and not exc.yaw_inertia:
+                frozen.append(lay.log_yaw_inertia)
         try:
             x, p, s, nis = _update(x_pred, p_pred, nu_all, h_all, r_all, frozen)
         except np.linalg.LinAlgError:
@@ -762,7 +776,9 @@ class RobustFilter:
         loglik = -0.5 * (nis + float(logdet) + dof * LN_2PI)
         info = RobustStepInfo(innovation=nu_veh, innovation_cov=s[:4, :4],
                               pose_innovation=nu_pose, nis=nis, dof=dof, valid=valid,
-                              reason=reason, excited_stiffness=exc_s, excited_friction=exc_f,
+                              reason=reason, excited_stiffness=exc.stiffness,
+                              excited_friction=exc.friction,
+                              excited_yaw_inertia=exc.yaw_inertia,
                               loglik=loglik)
         return RobustState(x=x, P=p, active=True, age=age, window_nis=wn, window_dof=wd,
                            window_pos=pos), info
@@ -973,7 +989,7 @@ class RobustFilter:
             valid[k] = info.valid
             reason[k] = info.reason
             active[k] = state.active
-            exc[k] = (info.excited_stiffness, info.excited_friction)
+            exc[k] = (info.excited_stiffness, info.excited_friction, info.excited_yaw_inertia)
             loglik[k] = info.loglik
         return state
 
@@ -1093,6 +1109,9 @@ class RobustFilter:
                                                     opt.scale_min, opt.scale_max)
             cols["stiffness_scale_rear"] = np.clip(np.exp(xs[:, lay.log_stiffness_rear]),
                                                    opt.scale_min, opt.scale_max)
+        if lay.log_yaw_inertia >= 0:
+            cols["yaw_inertia_scale"] = np.clip(np.exp(xs[:, lay.log_yaw_inertia]),
+                                                opt.yaw_inertia_min, opt.yaw_inertia_max)
         metadata = {"method": cfg.method, "vehicle": veh.name, "config": _jsonable(cfg),
                     "noise": {f.name: getattr(self._noise, f.name)
                               for f in dataclasses.fields(self._noise)},
@@ -1147,7 +1166,7 @@ class _Run:
                    innov=np.zeros((n, N_OUTPUTS)), s_all=np.empty((n, N_OUTPUTS, N_OUTPUTS)),
                    pose_innov=np.zeros((n, 3)), nis=np.zeros(n), dof=np.zeros(n),
                    loglik=np.zeros(n), valid=np.zeros(n, dtype=bool), reason=np.empty(n),
-                   active=np.empty(n, dtype=bool), exc=np.zeros((n, 2), dtype=bool),
+                   active=np.empty(n, dtype=bool), exc=np.zeros((n, 3), dtype=bool),
                    source=source)
 
 

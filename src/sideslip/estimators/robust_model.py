@@ -54,7 +54,9 @@ Extensions (each optional, :class:`ModelOptions`):
 * **Adaptive parameters**: ln mu, ln k_f, ln k_r as random-walk states; the tires use
   mu = exp(ln mu) and C_i = k_axle C_alpha0,i g(Fz_i). Logarithms keep them positive for any
   sigma point. They are clipped to [``scale_min``, ``scale_max``] (and ``mu_min``..``mu_max``)
-  inside the model so a wild sigma point cannot produce absurd tires.
+  inside the model so a wild sigma point cannot produce absurd tires. With
+  ``adaptive_yaw_inertia`` also ln s_Iz: the yaw equation uses Iz = s_Iz Iz_file, clipped to
+  [``yaw_inertia_min``, ``yaw_inertia_max``] (:mod:`.adaptive`, "Yaw inertia").
 
 The state layout of a model is a :class:`Layout`: the paper's eight indices first (the same as
 :class:`sideslip.estimators.State`), then the pose block, then the parameter block.
@@ -100,6 +102,8 @@ class Layout:
         psi [rad], X, Y [m] (pose block).
     log_mu, log_stiffness_front, log_stiffness_rear : int
         ln mu, ln k_f, ln k_r [-] (parameter block).
+    log_yaw_inertia : int
+        ln s_Iz [-], the yaw-inertia scale (last of the parameter block, when adapted).
     """
 
     n: int
@@ -109,10 +113,14 @@ class Layout:
     log_mu: int = -1
     log_stiffness_front: int = -1
     log_stiffness_rear: int = -1
+    log_yaw_inertia: int = -1
 
     @classmethod
-    def build(cls, *, pose: bool, adaptive: bool) -> Layout:
-        """Layout with the pose and/or parameter blocks after the paper's eight states."""
+    def build(cls, *, pose: bool, adaptive: bool, yaw_inertia: bool = False) -> Layout:
+        """Layout with the pose and/or parameter blocks after the paper's eight states.
+
+        ``yaw_inertia`` adds ln s_Iz to the parameter block (only with ``adaptive``).
+        """
         n = N_STATES
         idx: dict[str, int] = {}
         if pose:
@@ -121,6 +129,9 @@ class Layout:
         if adaptive:
             idx.update(log_mu=n, log_stiffness_front=n + 1, log_stiffness_rear=n + 2)
             n += 3
+            if yaw_inertia:
+                idx.update(log_yaw_inertia=n)
+                n += 1
         return cls(n=n, **idx)
 
     @property
@@ -134,9 +145,16 @@ class Layout:
         return self.log_mu >= 0
 
     @property
+    def n_params(self) -> int:
+        """Size of the parameter block: 0, 3 (mu, k_f, k_r) or 4 (and s_Iz)."""
+        if not self.adaptive:
+            return 0
+        return 4 if self.log_yaw_inertia >= 0 else 3
+
+    @property
     def params(self) -> slice:
         """Slice of the parameter block (empty when absent)."""
-        return slice(self.log_mu, self.log_mu + 3) if self.adaptive else slice(0, 0)
+        return slice(self.log_mu, self.log_mu + self.n_params) if self.adaptive else slice(0, 0)
 
     def names(self) -> list[str]:
         """State names in order (for metadata)."""
@@ -145,6 +163,8 @@ class Layout:
             out += ["heading", "pos_x", "pos_y"]
         if self.adaptive:
             out += ["log_mu", "log_stiffness_front", "log_stiffness_rear"]
+        if self.log_yaw_inertia >= 0:
+            out.append("log_yaw_inertia")
         return out
 
 
@@ -168,12 +188,18 @@ class ModelOptions:
         sigma_i proportional to C_i (constant carcass lateral stiffness).
     pose, adaptive : bool
         Carry the pose block / the parameter block (:class:`Layout`).
+    adaptive_yaw_inertia : bool
+        Add the yaw-inertia scale s_Iz (Iz = s_Iz Iz_file) to the parameter block (only with
+        ``adaptive``; module docstring, "Adaptive parameters"). ``RobustFilter`` sets it from
+        its ``AdaptationConfig.yaw_inertia``.
     scale_min, scale_max : float
         Clip of the stiffness scales k_f, k_r inside the model [-].
     mu_min, mu_max : float
         Clip of mu inside the model [-] (mu_min 0.3: wet asphalt is ~0.5, packed snow ~0.3;
         lower let mu explain a saturating axle by itself, :mod:`.adaptive`; on ice, ~0.1,
         lower it).
+    yaw_inertia_min, yaw_inertia_max : float
+        Clip of s_Iz inside the model [-].
     """
 
     stiffness_load: StiffnessLoad = "power"
@@ -186,10 +212,13 @@ class ModelOptions:
     relaxation_follows_stiffness: bool = True
     pose: bool = True
     adaptive: bool = True
+    adaptive_yaw_inertia: bool = False
     scale_min: float = 0.3
     scale_max: float = 3.0
     mu_min: float = 0.3
     mu_max: float = 1.6
+    yaw_inertia_min: float = 0.5
+    yaw_inertia_max: float = 2.0
 
     def __post_init__(self) -> None:
         if self.stiffness_load not in ("constant", "power", "pacejka"):
@@ -215,6 +244,8 @@ class ModelOptions:
             raise ValueError("ModelOptions: need 0 < scale_min < 1 < scale_max")
         if not 0 < self.mu_min < self.mu_max:
             raise ValueError("ModelOptions: need 0 < mu_min < mu_max")
+        if not 0 < self.yaw_inertia_min < 1 < self.yaw_inertia_max:
+            raise ValueError("ModelOptions: need 0 < yaw_inertia_min < 1 < yaw_inertia_max")
 
     @classmethod
     def paper(cls) -> ModelOptions:
@@ -305,10 +336,12 @@ class RobustModel:
         if not opt.relaxation_follows_stiffness:
             worst = float(stiffness_factor(np.array([2.0]), np.array([1.0]), opt)[0])
             worst *= opt.scale_max if opt.adaptive else 1.0
+        iz_low = opt.yaw_inertia_min if opt.adaptive and opt.adaptive_yaw_inertia else 1.0
         omega2 = worst * (c.sum() / (body.mass * sigma)
-                          + float(np.sum(wheel_x**2 * c)) / (body.yaw_inertia * sigma))
+                          + float(np.sum(wheel_x**2 * c)) / (iz_low * body.yaw_inertia * sigma))
         return cls(vehicle=vehicle, options=opt,
-                   layout=Layout.build(pose=opt.pose, adaptive=opt.adaptive),
+                   layout=Layout.build(pose=opt.pose, adaptive=opt.adaptive,
+                                       yaw_inertia=opt.adaptive_yaw_inertia),
                    mass=body.mass, yaw_inertia=body.yaw_inertia, cg_to_front_axle=a,
                    wheel_x=wheel_x, wheel_y=SIDE * e / 2, steered=FRONT.astype(float),
                    cornering_stiffness=c, nominal_load=np.array([fz_f, fz_f, fz_r, fz_r]),
@@ -351,12 +384,22 @@ class RobustModel:
         v = np.exp(np.clip(x[lay.params], lo, hi))
         return float(v[0]), float(v[1]), float(v[2])
 
+    def yaw_inertia_scales(self, x: Array) -> Array:
+        """s_Iz (N,) of states ``x`` (N, n), clipped; ones when it is not a state."""
+        lay, opt = self.layout, self.options
+        if lay.log_yaw_inertia < 0:
+            return np.ones(x.shape[0])
+        return np.clip(np.exp(x[:, lay.log_yaw_inertia]), opt.yaw_inertia_min,
+                       opt.yaw_inertia_max)
+
     def parameter_bounds(self) -> tuple[Array, Array]:
-        """Bounds of [ln mu, ln k_f, ln k_r]: the logarithms of the model's clip ranges."""
+        """Bounds of the parameter block [ln mu, ln k_f, ln k_r(, ln s_Iz)]: the logarithms of
+        the model's clip ranges."""
         opt = self.options
-        lo = np.log([opt.mu_min, opt.scale_min, opt.scale_min])
-        hi = np.log([opt.mu_max, opt.scale_max, opt.scale_max])
-        return lo, hi
+        lo = [opt.mu_min, opt.scale_min, opt.scale_min, opt.yaw_inertia_min]
+        hi = [opt.mu_max, opt.scale_max, opt.scale_max, opt.yaw_inertia_max]
+        n = self.layout.n_params
+        return np.log(lo[:n]), np.log(hi[:n])
 
 
 def substep_count(dt: float, model: RobustModel, max_substep: float,
@@ -418,7 +461,7 @@ def lateral_force(alpha: Array, fz: Array, c: Array, mu: Array, options: ModelOp
 def _body_kick(x: Array, tau: float, g: Array, model: RobustModel) -> Array:
     """Body (and pose) states over ``tau`` with the tire forces frozen (batch)."""
     forces = x[:, _FORCES]
-    mz = forces @ g[2] / model.yaw_inertia
+    mz = forces @ g[2] / (model.yaw_inertia * model.yaw_inertia_scales(x))
     fxb = forces @ g[0] / model.mass
     fyb = forces @ g[1] / model.mass
     r, vx, vy = x[:, _R], x[:, _VX], x[:, _VY]
