@@ -1,7 +1,9 @@
-"""The reported beta_std budget of the robust filter: its low-pass and its friction term."""
+"""The reported beta_std budget of the robust filter: its low-pass, its friction term and its
+correction term."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -9,12 +11,19 @@ import pytest
 
 import sideslip
 from sideslip.estimates import Estimates
-from sideslip.estimators.beta_budget import explained_variance, lowpass
+from sideslip.estimators.beta_budget import correction_rate, explained_variance, lowpass
 from sideslip.estimators.robust_filter import RobustConfig, RobustFilter, run_robust
 from sideslip.estimators.state import State
 from sideslip.params.loader import load_vehicle
 
 VEHICLE = load_vehicle("punto")
+
+
+def _scaled_tires(factor: float) -> sideslip.VehicleParams:
+    t = VEHICLE.tires
+    return dataclasses.replace(VEHICLE, tires=dataclasses.replace(
+        t, cornering_stiffness_front=t.cornering_stiffness_front * factor,
+        cornering_stiffness_rear=t.cornering_stiffness_rear * factor))
 
 
 def test_lowpass_step_response_is_the_exponential_on_uneven_samples() -> None:
@@ -80,7 +89,7 @@ def test_reported_beta_std_assembles_the_propagated_parts(friction_scale: float)
     friction scale equal to the noise scale it is the plain 0.1 sigma_P."""
     rec = sideslip.simulate("circle", vehicle=VEHICLE, seed=1)
     cfg = RobustConfig.robust(beta_consider=0.0, beta_rate_consider=0.0,
-                              beta_friction_scale=friction_scale)
+                              beta_correction_consider=0.0, beta_friction_scale=friction_scale)
     est = run_robust(rec, VEHICLE, config=cfg)
     flt = RobustFilter(VEHICLE, config=cfg)._matching(rec)
     total, friction = _propagated_and_friction(est, flt)
@@ -97,8 +106,9 @@ def test_smoothed_timing_term_is_narrower_in_the_steady_turn_and_keeps_the_step(
     """The low-pass removes the force states' noise from d beta/dt (steady part of the step
     narrower) while the transient stays wide."""
     rec = sideslip.simulate("step", vehicle=VEHICLE, seed=2)
-    cfg = RobustConfig.robust(beta_consider=0.0)
-    raw = run_robust(rec, VEHICLE, config=RobustConfig.robust(beta_consider=0.0,
+    timing = {"beta_consider": 0.0, "beta_rate_consider": 0.25, "beta_correction_consider": 0.0}
+    cfg = RobustConfig.robust(**timing)
+    raw = run_robust(rec, VEHICLE, config=RobustConfig.robust(**timing,
                                                               beta_rate_smoothing=0.0))
     smooth = run_robust(rec, VEHICLE, config=cfg)
     t = rec.t
@@ -107,3 +117,50 @@ def test_smoothed_timing_term_is_narrower_in_the_steady_turn_and_keeps_the_step(
     assert np.median(smooth["beta_std"][steady]) < 0.7 * np.median(raw["beta_std"][steady])
     assert np.max(smooth["beta_std"][ramp]) > 0.5 * np.max(raw["beta_std"][ramp])
     assert np.median(smooth["beta_std"][ramp]) > 3 * np.median(smooth["beta_std"][steady])
+
+
+def test_correction_rate_by_hand() -> None:
+    t = np.array([0.0, 0.01, 0.02, 0.02])
+    beta = np.array([0.0, 0.01, 0.03, 0.05])
+    rate = np.array([0.5, 0.5, 1.0, 1.0])
+    # first sample: no previous beta, 0; then 1 - 0.5 and 2 - 1; a zero interval: 0
+    np.testing.assert_allclose(correction_rate(beta, rate, t, math.nan, math.nan),
+                               [0.0, 0.5, 1.0, 0.0], rtol=1e-12)
+    # continuing a piece: the first difference is to the previous piece's last sample
+    got = correction_rate(beta[1:], rate[1:], t[1:], 0.0, 0.0)
+    np.testing.assert_allclose(got, [0.5, 1.0, 0.0], rtol=1e-12)
+
+
+def _band(maneuver: str, factor: float, cfg: RobustConfig) -> tuple[float, float, float]:
+    """Mean beta_std, beta RMSE and +-2 sigma coverage of a run against the truth."""
+    rec = sideslip.simulate(maneuver, vehicle=_scaled_tires(factor), seed=0)
+    est = run_robust(rec, VEHICLE, config=cfg)
+    ok = est.valid
+    err = np.asarray(est["beta"])[ok] - np.asarray(rec["true_beta"])[ok]
+    std = np.asarray(est["beta_std"])[ok]
+    coverage = float(np.mean(np.abs(err) <= 2 * std))
+    return float(np.mean(std)), float(np.sqrt(np.mean(err**2))), coverage
+
+
+def test_correction_term_grows_with_the_model_error() -> None:
+    """With only the correction term on (and the scaled P), the band of a lane change is wider
+    on a file whose tires are 1/0.7 too stiff than on the right file, as the error is
+    (measured: mean std 0.086 vs 0.036 deg, RMSE 0.065 vs 0.016 deg)."""
+    only = RobustConfig.robust(beta_consider=0.0, beta_rate_consider=0.0)
+    right, wrong = _band("lane-change", 1.0, only), _band("lane-change", 0.7, only)
+    assert wrong[1] > 2.0 * right[1]
+    assert wrong[0] > 1.5 * right[0]
+
+
+def test_band_follows_the_error_not_the_slip_rate() -> None:
+    """On a slalom beta changes fast where the model fits: the timing term alone (the
+    session-4 budget) made the band ~9x the error (mean std 0.24 deg, RMSE 0.026 deg); with the
+    correction term it is ~3x and still covers; on a wrong file it still covers >= 85 %
+    (measured 89 %)."""
+    old = RobustConfig.robust(beta_consider=0.025, beta_rate_consider=0.25,
+                              beta_correction_consider=0.0)
+    std_old, rmse, _ = _band("slalom", 1.0, old)
+    std_new, rmse_new, cov = _band("slalom", 1.0, RobustConfig.robust())
+    assert rmse_new == rmse  # the budget does not touch the estimate
+    assert std_new < 0.4 * std_old and cov > 0.9
+    assert _band("slalom", 0.7, RobustConfig.robust())[2] > 0.85

@@ -8,6 +8,13 @@ Two pieces need more than one line:
   the band on every steady turn (the sports car's steady circle at 6 m/s: median timing term
   0.09 deg against a 0.02 deg error). A 0.1 s time constant removes it and keeps the transients
   (the 0.15 s steer ramp of ISO 7401).
+* :func:`correction_rate`: how fast the measurements pull the estimate's beta away from what
+  its own model predicts, (beta_k - beta_(k-1)) / dt_k - d beta/dt. Where the model fits, the
+  corrections are the innovations' white noise and average out in a low-pass; where it does
+  not, they are systematic, and a filter that keeps correcting at a rate c with a correction
+  time constant T is about T c behind: the correction term of the budget, (T <c>)^2. It is a
+  model-error indicator of the innovation-based kind (Mehra 1972; Mohamed and Schwarz 1999
+  for INS/GNSS), in beta's own units, so the accelerometer noise of R does not swamp it.
 * :func:`explained_variance`: the part of the propagated beta variance that the uncertainty of
   one state explains, kept at full scale for the friction state while the rest of the
   propagated variance is scaled down (``beta_noise_scale``): that scale stands for a process
@@ -58,6 +65,29 @@ def lowpass(x: Array, t: Array, tau: float, t_prev: float, y_prev: float) -> Arr
         t_last = t[k]
         y[k] = last
     return y
+
+
+def correction_rate(beta: Array, rate: Array, t: Array, t_prev: float,
+                    beta_prev: float) -> Array:
+    """(beta_k - beta_(k-1)) / (t_k - t_(k-1)) - rate_k (n,) [rad/s] (module docstring).
+
+    Parameters
+    ----------
+    beta, rate, t : ndarray, shape (n,)
+        The estimate's beta [rad], its model's d beta/dt [rad/s] and the sample times [s].
+    t_prev, beta_prev : float
+        Time and beta of the sample before ``t[0]`` (a piece continuing a run); NaN for none:
+        the first sample's correction is then 0 (as is that of a sample whose interval is not
+        positive or whose beta is not finite).
+    """
+    t_all = np.concatenate(([t_prev], t))
+    b_all = np.concatenate(([beta_prev], beta))
+    dt = np.diff(t_all)
+    db = np.diff(b_all)
+    ok = np.isfinite(db) & np.isfinite(dt) & (dt > 0.0)
+    out = np.zeros(beta.shape)
+    out[ok] = db[ok] / dt[ok] - rate[ok]
+    return out
 
 
 def explained_variance(jac: Array, cross: Array, var: Array) -> Array:

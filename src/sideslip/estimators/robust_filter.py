@@ -25,21 +25,29 @@ Two configurations of one filter (:class:`RobustFilter`):
 Reported beta_std
 -----------------
 beta_std^2 = (beta_noise_scale sigma_rest)^2 + (beta_friction_scale sigma_mu)^2
-+ (beta_consider beta)^2 + (beta_rate_consider <d beta/dt>)^2 + beta_std_floor^2, with
-sigma_P^2 = d beta P d beta^T the propagated variance split into the part the friction state
-explains, sigma_mu^2 (:func:`.beta_budget.explained_variance`), and the rest, sigma_rest^2;
-d beta/dt = ay_model / Vx - r from the filter's own states (never the truth) through a causal
-low-pass of ``beta_rate_smoothing`` (:func:`.beta_budget.lowpass`). Defaults 0.1, 1, 0.025,
-0.25 s, 0.1 s, 0: the error of the four-wheel model is dynamic (a timing error: roll-lagged
-load transfer and transient slip that Eq 1 and Eq 10 get wrong,
-e = beta(t - dt) - beta(t) ~ -dt d beta/dt) plus a few per cent of beta in steady cornering
-(tire shape), while the propagated P, driven by a Q budgeted for mismatched files, is several
-times the error where the model fits; the friction state's variance is its prior less what
-the data taught it, and is kept. The terms are "consider" terms (Schmidt 1966): they widen the
-reported band without driving the gain. They are applied to the bank's mixed state
-(``model_bank``); on the full robustness grid 114 of 121 cells are inside [85, 99] % coverage,
-none below (the previous 0.1 sigma_P, 0.03 beta, 0.25 s unsmoothed: 110). The coefficients
-were chosen on that grid: in-sample, docs/robust.md says so.
++ (beta_consider beta)^2 + (beta_rate_consider <d beta/dt>)^2
++ (beta_correction_consider <c>)^2 + beta_std_floor^2, with sigma_P^2 = d beta P d beta^T the
+propagated variance split into the part the friction state explains, sigma_mu^2
+(:func:`.beta_budget.explained_variance`), and the rest, sigma_rest^2; d beta/dt =
+ay_model / Vx - r from the filter's own states (never the truth) through a causal low-pass of
+``beta_rate_smoothing`` (:func:`.beta_budget.lowpass`); c the correction rate, how fast the
+measurements pull the reported beta away from the model's d beta/dt
+(:func:`.beta_budget.correction_rate`), low-passed by ``beta_correction_smoothing``. Defaults
+with the pose 0.1, 1, 0.015, 0.05 s, 0.1 s, 0.8 s, 0.3 s, 0. The propagated P, driven by a Q
+budgeted for mismatched files, is several times the error where the model fits; the friction
+state's variance is its prior less what the data taught it, and is kept; the model's own error
+is a few per cent of beta in steady cornering (tire shape), a short timing error, and, where
+the file is wrong, an error that the measurements keep correcting: a filter correcting at a
+rate c with a correction time constant T is about T c behind, and c averages out to ~0 where
+the model fits (its corrections are the innovations' white noise). Without the pose the
+measurements hardly correct beta, so the correction term cannot see the error there:
+``beta_terms_without_pose`` (robust default ``NO_POSE_BETA``: 0.025, 0.25 s, no correction
+term). The terms are "consider" terms (Schmidt 1966): they widen the reported band without
+driving the gain. They are applied to the bank's mixed state (``model_bank``). On the
+robustness grid 119 of 121 cells are inside [85, 99] % coverage (the session-4 budget, 0.025,
+0.25 s and no correction term: 114), and the band's mean is ~2x the RMSE against ~3.4-4.7x;
+on seeds the coefficients were not chosen on (5-9) 116 of 121 (that budget: 115). The
+coefficients were chosen on the grid's seeds 0-4: in-sample, docs/robust.md says so.
 
 Time update: sigma points of (x, P) (:class:`ukf.SigmaWeights`, alpha = 1, beta = 2, kappa = 0,
 all covariance weights positive), each propagated by the sub-stepped transition
@@ -78,7 +86,7 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -93,7 +101,7 @@ from sideslip.estimators.adaptive import (
     parameter_noise,
     parameter_prior,
 )
-from sideslip.estimators.beta_budget import explained_variance, lowpass
+from sideslip.estimators.beta_budget import correction_rate, explained_variance, lowpass
 from sideslip.estimators.gnss import (
     HEADING_FLOOR,
     POSITION_FLOOR,
@@ -152,6 +160,30 @@ class RobustReason(IntEnum):
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class BetaTerms:
+    """The three consider terms of the reported beta_std, as :class:`RobustConfig` has them
+    (``beta_consider``, ``beta_rate_consider``, ``beta_correction_consider``).
+
+    Parameters
+    ----------
+    consider : float
+        Relative model error of beta [-].
+    rate : float
+        Timing error [s] on the smoothed d beta/dt.
+    correction : float
+        Correction time constant [s] on the smoothed correction rate.
+    """
+
+    consider: float = 0.0
+    rate: float = 0.0
+    correction: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("consider", "rate", "correction"):
+            check_positive("BetaTerms", name, getattr(self, name), allow_zero=True)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class RobustConfig:
     """Settings of :class:`RobustFilter` (module docstring).
 
@@ -195,6 +227,20 @@ class RobustConfig:
         Time constant [s] of the causal first-order low-pass applied to that d beta/dt before
         it enters the timing term (0: none; :func:`.beta_budget.lowpass`). The force states
         still carry some accelerometer noise, which, squared, widened every steady turn.
+    beta_correction_consider : float
+        Correction time constant of the filter's beta [s]: the reported variance also gets
+        (beta_correction_consider <c>)^2 with c = d beta_estimate/dt - d beta/dt the rate at
+        which the measurements pull beta away from the model's prediction
+        (:func:`.beta_budget.correction_rate`), low-passed by ``beta_correction_smoothing``:
+        a filter that keeps correcting at a rate c, and corrects errors with that time
+        constant, is that much behind. Near 0 where the model fits (the corrections are white
+        and average out), large where it does not.
+    beta_correction_smoothing : float
+        Time constant [s] of the causal low-pass of the correction rate (> 0).
+    beta_terms_without_pose : BetaTerms or None
+        The three consider terms of a filter without the pose block (None: the ones above).
+        Without the pose the measurements barely correct beta, so the correction term cannot
+        see the model's error there (module docstring, "Reported beta_std").
     beta_noise_scale : float
         Factor on the propagated (noise-driven) standard deviation of beta [-] (1: as
         propagated; the robust default 0.1, module docstring), on the part that the friction
@@ -255,6 +301,9 @@ class RobustConfig:
     beta_consider: float = 0.0
     beta_rate_consider: float = 0.0
     beta_rate_smoothing: float = 0.0
+    beta_correction_consider: float = 0.0
+    beta_correction_smoothing: float = 0.3
+    beta_terms_without_pose: BetaTerms | None = None
     beta_noise_scale: float = 1.0
     beta_friction_scale: float = 1.0
     beta_std_floor: float = 0.0
@@ -279,7 +328,8 @@ class RobustConfig:
 
     def __post_init__(self) -> None:
         for name in ("lateral_model_error", "beta_consider", "beta_rate_consider",
-                     "beta_rate_smoothing", "beta_noise_scale", "beta_friction_scale",
+                     "beta_rate_smoothing", "beta_correction_consider", "beta_noise_scale",
+                     "beta_friction_scale",
                      "beta_std_floor", "heading_noise", "position_noise",
                      "heading_floor", "position_floor", "init_heading_std", "init_position_std",
                      "stale_fix_age",
@@ -290,6 +340,8 @@ class RobustConfig:
         if self.inflation_max < 1.0:
             raise ValueError("RobustConfig.inflation_max must be >= 1")
         check_positive("RobustConfig", "switch_rate", self.switch_rate, allow_zero=True)
+        check_positive("RobustConfig", "beta_correction_smoothing",
+                       self.beta_correction_smoothing)
         if not 0.0 < self.bank_prior < 1.0:
             raise ValueError("RobustConfig.bank_prior must be in (0, 1)")
 
@@ -303,8 +355,11 @@ class RobustConfig:
     def robust(cls, **changes: Any) -> RobustConfig:
         """The robust estimator's defaults (with ``changes`` applied)."""
         return dataclasses.replace(cls(base=ROBUST_BASE, adaptation=POSE_ADAPTATION,
-                                       beta_consider=0.025,
-                                       beta_rate_consider=0.25, beta_rate_smoothing=0.1,
+                                       beta_consider=0.015,
+                                       beta_rate_consider=0.05, beta_rate_smoothing=0.1,
+                                       beta_correction_consider=0.8,
+                                       beta_correction_smoothing=0.3,
+                                       beta_terms_without_pose=NO_POSE_BETA,
                                        beta_noise_scale=0.1, beta_friction_scale=1.0,
                                        adaptation_without_pose=NO_POSE_ADAPTATION,
                                        model_bank=True),
@@ -319,8 +374,24 @@ class RobustConfig:
 #: :mod:`.adaptive`, "Without the pose").
 NO_POSE_ADAPTATION = AdaptationConfig(max_yaw_accel=math.inf, max_stiffness_utilisation=0.5)
 
+#: The beta_std consider terms of the robust estimator without the pose (session 4's: the
+#: correction term needs the pose's corrections of beta; docs/robust.md).
+NO_POSE_BETA = BetaTerms(consider=0.025, rate=0.25, correction=0.0)
+
 #: Adaptation of the robust estimator with the pose: the yaw-inertia scale too.
 POSE_ADAPTATION = AdaptationConfig(yaw_inertia=True, max_yaw_accel=math.inf)
+
+class BudgetCarry(NamedTuple):
+    """What the beta_std budget of one piece of a run hands to the next: the last smoothed
+    d beta/dt and correction rate [rad/s] and the last beta [rad] (NaN: none yet)."""
+
+    rate: float
+    correction: float
+    beta: float
+
+
+#: The budget's carry at the start of a run.
+BUDGET_START = BudgetCarry(math.nan, math.nan, math.nan)
 
 #: Nothing excited (parked, settling, or no parameter block).
 _STILL = Excitation(stiffness=False, friction=False, lateral_accel=0.0, utilisation=0.0)
@@ -465,6 +536,10 @@ class RobustFilter:
                             else cfg.adaptation_without_pose)
         options = dataclasses.replace(cfg.model, pose=pose,
                                       adaptive_yaw_inertia=self._adaptation.yaw_inertia)
+        self._beta_terms = (BetaTerms(consider=cfg.beta_consider, rate=cfg.beta_rate_consider,
+                                      correction=cfg.beta_correction_consider)
+                            if pose or cfg.beta_terms_without_pose is None
+                            else cfg.beta_terms_without_pose)
         self._model = RobustModel.build(self._vehicle, options)
         self._layout = self._model.layout
         if vx_source not in ("wheels", "vx"):
@@ -520,6 +595,12 @@ class RobustFilter:
         """The adaptation this filter runs: ``config.adaptation``, or
         ``config.adaptation_without_pose`` without the pose block."""
         return self._adaptation
+
+    @property
+    def beta_terms(self) -> BetaTerms:
+        """The beta_std consider terms this filter reports with: the config's, or
+        ``config.beta_terms_without_pose`` without the pose block."""
+        return self._beta_terms
 
     @property
     def weights(self) -> SigmaWeights:
@@ -869,13 +950,13 @@ class RobustFilter:
                          backend: str) -> Iterator[Estimates]:
         """The estimates of each piece of the passes (this filter's, and its twin's with the
         bank), the bank's probability and the beta_std budget's low-pass carried along."""
-        prior, t_prev, rate_prev = self._config.bank_prior, None, math.nan
+        prior, t_prev, carry = self._config.bank_prior, None, BUDGET_START
         for runs in pieces:
             run = runs[0]
             if bank:
                 run = self._bank(run, runs[1], prior, t_prev)
                 prior = float(run.bank_weight[-1])  # type: ignore[index]
-            est, rate_prev = self._estimates(run, t_prev, rate_prev)
+            est, carry = self._estimates(run, t_prev, carry)
             t_prev = float(run.t[-1])
             yield Estimates(columns=est.columns, metadata={**est.metadata, "backend": backend},
                             extras=est.extras)
@@ -1033,11 +1114,12 @@ class RobustFilter:
                           dtype=np.float64)
 
     def _beta_variance(self, run: _Run, beta: Array, t_prev: float | None,
-                       rate_prev: float) -> tuple[Array, float]:
-        """The reported variance of beta (N,) (module docstring, "Reported beta_std") and the
-        last smoothed d beta/dt, which the next piece of a run continues from (``rate_prev``,
-        NaN for the first piece; ``t_prev`` its time)."""
-        cfg, lay, xs, ps = self._config, self._layout, run.xs, run.ps
+                       carry: BudgetCarry) -> tuple[Array, BudgetCarry]:
+        """The reported variance of beta (N,) (module docstring, "Reported beta_std") and what
+        the next piece of a run continues from: the last smoothed d beta/dt and correction
+        rate and the last beta (``carry``, :data:`BUDGET_START` for the first piece; ``t_prev``
+        its time)."""
+        cfg, lay, xs, ps, terms = self._config, self._layout, run.xs, run.ps, self._beta_terms
         vx, vy = xs[:, State.VX], xs[:, State.VY]
         v2 = np.maximum(vx**2 + vy**2, 1e-12)
         jac = np.stack([-vy / v2, vx / v2], axis=-1)
@@ -1049,18 +1131,28 @@ class RobustFilter:
                                           ps[:, lay.log_mu, lay.log_mu])
         var = (cfg.beta_noise_scale**2 * np.maximum(propagated - friction, 0.0)
                + cfg.beta_friction_scale**2 * friction
-               + (cfg.beta_consider * beta) ** 2 + cfg.beta_std_floor**2)
-        if cfg.beta_rate_consider > 0.0:
-            rate = self._beta_rate(xs, run.u[:, Input.STEER])
-            if cfg.beta_rate_smoothing > 0.0:
-                rate = lowpass(rate, run.t, cfg.beta_rate_smoothing,
-                               math.nan if t_prev is None else t_prev, rate_prev)
-            var += (cfg.beta_rate_consider * rate) ** 2
-            rate_prev = float(rate[-1]) if rate.size else rate_prev
-        return var, rate_prev
+               + (terms.consider * beta) ** 2 + cfg.beta_std_floor**2)
+        rate_prev, corr_prev, beta_prev = carry
+        t0 = math.nan if t_prev is None else t_prev
+        if terms.rate > 0.0 or terms.correction > 0.0:
+            raw = self._beta_rate(xs, run.u[:, Input.STEER])
+            if terms.rate > 0.0:
+                rate = raw
+                if cfg.beta_rate_smoothing > 0.0:
+                    rate = lowpass(raw, run.t, cfg.beta_rate_smoothing, t0, rate_prev)
+                var += (terms.rate * rate) ** 2
+                rate_prev = float(rate[-1]) if rate.size else rate_prev
+            if terms.correction > 0.0:
+                corr = lowpass(correction_rate(beta, raw, run.t, t0, beta_prev), run.t,
+                               cfg.beta_correction_smoothing, t0, corr_prev)
+                var += (terms.correction * corr) ** 2
+                corr_prev = float(corr[-1]) if corr.size else corr_prev
+        if beta.size:
+            beta_prev = float(beta[-1])
+        return var, BudgetCarry(rate_prev, corr_prev, beta_prev)
 
     def _estimates(self, run: _Run, t_prev: float | None = None,
-                   rate_prev: float = math.nan) -> tuple[Estimates, float]:
+                   carry: BudgetCarry = BUDGET_START) -> tuple[Estimates, BudgetCarry]:
         """The estimates of one pass (or piece) and the state :meth:`_beta_variance` carries
         to the next piece (``t_prev``: the previous piece's last time, None for the first)."""
         veh, cfg, lay = self._vehicle, self._config, self._layout
@@ -1073,7 +1165,7 @@ class RobustFilter:
         std = np.sqrt(np.maximum(np.einsum("nii->ni", ps), 0.0))
         beta_kin = np.arctan(body.cg_to_rear_axle * np.tan(steer) / veh.wheelbase)
         beta = np.where(active, sideslip_angle(vx, vy), beta_kin)
-        beta_var, rate_prev = self._beta_variance(run, beta, t_prev, rate_prev)
+        beta_var, carry = self._beta_variance(run, beta, t_prev, carry)
         beta_std = np.where(active, np.sqrt(np.maximum(beta_var, 0.0)),
                             cfg.base.low_speed_beta_std)
         alpha = slip_angles(vx, vy, r, steer, body.cg_to_front_axle, body.cg_to_rear_axle,
@@ -1117,6 +1209,7 @@ class RobustFilter:
                               for f in dataclasses.fields(self._noise)},
                     "vx_source": run.source, "gnss": lay.has_pose,
                     "states": lay.names(),
+                    "beta_terms": dataclasses.asdict(self._beta_terms),
                     "sigma_weights": {"alpha": self._weights.alpha,
                                       "beta": self._weights.beta,
                                       "kappa": self._weights.kappa}}
@@ -1128,7 +1221,7 @@ class RobustFilter:
         if run.bank_weight is not None:
             cols["adaptive_probability"] = run.bank_weight
             metadata["model_bank"] = True
-        return Estimates(columns=cols, metadata=metadata, extras=extras), rate_prev
+        return Estimates(columns=cols, metadata=metadata, extras=extras), carry
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
