@@ -49,6 +49,7 @@ from sideslip.estimators.ukf import safe_cholesky
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.physics.kinematics import speed_from_rear_wheels
 from sideslip.recording import Recording
+from sideslip.sim.faults import inject
 from test_robust import _kinematic_recording
 
 pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="the compiled backend needs numba")
@@ -76,6 +77,17 @@ def _launches() -> Recording:
     speed = np.interp(t, [0, 1, 4, 7, 8, 9.5, 10.5, 11.5, 14, 16],
                       [0, 0, 12, 12, 3.2, 3.2, 1.0, 0.0, 10, 10])
     return _kinematic_recording(speed, 0.1 * np.sin(2 * np.pi * 0.3 * t), rate)
+
+
+def _faulty() -> Recording:
+    """A lane change with the sensor faults of sideslip.sim.faults: two one-sample spikes, an
+    ay dropout, a 0.1 s steer gap (re-acquired) and a 0.4 s one (restarted)."""
+    rec = _sim("lane-change")
+    rec = inject(rec, "yaw_rate", "spike", 1.5, 0.0, math.radians(30.0))
+    rec = inject(rec, "ay", "spike", 2.0, 0.0, 8.0)
+    rec = inject(rec, "ay", "dropout", 2.5, 0.5, 0.0)
+    rec = inject(rec, "steer", "dropout", 3.5, 0.1, 0.0)
+    return inject(rec, "steer", "dropout", 4.5, 0.4, 0.0)
 
 
 def _non_finite_inputs(f: RobustFilter, rec: Recording):
@@ -135,6 +147,7 @@ CASES = {
     "fixed-curved-magic": (lambda: _sim("lane-change"), _robust(
         model=ModelOptions(adaptive=False, magic_curvature=-0.5), nis_window=0.05)),
     "negative-centre-weight": (lambda: _sim("lane-change"), _robust(sigma_alpha=0.8)),
+    "faults": (_faulty, _robust()),
 }
 
 #: The reasons each case must produce (it exercises what it claims).
@@ -144,6 +157,8 @@ EXPECTED = {
     "non-finite": {RobustReason.RESET, RobustReason.LOW_SPEED, RobustReason.OK},
     "non-finite-10Hz": {RobustReason.RESET, RobustReason.LOW_SPEED, RobustReason.OK},
     "half-yaw-inertia": {RobustReason.NIS_ALARM, RobustReason.OK},
+    "faults": {RobustReason.OUTLIER, RobustReason.DROPOUT, RobustReason.GAP,
+               RobustReason.SETTLING, RobustReason.OK},
 }
 
 
@@ -235,7 +250,8 @@ def test_run_ukf_and_run_robust_pass_the_backend() -> None:
 
 def test_reason_codes_match_the_enum() -> None:
     assert (compiled_robust._OK, compiled_robust._LOW_SPEED, compiled_robust._SETTLING,
-            compiled_robust._RESET, compiled_robust._NIS_ALARM) == tuple(
+            compiled_robust._RESET, compiled_robust._GAP, compiled_robust._OUTLIER,
+            compiled_robust._DROPOUT, compiled_robust._NIS_ALARM) == tuple(
         int(r) for r in RobustReason)
 
 

@@ -93,7 +93,8 @@ _FLOAT_MAX = float(np.finfo(np.float64).max)
 _TAYLOR_MAX = 0.05
 
 # Reason codes (sideslip.estimators.robust_filter.RobustReason; checked by the tests).
-_OK, _LOW_SPEED, _SETTLING, _RESET, _NIS_ALARM = 0, 1, 2, 3, 10
+_OK, _LOW_SPEED, _SETTLING, _RESET, _GAP, _OUTLIER, _DROPOUT, _NIS_ALARM = (
+    0, 1, 2, 3, 4, 5, 6, 10)
 
 # --- layout of the integer configuration vector ----------------------------------------------
 I_N, I_POSE, I_ADAPT, I_HEAD, I_PX, I_PY, I_LMU, I_LKF, I_LKR = 0, 1, 2, 3, 4, 5, 6, 7, 8
@@ -114,7 +115,8 @@ P_SCALE_MIN, P_SCALE_MAX, P_MU_MIN, P_MU_MAX = 31, 32, 33, 34
 P_W_SCALE, P_WM0, P_WM1, P_WC0, P_WC1 = 35, 36, 37, 38, 39
 P_INFLATION_MAX, P_PRIOR_STIFF, P_PRIOR_FRIC, P_STALE_AGE = 40, 41, 42, 43
 P_Q_IZ, P_PRIOR_IZ, P_MIN_YAW, P_IZ_MIN, P_IZ_MAX = 44, 45, 46, 47, 48
-N_PARAMS = 49
+P_GATE, P_MAX_OUTLIER, P_MAX_BLIND = 49, 50, 51
+N_PARAMS = 52
 
 # --- rows of the vector parameters (columns: wheels, states or the three parameters) ---------
 V_WX, V_WY, V_STEERED, V_C0, V_FZ0, V_Q, V_R, V_P0, V_POSE_R, V_POSE_P0 = range(10)
@@ -122,8 +124,9 @@ V_LO, V_HI = 10, 11  # bounds of [ln mu, ln k_f, ln k_r(, ln s_Iz)]
 N_VECTORS = 12
 
 # --- layout of the carry between pieces of a log ---------------------------------------------
-C_T, C_ACTIVE, C_AGE, C_POS, C_COUNT = 0, 1, 2, 3, 4
-C_X = 5  # then x (n), P row-major (n * n), the window's NIS (w) and dof (w)
+C_T, C_ACTIVE, C_AGE, C_POS, C_COUNT, C_BLIND, C_REACQ = 0, 1, 2, 3, 4, 5, 6
+C_OUTLIER = 7  # the four outputs' rejection times
+C_X = 11  # then x (n), P row-major (n * n), the window's NIS (w) and dof (w)
 
 
 def carry_size(n: int, window: int) -> int:
@@ -221,6 +224,9 @@ def pack_parameters(f: RobustFilter) -> tuple[NDArray[np.int64], Array, Array, A
     s[P_PRIOR_IZ] = ad.yaw_inertia_prior_std ** 2
     s[P_MIN_YAW] = ad.min_yaw_accel
     s[P_IZ_MIN], s[P_IZ_MAX] = opt.yaw_inertia_min, opt.yaw_inertia_max
+    s[P_GATE] = base.gate_sigma
+    s[P_MAX_OUTLIER] = base.max_outlier_time
+    s[P_MAX_BLIND] = base.max_blind_time
     v = np.zeros((N_VECTORS, max(lay.n, 8)))
     v[V_WX, :4] = model.wheel_x
     v[V_WY, :4] = model.wheel_y
@@ -243,7 +249,8 @@ def pack_parameters(f: RobustFilter) -> tuple[NDArray[np.int64], Array, Array, A
 
 
 def run_compiled(f: RobustFilter, t: Array, u: Array, z: Array, track: PoseTrack | None,
-                 out: tuple[Any, ...], carry: Array | None = None) -> None:
+                 out: tuple[Any, ...], carry: Array | None = None, *,
+                 available: NDArray[np.bool_] | None = None) -> None:
     """Run the compiled loop over one recording or one piece of it, writing ``out``.
 
     Parameters
@@ -264,6 +271,8 @@ def run_compiled(f: RobustFilter, t: Array, u: Array, z: Array, track: PoseTrack
         piece (``carry[C_T]`` is that piece's last time), this piece's first sample is an
         ordinary step from it, so pieces run one after the other give exactly the numbers of
         one run over the whole log.
+    available : ndarray of bool, shape (m, 4), optional
+        Which of [r, Vx, ax, ay] each sample measures (all by default; ``RobustFilter.step``).
     """
     if not HAVE_NUMBA:
         raise SideslipError("backend 'numba' needs numba (pip install 'sideslip[fast]')")
@@ -284,8 +293,11 @@ def run_compiled(f: RobustFilter, t: Array, u: Array, z: Array, track: PoseTrack
     def own(a: NDArray[Any], dtype: type) -> NDArray[Any]:
         return np.require(a, dtype=dtype, requirements=["C", "W"])
 
-    _run(own(t, np.float64), own(u, np.float64), own(z, np.float64), pose_z, fresh, ints,
-         scalars, vectors, bounds, carry, *out)
+    avail = np.ones((m, 4), dtype=np.bool_) if available is None else available
+    if avail.shape != (m, 4):
+        raise SideslipError(f"available must have shape ({m}, 4), got {avail.shape}")
+    _run(own(t, np.float64), own(u, np.float64), own(z, np.float64), pose_z, fresh,
+         own(avail, np.bool_), ints, scalars, vectors, bounds, carry, *out)
 
 
 # --- constants of the model, as a value (no reference counting in the hot loop) ---------------
@@ -790,6 +802,15 @@ def _fresh_window(wn: NDArray[np.float64], wd: NDArray[np.float64],
 
 
 @_inline
+def _fresh_timers(otime: NDArray[np.float64]) -> tuple[float, float]:
+    """The gate's rejection times zeroed (in place); returns (blind, reacquire) of a fresh
+    filter."""
+    for i in range(4):
+        otime[i] = 0.0
+    return 0.0, 0.0
+
+
+@_inline
 def _wrap(a: float) -> float:
     """pi - mod(pi - a, 2 pi) (kinematic.wrap_angle): wrap to (-pi, pi]. Python's float % is
     numpy's mod (fmod, then the sign of the divisor)."""
@@ -1047,9 +1068,10 @@ def _no_update(k: int, reason: int, active: bool, x: NDArray[np.float64],
 
 @njit_nogil
 def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.float64],
-         pose_z: NDArray[np.float64], fresh: NDArray[np.bool_], iv: NDArray[np.int64],
-         s: NDArray[np.float64], v: NDArray[np.float64], bounds: NDArray[np.float64],
-         carry: NDArray[np.float64], o_x: NDArray[np.float64], o_p: NDArray[np.float64],
+         pose_z: NDArray[np.float64], fresh: NDArray[np.bool_], avail: NDArray[np.bool_],
+         iv: NDArray[np.int64], s: NDArray[np.float64], v: NDArray[np.float64],
+         bounds: NDArray[np.float64], carry: NDArray[np.float64], o_x: NDArray[np.float64],
+         o_p: NDArray[np.float64],
          o_innov: NDArray[np.float64], o_s: NDArray[np.float64], o_pose: NDArray[np.float64],
          o_nis: NDArray[np.float64], o_dof: NDArray[np.float64], o_valid: NDArray[np.bool_],
          o_reason: NDArray[np.float64], o_active: NDArray[np.bool_],
@@ -1078,6 +1100,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
     pts = np.zeros((npts, n))
     hrow = np.zeros((2, 5))   # H's ax, ay rows over the five force states
     urow = np.zeros(7, dtype=np.int64)  # state index of each unit row of H (-1: a force row)
+    frow = np.zeros(7, dtype=np.int64)  # hrow of each force row (0: ax, 1: ay)
     hp = np.zeros((7, n))
     s_mat = np.zeros((7, 7))
     lu = np.zeros((7, 7))
@@ -1091,12 +1114,9 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
     wd = np.zeros(max(w, 1))
     scale = np.ones(n)
     frozen = np.zeros(n, dtype=np.bool_)
-    urow[0] = 0
-    urow[1] = 1
-    urow[2] = -1
-    urow[3] = -1
-    for i in range(4):
-        r_diag[i] = v[V_R, i]
+    otime = np.zeros(4)       # how long each output has been rejected by the gate
+    used = np.zeros(4, dtype=np.bool_)
+    gate = s[P_GATE]
 
     resume = not math.isnan(carry[C_T])
     t_prev = carry[C_T]
@@ -1110,6 +1130,10 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             wd[i] = carry[C_X + n + n * n + w + i]
         active = carry[C_ACTIVE] > 0.5
         age = carry[C_AGE]
+        blind = carry[C_BLIND]
+        reacq = carry[C_REACQ]
+        for i in range(4):
+            otime[i] = carry[C_OUTLIER + i]
         wpos = int(carry[C_POS])
         filled = int(carry[C_COUNT])
         dof_sum = 0.0
@@ -1123,6 +1147,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                    o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
         o_valid[0] = active and settle <= 0.0
         age = 0.0
+        blind, reacq = _fresh_timers(otime)
         wpos = 0
         filled = 0
         dof_sum = 0.0
@@ -1139,12 +1164,14 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             _start(k, u_all, z_all, pose_z, fresh, True, True, iv, s, v, x, p)
             active = False
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
+            blind, reacq = _fresh_timers(otime)
             _no_update(k, _LOW_SPEED, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose,
                        o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
         if not active:
             active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
+            blind, reacq = _fresh_timers(otime)
             _no_update(k, _SETTLING, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose,
                        o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
@@ -1216,30 +1243,83 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                     pts[ip, ipx] = st[9]
                     pts[ip, ipy] = st[10]
             _moments(pts, npts, n, wm0, wm1, wc0, wc1, xp, pp)
+            # nothing is adapted in a gap or its re-acquisition: the held inputs are not the car's
+            measured = ((avail[k, 0] or avail[k, 1] or avail[k, 2] or avail[k, 3])
+                        and not reacq > 0.0)
             exc_s, exc_f, exc_i = _process_noise(x, fz, dt, cd, sd, iv, s, v, qd, frozen,
-                                                 age + dt >= settle)
+                                                 age + dt >= settle and measured)
             for i in range(n):
                 pp[i, i] += qd[i]
         if not ok:
             active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
+            blind, reacq = _fresh_timers(otime)
             _no_update(k, _RESET, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
+                       o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
+            continue
+
+        any_avail = avail[k, 0] or avail[k, 1] or avail[k, 2] or avail[k, 3]
+        if any_avail and blind > s[P_MAX_BLIND]:
+            # the open-loop prediction of a long gap is not trusted: start again
+            active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
+            age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
+            blind, reacq = _fresh_timers(otime)
+            _no_update(k, _SETTLING, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
                        o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
 
         # --- measurement rows, innovation, S --------------------------------------------------
         use_h = pose and fresh[k, 0]
         use_p = pose and fresh[k, 1]
-        m = 4
         yax = 0.0
         yay = 0.0
         for kk in range(5):
             yax += hrow[0, kk] * xp[3 + kk]
             yay += hrow[1, kk] * xp[3 + kk]
-        nu[0] = zr - xp[0]
-        nu[1] = zvx - xp[1]
-        nu[2] = zax - yax
-        nu[3] = zay - yay
+        # the innovation gate (paper_ekf, "Innovation gate"), per output: S_ii = (H P^- H^T)_ii
+        # + R_ii, open while re-acquiring after a gap
+        reacquiring = reacq > 0.0 and any_avail
+        rejected_any = False
+        for i in range(4):
+            out = False
+            if avail[k, i] and gate > 0.0 and not reacquiring:
+                if i < 2:
+                    sii = pp[i, i]
+                    nui = (zr - xp[0]) if i == 0 else (zvx - xp[1])
+                else:
+                    sii = 0.0
+                    for kk in range(5):
+                        acc = 0.0
+                        for jj in range(5):
+                            acc += pp[3 + kk, 3 + jj] * hrow[i - 2, jj]
+                        sii += hrow[i - 2, kk] * acc
+                    nui = (zax - yax) if i == 2 else (zay - yay)
+                out = abs(nui) > gate * math.sqrt(sii + v[V_R, i])
+            if out:
+                otime[i] += dt
+            elif avail[k, i]:
+                otime[i] = 0.0
+            # beyond the gate for longer than a glitch: used again (RobustFilter.step)
+            rej = out and otime[i] <= s[P_MAX_OUTLIER]
+            used[i] = avail[k, i] and not rej
+            rejected_any = rejected_any or rej
+        # the used vehicle outputs, in the order r, Vx, ax, ay (RobustFilter.step)
+        m = 0
+        for i in range(4):
+            if used[i]:
+                urow[m] = i if i < 2 else -1
+                frow[m] = i - 2
+                r_diag[m] = v[V_R, i]
+                if i == 0:
+                    nu[m] = zr - xp[0]
+                elif i == 1:
+                    nu[m] = zvx - xp[1]
+                elif i == 2:
+                    nu[m] = zax - yax
+                else:
+                    nu[m] = zay - yay
+                m += 1
+        m_veh = m
         if use_h:
             urow[m] = ih
             r_diag[m] = v[V_POSE_R, 0]
@@ -1259,7 +1339,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                 for j in range(n):
                     hp[o, j] = pp[ui, j]
             else:
-                row = o - 2
+                row = frow[o]
                 for j in range(n):
                     hp[o, j] = 0.0
                 for kk in range(5):
@@ -1274,7 +1354,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                 else:
                     sij = 0.0
                     for kk in range(5):
-                        sij += hp[o, 3 + kk] * hrow[o2 - 2, kk]
+                        sij += hp[o, 3 + kk] * hrow[frow[o2], kk]
                 s_mat[o, o2] = sij
                 s_mat[o2, o] = sij
             s_mat[o, o] += r_diag[o]
@@ -1285,6 +1365,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         if not ok:
             active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
             age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
+            blind, reacq = _fresh_timers(otime)
             _no_update(k, _RESET, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
                        o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
             continue
@@ -1298,9 +1379,23 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
 
         # --- settling, the NIS monitor ---------------------------------------------------------
         age += dt
-        valid = age >= settle
-        reason = _OK if valid else _SETTLING
-        if monitor:
+        blind = 0.0 if m_veh > 0 else blind + dt
+        if any_avail:
+            reacq = reacq - dt if reacq - dt > 1e-9 else 0.0
+        else:
+            reacq = min(reacq + dt, settle)
+        valid = age >= settle and not reacquiring and any_avail
+        if not any_avail:
+            reason = _GAP
+        elif not valid:
+            reason = _SETTLING
+        elif rejected_any:
+            reason = _OUTLIER
+        elif not (avail[k, 0] and avail[k, 1] and avail[k, 2] and avail[k, 3]):
+            reason = _DROPOUT
+        else:
+            reason = _OK
+        if monitor and m > 0:
             wn[wpos] = nis
             dof_sum += m - wd[wpos]  # integers: the running sum is exact
             wd[wpos] = m
@@ -1325,12 +1420,20 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                         reason = _NIS_ALARM
 
         # --- results of sample k -------------------------------------------------------------
+        # the vehicle block of S, R where an output is masked (RobustFilter.step)
         for i in range(4):
-            o_innov[k, i] = nu[i]
+            o_innov[k, i] = 0.0
             for j in range(4):
-                o_s[k, i, j] = s_mat[i, j]
-        o_pose[k, 0] = nu[4] if use_h else 0.0
-        first = 5 if use_h else 4
+                o_s[k, i, j] = 0.0
+            o_s[k, i, i] = v[V_R, i]
+        for o in range(m_veh):
+            oi = urow[o] if urow[o] >= 0 else 2 + frow[o]
+            o_innov[k, oi] = nu[o]
+            for o2 in range(m_veh):
+                oj = urow[o2] if urow[o2] >= 0 else 2 + frow[o2]
+                o_s[k, oi, oj] = s_mat[o, o2]
+        o_pose[k, 0] = nu[m_veh] if use_h else 0.0
+        first = m_veh + 1 if use_h else m_veh
         o_pose[k, 1] = nu[first] if use_p else 0.0
         o_pose[k, 2] = nu[first + 1] if use_p else 0.0
         o_nis[k] = nis
@@ -1360,6 +1463,10 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             carry[C_X + n + n * n + w + i] = wd[i]
         carry[C_ACTIVE] = 1.0 if active else 0.0
         carry[C_AGE] = age
+        carry[C_BLIND] = blind
+        carry[C_REACQ] = reacq
+        for i in range(4):
+            carry[C_OUTLIER + i] = otime[i]
         carry[C_POS] = wpos
         carry[C_COUNT] = filled
         carry[C_T] = t[n_samples - 1]

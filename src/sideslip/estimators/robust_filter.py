@@ -68,6 +68,18 @@ is inflated by the ratio of the window's mean NIS per dof to 1 (at most ``inflat
 the window restarts. Inflation lets the measurements pull the state back (recovery) without a
 reset that would throw away the adapted parameters.
 
+Sensor faults
+-------------
+The EKF's policies (:mod:`.paper_ekf`, "Measurement availability", "Innovation gate",
+"Gaps"): ``run`` masks the outputs the recording's ``gap`` / ``avail_*`` channels flag and
+holds the steer and ax, ay there; a masked output does not update (DROPOUT), no output at all
+is a prediction (GAP, ``valid = 0``) during which nothing is adapted; each output is gated at
+``gate_sigma`` (OUTLIER), the gate open while re-acquiring after a gap; after
+``max_blind_time`` (0.2 s in ``ROBUST_BASE``) without an accepted measurement the filter
+restarts with its learned parameters. Unlike the EKF, an output beyond the gate for longer than
+``max_outlier_time`` is used again instead of resetting the filter: this filter expects its
+model to be wrong (docs/robust.md, "Sensor faults").
+
 Low speed
 ---------
 The EKF's policy (:mod:`.paper_ekf`, ``EkfConfig.min_speed``/``speed_hysteresis``/
@@ -113,7 +125,7 @@ from sideslip.estimators.gnss import (
 )
 from sideslip.estimators.kinematic import has_pose
 from sideslip.estimators.model_bank import LN_2PI, mixture_moments, mode_probabilities
-from sideslip.estimators.paper_ekf import EkfConfig, piece_backend
+from sideslip.estimators.paper_ekf import EkfConfig, availability, hold_last, piece_backend
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_model import (
     Layout,
@@ -148,14 +160,24 @@ Array = NDArray[np.float64]
 class RobustReason(IntEnum):
     """The ``reason`` column: the EKF's codes (:class:`.paper_ekf.Reason`) plus the NIS alarm.
 
-    NIS_ALARM (10, a code the EKF does not use) marks a sample where the divergence monitor
-    fired and inflated the covariance; the sample stays ``valid``.
+    GAP (no vehicle output available: a prediction, with the pose fix if there is one;
+    ``valid = 0``), OUTLIER (at least one output rejected by the innovation gate; ``valid``) and
+    DROPOUT (some vehicle outputs masked by an ``avail_*`` channel; the others update;
+    ``valid``) as in the EKF, with its policies (:mod:`.paper_ekf`): the innovation gate at
+    ``gate_sigma``, re-acquisition after a gap, a restart after ``max_blind_time`` without an
+    accepted measurement; but an output beyond the gate for longer than ``max_outlier_time``
+    is used again (this filter expects its model to be wrong) where the EKF resets. NIS_ALARM
+    (10, a code the EKF does not use) marks a sample where the divergence monitor fired and
+    inflated the covariance; the sample stays ``valid``.
     """
 
     OK = 0
     LOW_SPEED = 1
     SETTLING = 2
     RESET = 3
+    GAP = 4
+    OUTLIER = 5
+    DROPOUT = 6
     NIS_ALARM = 10
 
 
@@ -381,6 +403,16 @@ NO_POSE_BETA = BetaTerms(consider=0.025, rate=0.25, correction=0.0)
 #: Adaptation of the robust estimator with the pose: the yaw-inertia scale too.
 POSE_ADAPTATION = AdaptationConfig(yaw_inertia=True, max_yaw_accel=math.inf)
 
+class _Inputs(NamedTuple):
+    """What one pass of a filter over a recording reads (:meth:`RobustFilter._inputs_of`)."""
+
+    t: Array
+    u: Array
+    z: Array
+    track: PoseTrack | None
+    avail: NDArray[np.bool_]
+
+
 class BudgetCarry(NamedTuple):
     """What the beta_std budget of one piece of a run hands to the next: the last smoothed
     d beta/dt and correction rate [rad/s] and the last beta [rad] (NaN: none yet)."""
@@ -393,6 +425,10 @@ class BudgetCarry(NamedTuple):
 #: The budget's carry at the start of a run.
 BUDGET_START = BudgetCarry(math.nan, math.nan, math.nan)
 
+#: Every vehicle output measured.
+_ALL_OUTPUTS = np.ones(N_OUTPUTS, dtype=bool)
+_ALL_OUTPUTS.setflags(write=False)
+
 #: Nothing excited (parked, settling, or no parameter block).
 _STILL = Excitation(stiffness=False, friction=False, lateral_accel=0.0, utilisation=0.0)
 
@@ -400,7 +436,11 @@ _STILL = Excitation(stiffness=False, friction=False, lateral_accel=0.0, utilisat
 #: on Vx, Vy (0.05 in the paper's EKF): with the pose anchoring Vy a smaller random walk keeps
 #: beta_std honest on straights (measured: coverage 94-99 % instead of 100 %, same RMSE).
 #: Larger Vy or tire-force noise was measured to make beta worse (docs/robust.md).
-ROBUST_BASE = EkfConfig(body_accel_noise=0.02)
+#: It restarts after 0.2 s without an accepted vehicle measurement (the EKF after 1 s): with
+#: the pose, the open-loop prediction through a longer gap (held steer) and the fixes it kept
+#: taking left beta 0.39 deg off for a second after a 0.5 s steer dropout (paper-sine, punto,
+#: seed 1), a restart (the learned parameters kept) 0.08 deg.
+ROBUST_BASE = EkfConfig(body_accel_noise=0.02, max_blind_time=0.2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -421,6 +461,12 @@ class RobustState:
         The NIS monitor's ring buffer of NIS values and their degrees of freedom.
     window_pos : int
         Next slot of the ring buffer.
+    blind : float
+        Time without an accepted vehicle measurement [s].
+    reacquire : float
+        Re-acquisition time left after a gap (gate open, ``valid = 0``) [s].
+    outlier_time : tuple of 4 float
+        How long each of [r, Vx, ax, ay] has been rejected by the gate without a break [s].
     """
 
     x: Array
@@ -430,6 +476,9 @@ class RobustState:
     window_nis: Array = field(default_factory=lambda: np.zeros(0))
     window_dof: Array = field(default_factory=lambda: np.zeros(0))
     window_pos: int = 0
+    blind: float = 0.0
+    reacquire: float = 0.0
+    outlier_time: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -737,18 +786,21 @@ class RobustFilter:
                 self._substeps[dt] = n
         return n
 
-    def predict(self, state: RobustState, u: Array, dt: float) -> tuple[Array, Array, Excitation]:
-        """UKF time update: x^-, P^- and the excitation outcome."""
+    def predict(self, state: RobustState, u: Array, dt: float,
+                adapt: bool = True) -> tuple[Array, Array, Excitation]:
+        """UKF time update: x^-, P^- and the excitation outcome (nothing excited unless
+        ``adapt``: during a gap and its re-acquisition the held inputs are not the car's)."""
         n_sub = self.substeps(dt)
         pts = sigma_points(state.x, state.P, self._weights)
         moved = transition_batch(pts, u, dt, self._model, n_sub)
         x_pred, p_pred = unscented_moments(moved, self._weights)
         settled = state.age + dt >= self._config.base.settle_time
-        q, exc = self.process_cov(state.x, u, dt, settled)
+        q, exc = self.process_cov(state.x, u, dt, settled and adapt)
         return x_pred, kalman.symmetrise(p_pred + q), exc
 
     def step(self, state: RobustState, u: Array, z: Array, dt: float,
-             pose: PoseSample | None = None) -> tuple[RobustState, RobustStepInfo]:
+             pose: PoseSample | None = None,
+             available: Any = None) -> tuple[RobustState, RobustStepInfo]:
         """Advance by one sample: predict over ``dt`` with ``u``, update with ``z`` and ``pose``.
 
         Pure: ``state`` is not modified.
@@ -764,7 +816,16 @@ class RobustFilter:
             Time since the previous sample [s], > 0.
         pose : PoseSample, optional
             A GNSS/INS pose of this sample (ignored without the pose block).
+        available : array_like of bool, shape (4,), optional
+            Which of [r, Vx, ax, ay] hold a real measurement (all, by default): only those
+            update; none is a GAP (prediction only, with the pose fix if any, ``valid = 0``),
+            some masked a DROPOUT. A masked entry of ``z`` is not used as a measurement; the
+            low-speed test and a (re)start take ``z`` as given (``run`` holds the last
+            available value there).
         """
+        avail = _ALL_OUTPUTS if available is None else np.asarray(available, dtype=bool)
+        if avail.shape != (N_OUTPUTS,):
+            raise SideslipError(f"available must have shape ({N_OUTPUTS},), got {avail.shape}")
         cfg = self._config
         base = cfg.base
         lay = self._layout
@@ -778,14 +839,38 @@ class RobustFilter:
         if not state.active:
             return (self.initial_state(u, z, pose, previous=state),
                     self._no_update(RobustReason.SETTLING))
+        any_avail = bool(avail.any())
         try:
-            x_pred, p_pred, exc = self.predict(state, u, dt)
+            x_pred, p_pred, exc = self.predict(state, u, dt,
+                                               adapt=any_avail and not state.reacquire > 0.0)
         except (np.linalg.LinAlgError, FloatingPointError):
             return self.initial_state(u, z, pose, previous=state), \
                 self._no_update(RobustReason.RESET)
-        h_veh = vehicle_measurement_matrix(float(u[Input.STEER]), self._model)
-        y_pred = h_veh @ x_pred
-        nu_veh = z - y_pred
+        if any_avail and state.blind > base.max_blind_time:
+            # the open-loop prediction of a long gap is not trusted: start again
+            return self.initial_state(u, z, pose, previous=state), \
+                self._no_update(RobustReason.SETTLING)
+        h_full = vehicle_measurement_matrix(float(u[Input.STEER]), self._model)
+        nu_raw = z - h_full @ x_pred
+        # the innovation gate of the EKF (paper_ekf, "Innovation gate"), per output
+        reacquiring = state.reacquire > 0.0 and any_avail
+        if base.gate_sigma > 0.0 and not reacquiring:
+            s_diag = np.einsum("ij,jk,ik->i", h_full, p_pred, h_full) + np.diag(self._r)
+            beyond = avail & (np.abs(nu_raw) > base.gate_sigma * np.sqrt(s_diag))
+        else:
+            beyond = np.zeros(N_OUTPUTS, dtype=bool)
+        outlier_time = tuple(t + dt if out else (0.0 if a else t)
+                             for t, out, a in zip(state.outlier_time, beyond, avail,
+                                                  strict=True))
+        # beyond the gate for longer than a sensor glitch lasts, the model (which this filter
+        # expects to be wrong), not the sensor, is off: the output is used again (the NIS
+        # monitor inflates P), until one of its samples passes the gate
+        rejected = beyond & (np.array(outlier_time) <= base.max_outlier_time)
+        used = avail & ~rejected
+        nu_full = np.where(used, nu_raw, 0.0)
+        h_veh, nu_veh = h_full[used], nu_full[used]
+        r_veh = self._r[np.ix_(used, used)]
+        m_veh = int(used.sum())
         use_h = use_p = False
         if pose is not None and lay.has_pose:
             use_h, use_p = pose.heading, pose.position
@@ -798,8 +883,8 @@ class RobustFilter:
             h_all = np.vstack([h_veh, h_pose])
             nu_all = np.concatenate([nu_veh, nu_p])
             r_all = np.zeros((h_all.shape[0], h_all.shape[0]))
-            r_all[:4, :4] = self._r
-            r_all[4:, 4:] = np.diag(std**2)
+            r_all[:m_veh, :m_veh] = r_veh
+            r_all[m_veh:, m_veh:] = np.diag(std**2)
             k = 0
             if use_h:
                 nu_pose[0] = nu_p[0]
@@ -807,7 +892,7 @@ class RobustFilter:
             if use_p:
                 nu_pose[1:] = nu_p[k:k + 2]
         else:
-            h_all, nu_all, r_all = h_veh, nu_veh, self._r
+            h_all, nu_all, r_all = h_veh, nu_veh, r_veh
         frozen: list[int] = []
         if lay.adaptive:
             if not exc.stiffness:
@@ -817,7 +902,10 @@ class RobustFilter:
             if lay.log_yaw_inertia >= 0 and not exc.yaw_inertia:
                 frozen.append(lay.log_yaw_inertia)
         try:
-            x, p, s, nis = _update(x_pred, p_pred, nu_all, h_all, r_all, frozen)
+            if nu_all.size:
+                x, p, s, nis = _update(x_pred, p_pred, nu_all, h_all, r_all, frozen)
+            else:  # nothing measured: the prediction
+                x, p, s, nis = x_pred.copy(), p_pred, np.zeros((0, 0)), 0.0
         except np.linalg.LinAlgError:
             return self.initial_state(u, z, pose, previous=state), \
                 self._no_update(RobustReason.RESET)
@@ -832,10 +920,24 @@ class RobustFilter:
             x[lay.params] = np.clip(x[lay.params], lo, hi)
         dof = int(nu_all.size)
         age = state.age + dt
-        valid = age >= base.settle_time
-        reason = RobustReason.OK if valid else RobustReason.SETTLING
+        blind = 0.0 if m_veh else state.blind + dt
+        if any_avail:
+            reacquire = state.reacquire - dt if state.reacquire - dt > 1e-9 else 0.0
+        else:
+            reacquire = min(state.reacquire + dt, base.settle_time)
+        valid = age >= base.settle_time and not reacquiring and any_avail
+        if not any_avail:
+            reason = RobustReason.GAP
+        elif not valid:
+            reason = RobustReason.SETTLING
+        elif rejected.any():
+            reason = RobustReason.OUTLIER
+        elif not avail.all():
+            reason = RobustReason.DROPOUT
+        else:
+            reason = RobustReason.OK
         wn, wd, pos = state.window_nis, state.window_dof, state.window_pos
-        if cfg.nis_monitor:
+        if cfg.nis_monitor and dof > 0:
             wn, wd = wn.copy(), wd.copy()
             wn[pos] = nis
             wd[pos] = dof
@@ -853,16 +955,20 @@ class RobustFilter:
                     pos = 0
                     if valid:
                         reason = RobustReason.NIS_ALARM
-        _, logdet = np.linalg.slogdet(s)
+        _, logdet = np.linalg.slogdet(s) if dof else (1.0, 0.0)
         loglik = -0.5 * (nis + float(logdet) + dof * LN_2PI)
-        info = RobustStepInfo(innovation=nu_veh, innovation_cov=s[:4, :4],
+        # the vehicle block of S, R where an output is not used (as the EKF reports it)
+        s_veh = np.diag(np.diag(self._r))
+        s_veh[np.ix_(used, used)] = s[:m_veh, :m_veh]
+        info = RobustStepInfo(innovation=nu_full, innovation_cov=s_veh,
                               pose_innovation=nu_pose, nis=nis, dof=dof, valid=valid,
                               reason=reason, excited_stiffness=exc.stiffness,
                               excited_friction=exc.friction,
                               excited_yaw_inertia=exc.yaw_inertia,
                               loglik=loglik)
         return RobustState(x=x, P=p, active=True, age=age, window_nis=wn, window_dof=wd,
-                           window_pos=pos), info
+                           window_pos=pos, blind=blind, reacquire=reacquire,
+                           outlier_time=outlier_time), info  # type: ignore[arg-type]
 
     def _parked_x(self, x: Array, u: Array, z: Array) -> Array:
         veh = self._vehicle
@@ -985,24 +1091,31 @@ class RobustFilter:
         return RobustFilter(self._vehicle, self._noise, twin, vx_source=self._vx_source,
                             with_pose=self._layout.has_pose)
 
-    def _inputs_of(self, recording: Recording) -> tuple[Array, Array, Array, PoseTrack | None]:
-        """t, u, z and the pose fixes (None without the pose block) of ``recording`` for this
-        filter's layout."""
+    def _inputs_of(self, recording: Recording) -> _Inputs:
+        """t, u, z, the pose fixes (None without the pose block) and the availability (n, 4)
+        of [r, Vx, ax, ay] (:func:`.paper_ekf.availability`) of ``recording`` for this
+        filter's layout. As in the EKF, the steer is held at its last value through a
+        ``gap`` and ax, ay where masked, so that no invented acceleration reaches the loads;
+        a masked measurement is held too (it is not used as one: :meth:`step`)."""
         if self._vx_source == "wheels":
             vx = speed_from_rear_wheels(recording["omega_rl"], recording["omega_rr"],
                                         self._vehicle.tires.wheel_radius)
         else:
             vx = recording["vx"]
         track = pose_track(recording) if self._layout.has_pose else None
-        ax, ay = recording["ax"], recording["ay"]
-        return (recording.t, self.inputs(recording["steer"], ax, ay),
-                self.measurements(recording["yaw_rate"], vx, ax, ay), track)
+        avail = availability(recording)
+        steer = recording["steer"]
+        if "gap" in recording:
+            steer = hold_last(steer, ~(recording["gap"] > 0.5))
+        r, vx = hold_last(recording["yaw_rate"], avail[:, 0]), hold_last(vx, avail[:, 1])
+        ax, ay = hold_last(recording["ax"], avail[:, 2]), hold_last(recording["ay"], avail[:, 3])
+        return _Inputs(recording.t, self.inputs(steer, ax, ay),
+                       self.measurements(r, vx, ax, ay), track, avail)
 
-    def _passes(self, inputs: tuple[Array, Array, Array, PoseTrack | None], rows: int,
-                backend: str) -> Iterator[_Run]:
+    def _passes(self, inputs: _Inputs, rows: int, backend: str) -> Iterator[_Run]:
         """One pass of this filter over ``inputs`` (:meth:`_inputs_of`), as the per-sample
         arrays of ``rows`` samples at a time."""
-        t, u_all, z_all, track = inputs
+        t, u_all, z_all, track, avail = inputs
         if t.size > 1:
             self.set_rate(1.0 / float(np.median(np.diff(t))))
         carry: Any = None
@@ -1019,11 +1132,12 @@ class RobustFilter:
                 position_fresh=track.position_fresh[sl], heading_fresh=track.heading_fresh[sl])
             run = _Run.empty(t[sl], u_all[sl], self._layout.n, self._vx_source)
             if backend == "numba":
-                run_compiled(self, t[sl], u_all[sl], z_all[sl], piece, run.outputs(), carry)
+                run_compiled(self, t[sl], u_all[sl], z_all[sl], piece, run.outputs(), carry,
+                             available=avail[sl])
             else:
                 t_prev = float(t[start - 1]) if start else None
                 state = self._run_numpy(t[sl], u_all[sl], z_all[sl], piece, run.outputs(),
-                                        state, t_prev)
+                                        state, t_prev, avail[sl])
             yield run
 
     def _run_arrays(self, n: int) -> tuple[NDArray[Any], ...]:
@@ -1033,11 +1147,12 @@ class RobustFilter:
 
     def _run_numpy(self, t: Array, u_all: Array, z_all: Array, track: PoseTrack | None,
                    out: tuple[NDArray[Any], ...], state: RobustState | None = None,
-                   t_prev: float | None = None) -> RobustState:
+                   t_prev: float | None = None, avail: NDArray[np.bool_] | None = None
+                   ) -> RobustState:
         """The reference loop: :meth:`step` per sample, results into ``out``
         (:meth:`_Run.outputs`); returns the state after the last sample. With ``state`` (the
         filter at time ``t_prev``, after an earlier piece) the first sample is an ordinary step
-        from it."""
+        from it. ``avail`` (n, 4): the outputs measured at each sample (all by default)."""
         xs, ps, innov, s_all, pose_innov, nis, dof, valid, reason, active, exc, loglik = out
         n = t.size
 
@@ -1059,7 +1174,8 @@ class RobustFilter:
             k0 = 0
         for k in range(k0, n):
             dt = float(t[k] - t[k - 1]) if k else float(t[0] - t_prev)  # type: ignore[operator]
-            state, info = step(state, u_all[k], z_all[k], dt, pose_at(k))
+            state, info = step(state, u_all[k], z_all[k], dt, pose_at(k),
+                               None if avail is None else avail[k])
             xs[k] = state.x
             ps[k] = state.P
             innov[k] = info.innovation

@@ -1,0 +1,91 @@
+"""The robust estimator on faulty sensors (sideslip.sim.faults): the EKF's availability masks,
+innovation gate and gap policies (paper_ekf), measured against the truth.
+
+The paper's sine (punto, seed 1, the faults of docs/reliability.md). Before these policies the
+robust filter used a dropped-out (held) ay as a measurement, 2.3 deg off with ``valid = 1``,
+and a 0.1 s gyro spike put beta 1 deg off.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+import sideslip
+from sideslip.estimates import Estimates
+from sideslip.estimators.robust_filter import RobustReason, run_robust
+from sideslip.recording import Recording
+from sideslip.sim.faults import inject
+
+
+@functools.cache
+def _clean() -> Recording:
+    return sideslip.simulate("paper-sine", vehicle="punto", seed=1)
+
+
+def _errors(rec: Recording) -> tuple[Estimates, np.ndarray]:
+    est = run_robust(rec, "punto")
+    return est, np.degrees(np.asarray(est["beta"]) - np.asarray(_clean()["true_beta"]))
+
+
+def _rmse(est: Estimates, err: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(err[est.valid] ** 2)))
+
+
+def test_spikes_are_rejected_and_cost_nothing() -> None:
+    rec = _clean()
+    times = np.arange(2.0, 8.0, 1.0)
+    for i, t0 in enumerate(times):
+        rec = inject(rec, *(("yaw_rate", "spike", float(t0), 0.0, math.radians(30.0)) if i % 2 == 0
+                            else ("ay", "spike", float(t0), 0.0, 8.0)))
+    est, err = _errors(rec)
+    clean, clean_err = _errors(_clean())
+    spikes = np.searchsorted(rec.t, times)
+    assert np.all(est["reason"][spikes] == RobustReason.OUTLIER)
+    assert np.all(est.valid[spikes])
+    assert _rmse(est, err) == pytest.approx(_rmse(clean, clean_err), abs=0.002)  # 0.027 deg
+    assert np.abs(err[est.valid]).max() < 0.1  # measured 0.075; 0.31 deg without the gate
+
+
+def test_a_long_spike_is_rejected_for_a_glitch_time_then_used() -> None:
+    """Beyond the gate for longer than max_outlier_time (0.2 s) an output is used again: this
+    filter expects its model to be wrong, so persistent large innovations are the model's."""
+    short, err = _errors(inject(_clean(), "yaw_rate", "spike", 4.0, 0.1, math.radians(20.0)))
+    window = (_clean().t >= 4.0) & (_clean().t < 4.1)
+    assert np.all(short["reason"][window] == RobustReason.OUTLIER)
+    assert np.abs(err[short.valid]).max() < 0.1  # measured 0.075; 0.98 deg without the gate
+    long, _ = _errors(inject(_clean(), "yaw_rate", "spike", 4.0, 0.5, math.radians(20.0)))
+    window = (_clean().t >= 4.0) & (_clean().t < 4.5)
+    rejected = long["reason"][window] == RobustReason.OUTLIER
+    assert 0.3 < rejected.mean() < 0.5  # the first 0.2 s of the 0.5 s
+
+
+@pytest.mark.parametrize("channel", ["yaw_rate", "ay", "omega_rl"])
+def test_a_dropout_is_masked_and_flagged(channel: str) -> None:
+    rec = inject(_clean(), channel, "dropout", 4.0, 1.5, 0.0)
+    est, err = _errors(rec)
+    window = (rec.t >= 4.0) & (rec.t < 5.5)
+    assert np.all(est["reason"][window] == RobustReason.DROPOUT)
+    assert np.all(est.valid[window])
+    clean, clean_err = _errors(_clean())
+    assert _rmse(est, err) < _rmse(clean, clean_err) + 0.01  # measured +0.000-0.001 deg
+
+
+@pytest.mark.parametrize(("duration", "after_max"), [(0.1, 0.1), (0.5, 0.15), (2.0, 0.25)])
+def test_a_steer_gap_is_a_prediction_then_reacquired_or_restarted(duration: float,
+                                                                  after_max: float) -> None:
+    """A gap is ``valid = 0`` (GAP); up to 0.2 s without a measurement the filter re-acquires
+    (SETTLING for as long as the gap lasted, at most settle_time), beyond it restarts with the
+    learned parameters. Measured max |error| after the gap: 0.077 / 0.076 / 0.181 deg (a
+    0.5 s gap re-acquired instead of restarted: 0.39 deg)."""
+    rec = inject(_clean(), "steer", "dropout", 4.0, duration, 0.0)
+    est, err = _errors(rec)
+    gap = (rec.t >= 4.0) & (rec.t < 4.0 + duration - 1e-9)
+    assert np.all(est["reason"][gap] == RobustReason.GAP)
+    assert not est.valid[gap].any()
+    after = est.valid & (rec.t >= 4.0 + duration)
+    assert after.sum() > 300
+    assert np.abs(err[after]).max() < after_max
