@@ -1064,6 +1064,30 @@ def _no_update(k: int, reason: int, active: bool, x: NDArray[np.float64],
     _store_state(k, x, p, n, o_x, o_p)
 
 
+@njit
+def _restart(k: int, parked: bool, reason: int, u_all: NDArray[np.float64],
+             z_all: NDArray[np.float64], pose_z: NDArray[np.float64], fresh: NDArray[np.bool_],
+             iv: NDArray[np.int64], s: NDArray[np.float64], v: NDArray[np.float64],
+             x: NDArray[np.float64], p: NDArray[np.float64], wn: NDArray[np.float64],
+             wd: NDArray[np.float64], otime: NDArray[np.float64], o_x: NDArray[np.float64],
+             o_p: NDArray[np.float64], o_innov: NDArray[np.float64], o_s: NDArray[np.float64],
+             o_pose: NDArray[np.float64], o_nis: NDArray[np.float64], o_dof: NDArray[np.float64],
+             o_valid: NDArray[np.bool_], o_reason: NDArray[np.float64],
+             o_active: NDArray[np.bool_], o_exc: NDArray[np.bool_], o_ll: NDArray[np.float64]
+             ) -> tuple[bool, float, int, int, float, float, float]:
+    """A (re)start at sample k (RobustFilter.initial_state with the previous state; parked
+    with ``parked``), recorded with ``reason`` and no update; returns the fresh loop state
+    (active, age, window position, filled, summed dof, blind, reacquire)."""
+    active = _start(k, u_all, z_all, pose_z, fresh, parked, True, iv, s, v, x, p)
+    if parked:
+        active = False
+    age, wpos, filled, dof_sum = _fresh_window(wn, wd, iv[I_WINDOW])
+    blind, reacq = _fresh_timers(otime)
+    _no_update(k, reason, active, x, p, iv[I_N], v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
+               o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
+    return active, age, wpos, filled, dof_sum, blind, reacq
+
+
 # --- the loop ------------------------------------------------------------------------------------
 
 @njit_nogil
@@ -1161,19 +1185,16 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         fz = (u_all[k, 1], u_all[k, 2], u_all[k, 3], u_all[k, 4])
         # --- low speed: park below min_speed (running) / min_speed + hysteresis (parked) ----
         if not zvx >= (min_speed if active else restart_speed):
-            _start(k, u_all, z_all, pose_z, fresh, True, True, iv, s, v, x, p)
-            active = False
-            age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
-            blind, reacq = _fresh_timers(otime)
-            _no_update(k, _LOW_SPEED, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose,
-                       o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
+            active, age, wpos, filled, dof_sum, blind, reacq = _restart(
+                k, True, _LOW_SPEED, u_all, z_all, pose_z, fresh, iv, s, v, x, p, wn, wd, otime,
+                o_x, o_p, o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active,
+                o_exc, o_ll)
             continue
         if not active:
-            active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
-            age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
-            blind, reacq = _fresh_timers(otime)
-            _no_update(k, _SETTLING, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose,
-                       o_nis, o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
+            active, age, wpos, filled, dof_sum, blind, reacq = _restart(
+                k, False, _SETTLING, u_all, z_all, pose_z, fresh, iv, s, v, x, p, wn, wd, otime,
+                o_x, o_p, o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active,
+                o_exc, o_ll)
             continue
 
         # --- per-sample constants: steer, the force matrix, H, load factors --------------------
@@ -1251,21 +1272,19 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             for i in range(n):
                 pp[i, i] += qd[i]
         if not ok:
-            active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
-            age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
-            blind, reacq = _fresh_timers(otime)
-            _no_update(k, _RESET, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
-                       o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
+            active, age, wpos, filled, dof_sum, blind, reacq = _restart(
+                k, False, _RESET, u_all, z_all, pose_z, fresh, iv, s, v, x, p, wn, wd, otime,
+                o_x, o_p, o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active,
+                o_exc, o_ll)
             continue
 
         any_avail = avail[k, 0] or avail[k, 1] or avail[k, 2] or avail[k, 3]
         if any_avail and blind > s[P_MAX_BLIND]:
             # the open-loop prediction of a long gap is not trusted: start again
-            active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
-            age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
-            blind, reacq = _fresh_timers(otime)
-            _no_update(k, _SETTLING, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
-                       o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
+            active, age, wpos, filled, dof_sum, blind, reacq = _restart(
+                k, False, _SETTLING, u_all, z_all, pose_z, fresh, iv, s, v, x, p, wn, wd, otime,
+                o_x, o_p, o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active,
+                o_exc, o_ll)
             continue
 
         # --- measurement rows, innovation, S --------------------------------------------------
@@ -1363,11 +1382,10 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         ok, nis = _update(xp, pp, hp, s_mat, nu, m, n, frozen, lu, rhs, kt, nt)
         ok = ok and _finite(nis, xp, pp, n) and xp[1] > 0.0
         if not ok:
-            active = _start(k, u_all, z_all, pose_z, fresh, False, True, iv, s, v, x, p)
-            age, wpos, filled, dof_sum = _fresh_window(wn, wd, w)
-            blind, reacq = _fresh_timers(otime)
-            _no_update(k, _RESET, active, x, p, n, v, o_x, o_p, o_innov, o_s, o_pose, o_nis,
-                       o_dof, o_valid, o_reason, o_active, o_exc, o_ll)
+            active, age, wpos, filled, dof_sum, blind, reacq = _restart(
+                k, False, _RESET, u_all, z_all, pose_z, fresh, iv, s, v, x, p, wn, wd, otime,
+                o_x, o_p, o_innov, o_s, o_pose, o_nis, o_dof, o_valid, o_reason, o_active,
+                o_exc, o_ll)
             continue
         if adapt:
             # project the parameters onto the model's range

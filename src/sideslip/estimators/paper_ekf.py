@@ -257,6 +257,21 @@ class Reason(IntEnum):
 REASON_CODES: dict[int, str] = {int(r): r.name.lower() for r in Reason}
 
 
+def sample_reason(any_available: bool, settled: bool, rejected: bool,
+                  all_available: bool) -> Reason:
+    """The reason of an updated sample, the first that applies of GAP (nothing measured),
+    SETTLING, OUTLIER, DROPOUT, OK (module docstring, "Reason codes"); the robust filter's too."""
+    if not any_available:
+        return Reason.GAP
+    if not settled:
+        return Reason.SETTLING
+    if rejected:
+        return Reason.OUTLIER
+    if not all_available:
+        return Reason.DROPOUT
+    return Reason.OK
+
+
 def reason_names(estimates: Estimates) -> NDArray[np.str_]:
     """The :class:`Reason` name (``"ok"``, ``"outlier"``, ...) of every sample of ``estimates``."""
     names = np.array([REASON_CODES[c] for c in sorted(REASON_CODES)])
@@ -640,16 +655,7 @@ class PaperEKF:
         else:
             reacquire = state.reacquire - dt if state.reacquire - dt > 1e-9 else 0.0
         settled = age >= cfg.settle_time and not reacquiring
-        if not any_avail:
-            reason = Reason.GAP
-        elif not settled:
-            reason = Reason.SETTLING
-        elif rejected.any():
-            reason = Reason.OUTLIER
-        elif not avail.all():
-            reason = Reason.DROPOUT
-        else:
-            reason = Reason.OK
+        reason = sample_reason(any_avail, settled, bool(rejected.any()), bool(avail.all()))
         valid = settled and any_avail
         info = StepInfo(innovation=innovation, innovation_cov=s_out, nis=nis, valid=valid,
                         reason=reason, substeps=n, used=used, rejected=rejected)

@@ -62,7 +62,7 @@ NIS divergence monitor
 Every update's NIS and its degrees of freedom (4, or 7 with a pose fix) enter a sliding window
 of ``nis_window`` seconds. When the window is at least half full and its summed NIS exceeds the
 ``nis_quantile`` quantile of chi-square with the summed dof (Wilson-Hilferty approximation), the
-filter is diverging from its model: the sample is flagged ``reason = 4`` (``NIS_ALARM``; it
+filter is diverging from its model: the sample is flagged ``reason = 10`` (``NIS_ALARM``; it
 stays ``valid`` so that scores count it), the covariance of the body, force and parameter states
 is inflated by the ratio of the window's mean NIS per dof to 1 (at most ``inflation_max``), and
 the window restarts. Inflation lets the measurements pull the state back (recovery) without a
@@ -125,7 +125,13 @@ from sideslip.estimators.gnss import (
 )
 from sideslip.estimators.kinematic import has_pose
 from sideslip.estimators.model_bank import LN_2PI, mixture_moments, mode_probabilities
-from sideslip.estimators.paper_ekf import EkfConfig, availability, hold_last, piece_backend
+from sideslip.estimators.paper_ekf import (
+    EkfConfig,
+    availability,
+    hold_last,
+    piece_backend,
+    sample_reason,
+)
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_model import (
     Layout,
@@ -402,6 +408,7 @@ NO_POSE_BETA = BetaTerms(consider=0.025, rate=0.25, correction=0.0)
 
 #: Adaptation of the robust estimator with the pose: the yaw-inertia scale too.
 POSE_ADAPTATION = AdaptationConfig(yaw_inertia=True, max_yaw_accel=math.inf)
+
 
 class _Inputs(NamedTuple):
     """What one pass of a filter over a recording reads (:meth:`RobustFilter._inputs_of`)."""
@@ -925,17 +932,10 @@ class RobustFilter:
             reacquire = state.reacquire - dt if state.reacquire - dt > 1e-9 else 0.0
         else:
             reacquire = min(state.reacquire + dt, base.settle_time)
-        valid = age >= base.settle_time and not reacquiring and any_avail
-        if not any_avail:
-            reason = RobustReason.GAP
-        elif not valid:
-            reason = RobustReason.SETTLING
-        elif rejected.any():
-            reason = RobustReason.OUTLIER
-        elif not avail.all():
-            reason = RobustReason.DROPOUT
-        else:
-            reason = RobustReason.OK
+        settled = age >= base.settle_time and not reacquiring
+        valid = settled and any_avail
+        reason = RobustReason(int(sample_reason(any_avail, settled, bool(rejected.any()),
+                                                bool(avail.all()))))
         wn, wd, pos = state.window_nis, state.window_dof, state.window_pos
         if cfg.nis_monitor and dof > 0:
             wn, wd = wn.copy(), wd.copy()
