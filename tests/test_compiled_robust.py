@@ -264,10 +264,11 @@ def _concatenated(pieces) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]
 
 
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
-@pytest.mark.parametrize("case", ["launches", "gnss-10Hz", "half-yaw-inertia"])
+@pytest.mark.parametrize("case", ["launches", "gnss-10Hz", "half-yaw-inertia", "faults"])
 def test_pieces_are_exactly_one_run(case: str, backend: str) -> None:
-    """Piece boundaries every 97 samples (inside parking, settling, resets and NIS windows):
-    the concatenated pieces are bit for bit the run over the whole log."""
+    """Piece boundaries every 97 samples (inside parking, settling, resets and NIS windows;
+    with the faults inside the ay dropout and the restarting steer gap): the concatenated
+    pieces are bit for bit the run over the whole log."""
     rec, f, ref, fast = _runs(case)
     whole = fast if backend == "numba" else ref
     with np.errstate(all="ignore"):
