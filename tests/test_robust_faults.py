@@ -89,3 +89,16 @@ def test_a_steer_gap_is_a_prediction_then_reacquired_or_restarted(duration: floa
     after = est.valid & (rec.t >= 4.0 + duration)
     assert after.sum() > 300
     assert np.abs(err[after]).max() < after_max
+
+
+def test_reason_names_of_the_robust_estimates() -> None:
+    from sideslip.estimators.paper_ekf import reason_names
+
+    rec = inject(_clean(), "ay", "dropout", 4.0, 1.0, 0.0)
+    rec = inject(rec, "yaw_rate", "spike", 6.0, 0.0, math.radians(30.0))
+    rec = inject(rec, "steer", "dropout", 7.0, 0.1, 0.0)
+    est = run_robust(rec, "punto")
+    names = reason_names(est)
+    assert {"ok", "settling", "dropout", "outlier", "gap"} <= set(names)
+    assert est.metadata["reason_codes"]["10"] == "nis_alarm"
+    np.testing.assert_array_equal(names == "dropout", est["reason"] == RobustReason.DROPOUT)

@@ -273,9 +273,16 @@ def sample_reason(any_available: bool, settled: bool, rejected: bool,
 
 
 def reason_names(estimates: Estimates) -> NDArray[np.str_]:
-    """The :class:`Reason` name (``"ok"``, ``"outlier"``, ...) of every sample of ``estimates``."""
-    names = np.array([REASON_CODES[c] for c in sorted(REASON_CODES)])
-    return names[np.asarray(estimates["reason"], dtype=np.int64)]
+    """The reason name (``"ok"``, ``"outlier"``, ...) of every sample of ``estimates``: from
+    their ``metadata["reason_codes"]`` (the robust filter's has ``"nis_alarm"`` too), else
+    :data:`REASON_CODES`; ``"unknown"`` for a code neither lists."""
+    given = estimates.metadata.get("reason_codes")
+    codes = {int(k): str(v) for k, v in given.items()} if given else REASON_CODES
+    reason = np.asarray(estimates["reason"], dtype=np.int64)
+    table = np.full(max(max(codes), int(reason.max(initial=0))) + 1, "unknown", dtype=object)
+    for code, name in codes.items():
+        table[code] = name
+    return np.asarray(table[reason], dtype=np.str_)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1325,6 +1325,7 @@ class RobustFilter:
                               for f in dataclasses.fields(self._noise)},
                     "vx_source": run.source, "gnss": lay.has_pose,
                     "states": lay.names(),
+                    "reason_codes": {str(int(r)): r.name.lower() for r in RobustReason},
                     "beta_terms": dataclasses.asdict(self._beta_terms),
                     "sigma_weights": {"alpha": self._weights.alpha,
                                       "beta": self._weights.beta,
