@@ -1,6 +1,7 @@
 """Soak test: a 10-hour log through the compiled EKF, checked for NaN, covariance and drift.
 
 Run:  python bench/soak.py [--hours 10] [--rate 100] [--seeds 4] [--no-covariance]
+      python bench/soak.py --method robust     (the robust filter, without a pose here)
 
 The log is built by repeating simulated maneuvers (paper sine, step, sine with dwell, lane
 change, slalom, circle, all at 15 m/s, ``--seeds`` noise seeds each) end to end on one
@@ -19,6 +20,11 @@ fraction, resets, the smallest eigenvalue of P and the largest relative asymmetr
 totals, the throughput, and whether the two runs agree bit for bit. The exit status is 1 when
 any output is non-finite, a row is missing, P loses symmetry or definiteness, or the last hour's
 RMSE exceeds the first hour's by more than 20 %.
+
+``--method robust`` runs the robust filter instead (its bank of two unscented filters; the log
+has no pose, so without the pose block) through ``RobustFilter.run_pieces`` once: the
+augmented covariance of each piece (n, 11, 11) is checked as it comes, so memory stays bounded,
+and the adapted parameters' range is printed.
 """
 
 from __future__ import annotations
@@ -139,6 +145,56 @@ def soak(rec: Any, *, covariance: bool = True, window_s: float = 3600.0) -> dict
     return figures
 
 
+def soak_robust(rec: Any, *, window_s: float = 3600.0, rows: int = 65_536) -> dict[str, Any]:
+    """The robust filter over the log in pieces; the figures of :func:`soak` (P of every
+    piece checked as it comes) and the range of the adapted parameters."""
+    from sideslip.estimators.robust_filter import RobustFilter, RobustReason
+
+    n = len(rec)
+    beta, valid, reason = np.empty(n), np.empty(n, dtype=bool), np.empty(n)
+    params: dict[str, list[float]] = {}
+    min_eig, asym = np.empty(n), np.empty(n)
+    finite = 0
+    t0 = time.perf_counter()
+    a = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for piece in RobustFilter("punto").run_pieces(rec, rows=rows):
+            m = len(piece)
+            sl = slice(a, a + m)
+            beta[sl], valid[sl], reason[sl] = piece["beta"], piece.valid, piece["reason"]
+            cols = np.column_stack([np.asarray(v, dtype=float) for v in piece.columns.values()])
+            finite += int((~np.isfinite(cols)).sum())
+            min_eig[sl], asym[sl] = covariance_figures(piece.extras["augmented_covariance"])
+            for name in ("friction_est", "stiffness_scale_front", "stiffness_scale_rear"):
+                col = np.asarray(piece[name])[piece.valid]
+                if col.size:
+                    lo, hi = params.get(name, [np.inf, -np.inf])
+                    params[name] = [min(lo, float(col.min())), max(hi, float(col.max()))]
+            a += m
+    wall = time.perf_counter() - t0
+    err = np.degrees(beta - rec["true_beta"])
+    hour = int(round(window_s * rec.rate))
+    per_hour = []
+    for b in range(0, n - hour // 2, hour):
+        sl = slice(b, min(b + hour, n))
+        v = valid[sl]
+        e = err[sl][v]
+        per_hour.append({"hour": b // hour + 1, "rmse_deg": float(np.sqrt(np.mean(e**2))),
+                         "max_deg": float(np.max(np.abs(e))), "valid": float(v.mean()),
+                         "resets": int(np.sum(reason[sl] == RobustReason.RESET)),
+                         "min_eig": float(min_eig[sl].min()), "asym": float(asym[sl].max())})
+    return {"samples": n, "hours": rec.duration / 3600.0, "rows": a, "backend": "robust",
+            "wall_s": wall, "samples_per_s": n / wall, "rows_in_order": a == n,
+            "non_finite": finite, "valid_fraction": float(valid.mean()),
+            "resets": int(np.sum(reason == RobustReason.RESET)),
+            "min_eigenvalue": float(min_eig.min()), "max_asymmetry": float(asym.max()),
+            "spd": bool(min_eig.min() > 0.0), "per_hour": per_hour,
+            "rmse_deg": float(np.sqrt(np.mean(err[valid] ** 2))),
+            "drift_ratio": per_hour[-1]["rmse_deg"] / per_hour[0]["rmse_deg"],
+            "parameters": params}
+
+
 def failures(fig: dict[str, Any]) -> list[str]:
     """What makes the soak fail (module docstring)."""
     out = []
@@ -162,23 +218,31 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=4)
     parser.add_argument("--no-covariance", action="store_true",
                         help="skip the full-covariance run (needs ~640 B per sample)")
+    parser.add_argument("--method", choices=("ekf", "robust"), default="ekf")
     args = parser.parse_args()
     t0 = time.perf_counter()
     rec = build_log(args.hours, args.rate, args.seeds)
     print(f"log: {len(rec)} samples, {rec.duration / 3600:.2f} h at {args.rate:g} Hz "
           f"(cycle of {rec.metadata['soak']['cycle_samples']} samples), built in "
           f"{time.perf_counter() - t0:.1f} s")
-    fig = soak(rec, covariance=not args.no_covariance)
+    if args.method == "robust":
+        fig = soak_robust(rec)
+    else:
+        fig = soak(rec, covariance=not args.no_covariance)
     print(f"estimate: backend {fig['backend']}, {fig['wall_s']:.1f} s, "
           f"{fig['samples_per_s'] / 1e3:.0f} k samples/s; {fig['rows']} rows "
           f"({'in order' if fig['rows_in_order'] else 'NOT in order'}), "
           f"{fig['non_finite']} non-finite values, valid {100 * fig['valid_fraction']:.2f} %, "
           f"{fig['resets']} resets")
+    if "parameters" in fig:
+        print("adapted parameters over valid samples: " + ", ".join(
+            f"{k} {lo:.3f}-{hi:.3f}" for k, (lo, hi) in fig["parameters"].items()))
     if "spd" in fig:
         print(f"covariance: {len(rec)} matrices, min eigenvalue (unit-diagonal scaling) "
               f"{fig['min_eigenvalue']:.3g}, max relative asymmetry {fig['max_asymmetry']:.3g}, "
-              f"SPD throughout: {fig['spd']}; second run {fig['covariance_run_s']:.1f} s, "
-              f"identical beta: {fig['runs_identical']}")
+              f"SPD throughout: {fig['spd']}"
+              + (f"; second run {fig['covariance_run_s']:.1f} s, identical beta: "
+                 f"{fig['runs_identical']}" if "runs_identical" in fig else ""))
     print(f"{'hour':>4} {'rmse [deg]':>10} {'max [deg]':>9} {'valid':>7} {'resets':>6}"
           + (f" {'min eig':>9} {'asym':>9}" if "spd" in fig else ""))
     for row in fig["per_hour"]:

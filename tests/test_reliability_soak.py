@@ -41,3 +41,21 @@ def test_ten_minutes_through_the_compiled_path() -> None:
     rmse = [row["rmse_deg"] for row in fig["per_hour"]]
     assert len(rmse) >= 6 and max(rmse) <= 1.05 * rmse[0] + 1e-3
     assert fig["valid_fraction"] > 0.99
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="the soak runs the compiled path (numba)")
+def test_ten_minutes_through_the_robust_filter() -> None:
+    """The robust bank in pieces over the same log: finite rows in order, P positive definite
+    at every sample, no drift, the adapted parameters inside physical ranges."""
+    bench = _bench()
+    rec = bench.build_log(hours=10 / 60, seeds=1)
+    cycle = rec.metadata["soak"]["cycle_samples"] / rec.rate
+    fig = bench.soak_robust(rec, window_s=cycle, rows=7_001)
+    assert bench.failures(fig) == []
+    assert fig["rows"] == len(rec) and fig["non_finite"] == 0 and fig["spd"]
+    assert fig["valid_fraction"] > 0.99
+    lo, hi = fig["parameters"]["friction_est"]
+    assert 0.5 < lo and hi < 1.6  # the file's 0.9; the truth's tires are not Dugoff's
+    for name in ("stiffness_scale_front", "stiffness_scale_rear"):
+        lo, hi = fig["parameters"][name]
+        assert 0.7 < lo and hi < 1.4
