@@ -22,6 +22,7 @@ reported as such when any of its seeds is, and is left out of the floors (not of
 Usage::
 
     python bench/robustness.py [--seeds 5] [--jobs 2] [--quick] [--with-ukf] [--write-docs]
+    python bench/robustness.py --first-seed 5 --seeds 5     # held-out seeds 5-9
     python bench/robustness.py --only robust --maneuvers paper-sine,step --vehicles punto \
         --mismatches "nominal,yaw inertia" --seeds 2 --jobs 1      # a fast subset
 
@@ -427,6 +428,9 @@ def _pick(value: str | None, allowed: tuple[str, ...], what: str) -> tuple[str, 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="seeds first-seed .. first-seed + seeds - 1 (5 with 5: seeds that "
+                         "chose no coefficient, docs/robust.md)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="1 seed, punto only")
     ap.add_argument("--with-ukf", action="store_true")
@@ -444,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     maneuvers = _pick(args.maneuvers, tuple(sideslip.sim.MANEUVERS), "maneuvers")
     vehicles = _pick(args.vehicles, ("punto",) if args.quick else VEHICLES, "vehicles")
     mismatches = _pick(args.mismatches, MISMATCHES, "mismatches")
-    seeds = range(1 if args.quick else args.seeds)
+    seeds = range(args.first_seed, args.first_seed + (1 if args.quick else args.seeds))
     estimators: tuple[str, ...] = (*ESTIMATORS, "ukf") if args.with_ukf else ESTIMATORS
     if args.only:
         estimators = _pick(args.only, tuple(REGISTRY), "only")
@@ -453,7 +457,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.default not in estimators:
         raise SystemExit(f"--default {args.default!r} is not among {', '.join(estimators)}")
     full = (maneuvers == tuple(sideslip.sim.MANEUVERS) and vehicles == VEHICLES
-            and mismatches == MISMATCHES and args.seeds == 5 and not args.quick
+            and mismatches == MISMATCHES and args.seeds == 5 and args.first_seed == 0
+            and not args.quick
             and set(ESTIMATORS) <= set(estimators))
     if args.write_docs and not full:
         print("--write-docs needs the full grid (5 seeds, every cell, the default estimators)",
