@@ -11,8 +11,13 @@ import pytest
 
 import sideslip
 from sideslip.estimates import Estimates
-from sideslip.estimators.beta_budget import correction_rate, explained_variance, lowpass
-from sideslip.estimators.robust_filter import RobustConfig, RobustFilter, run_robust
+from sideslip.estimators.beta_budget import (
+    correction_rate,
+    explained_variance,
+    explained_variance_block,
+    lowpass,
+)
+from sideslip.estimators.robust_filter import BetaTerms, RobustConfig, RobustFilter, run_robust
 from sideslip.estimators.state import State
 from sideslip.params.loader import load_vehicle
 
@@ -164,3 +169,43 @@ def test_band_follows_the_error_not_the_slip_rate() -> None:
     assert rmse_new == rmse  # the budget does not touch the estimate
     assert std_new < 0.4 * std_old and cov > 0.9
     assert _band("slalom", 0.7, RobustConfig.robust())[2] > 0.85
+
+
+def test_explained_variance_of_a_block_is_the_schur_complement() -> None:
+    """Var(g) - Var(g | theta) for a block theta of 3 states: m_gg - m_gt m_tt^-1 m_tg removed,
+    computed here from the joint covariance; for one state the same as explained_variance."""
+    rng = np.random.default_rng(6)
+    jac, cross, cov, expect = [], [], [], []
+    for _ in range(20):
+        a = rng.standard_normal((5, 5))
+        p = a @ a.T + 0.1 * np.eye(5)  # states (vx, vy, theta_1..3)
+        j = rng.standard_normal(2)
+        m_gt = j @ p[:2, 2:]
+        conditional = j @ p[:2, :2] @ j - m_gt @ np.linalg.solve(p[2:, 2:], m_gt)
+        jac.append(j), cross.append(p[:2, 2:]), cov.append(p[2:, 2:])
+        expect.append(j @ p[:2, :2] @ j - conditional)
+    got = explained_variance_block(np.array(jac), np.array(cross), np.array(cov))
+    np.testing.assert_allclose(got, expect, rtol=1e-9)
+    one = explained_variance_block(np.array(jac), np.array(cross)[:, :, :1],
+                                   np.array(cov)[:, :1, :1])
+    single = explained_variance(np.array(jac), np.array(cross)[:, :, 0], np.array(cov)[:, 0, 0])
+    np.testing.assert_allclose(one, single, rtol=1e-9)
+
+
+def test_without_the_pose_the_band_includes_the_stiffness_level() -> None:
+    """Without the pose the stiffness level is observable only in transients, and the reported
+    band includes what the parameter block's uncertainty explains (NO_POSE_BETA): on the step
+    with tires 1.4x the file's, beta is 0.21 deg off and the band covers it 86 % of the time
+    (with the friction part only: 26 %)."""
+    rec = sideslip.simulate("step", vehicle=_scaled_tires(1.4), seed=0)
+    friction_only = RobustConfig.robust(
+        use_gnss=False, beta_terms_without_pose=BetaTerms(consider=0.025, rate=0.25))
+
+    def coverage(cfg: RobustConfig) -> float:
+        est = run_robust(rec, VEHICLE, config=cfg)
+        ok = est.valid
+        err = np.asarray(est["beta"])[ok] - np.asarray(rec["true_beta"])[ok]
+        return float(np.mean(np.abs(err) <= 2 * np.asarray(est["beta_std"])[ok]))
+
+    assert coverage(RobustConfig.robust(use_gnss=False)) > 0.8
+    assert coverage(friction_only) < 0.4

@@ -90,6 +90,17 @@ def correction_rate(beta: Array, rate: Array, t: Array, t_prev: float,
     return out
 
 
+def explained_variance_block(jac: Array, cross: Array, cov: Array) -> Array:
+    """Variance of a linearised output explained by a block of states (N,): with ``jac`` (N, m)
+    its gradient over some states, ``cross`` (N, m, q) their cross-covariance with the block
+    and ``cov`` (N, q, q) the block's covariance, c cov^+ c^T with c = jac . cross (the
+    pseudo-inverse: a state with no variance explains nothing). :func:`explained_variance`
+    for q = 1."""
+    c = np.einsum("ni,nij->nj", jac, cross)
+    inv = np.linalg.pinv(cov, hermitian=True)
+    return np.asarray(np.einsum("ni,nij,nj->n", c, inv, c), dtype=np.float64)
+
+
 def explained_variance(jac: Array, cross: Array, var: Array) -> Array:
     """Variance of a linearised output explained by one state's uncertainty (N,).
 

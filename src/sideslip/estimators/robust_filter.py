@@ -42,7 +42,9 @@ rate c with a correction time constant T is about T c behind, and c averages out
 the model fits (its corrections are the innovations' white noise). Without the pose the
 measurements hardly correct beta, so the correction term cannot see the error there:
 ``beta_terms_without_pose`` (robust default ``NO_POSE_BETA``: 0.025, 0.25 s, no correction
-term). The terms are "consider" terms (Schmidt 1966): they widen the reported band without
+term, and the part of sigma_P that the whole parameter block explains at full scale in place
+of the friction part: without the pose the stiffness level stays uncertain, and so is beta).
+The terms are "consider" terms (Schmidt 1966): they widen the reported band without
 driving the gain. They are applied to the bank's mixed state (``model_bank``). On the
 robustness grid 119 of 121 cells are inside [85, 99] % coverage (the session-4 budget, 0.025,
 0.25 s and no correction term: 114), and the band's mean is ~2x the RMSE against ~3.4-4.7x;
@@ -113,7 +115,12 @@ from sideslip.estimators.adaptive import (
     parameter_noise,
     parameter_prior,
 )
-from sideslip.estimators.beta_budget import correction_rate, explained_variance, lowpass
+from sideslip.estimators.beta_budget import (
+    correction_rate,
+    explained_variance,
+    explained_variance_block,
+    lowpass,
+)
 from sideslip.estimators.gnss import (
     HEADING_FLOOR,
     POSITION_FLOOR,
@@ -200,11 +207,15 @@ class BetaTerms:
         Timing error [s] on the smoothed d beta/dt.
     correction : float
         Correction time constant [s] on the smoothed correction rate.
+    parameters : bool
+        Report the part of sigma_P that the whole parameter block (mu, k_f, k_r, ...) explains
+        at ``beta_friction_scale`` (full scale by default), not the friction state's alone.
     """
 
     consider: float = 0.0
     rate: float = 0.0
     correction: float = 0.0
+    parameters: bool = False
 
     def __post_init__(self) -> None:
         for name in ("consider", "rate", "correction"):
@@ -404,7 +415,7 @@ NO_POSE_ADAPTATION = AdaptationConfig(max_yaw_accel=math.inf, max_stiffness_util
 
 #: The beta_std consider terms of the robust estimator without the pose (session 4's: the
 #: correction term needs the pose's corrections of beta; docs/robust.md).
-NO_POSE_BETA = BetaTerms(consider=0.025, rate=0.25, correction=0.0)
+NO_POSE_BETA = BetaTerms(consider=0.025, rate=0.25, correction=0.0, parameters=True)
 
 #: Adaptation of the robust estimator with the pose: the yaw-inertia scale too.
 POSE_ADAPTATION = AdaptationConfig(yaw_inertia=True, max_yaw_accel=math.inf)
@@ -1242,7 +1253,10 @@ class RobustFilter:
         body = slice(State.VX, State.VY + 1)
         propagated = np.einsum("ni,nij,nj->n", jac, ps[:, body, body], jac)
         friction = np.zeros_like(propagated)
-        if lay.adaptive:
+        if lay.adaptive and terms.parameters:
+            par = lay.params
+            friction = explained_variance_block(jac, ps[:, body, par], ps[:, par, par])
+        elif lay.adaptive:
             friction = explained_variance(jac, ps[:, body, lay.log_mu],
                                           ps[:, lay.log_mu, lay.log_mu])
         var = (cfg.beta_noise_scale**2 * np.maximum(propagated - friction, 0.0)
