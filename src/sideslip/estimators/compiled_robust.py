@@ -5,13 +5,16 @@ goes through ``step`` and ~100 numpy calls on 14 x 14 and 29 x 14 arrays, and ne
 ~900 us per sample is interpreter and call overhead (the transition and the moments of 29 points of
 14 states and a 7-row update are some 30 k flops and 350 calls of atan, sin and exp). This module
 runs the same algorithm for every configuration the class supports (the plain UKF and the robust
-estimator; with or without the pose block and the parameter block; per-tire or per-axle
+estimator; with or without the pose block and the parameter block, of three parameters or four
+with the yaw-inertia scale; per-tire or per-axle
 load-dependent stiffness; Dugoff or Magic-Formula curve) as a single ``numba.njit(cache=True)``
 function over plain float64 arrays: parking at low speed with hysteresis, settling, resets on a
 non-finite result or a failed factorisation, the sigma points with the same weights and the same
 safe-Cholesky fallbacks, the sub-stepped transition of every point, the weighted moments, Q with
 the excitation gate of the parameter random walks, the vehicle measurement (linear H for the
-sample's steer) and the asynchronous pose fixes (heading innovation wrapped), the update with
+sample's steer; only the outputs available and inside the innovation gate, with the gaps'
+re-acquisition and restart) and the asynchronous pose fixes (heading innovation wrapped), the
+update with
 frozen (Schmidt) gain rows in Joseph form, the projection of the parameters onto their range, the
 NIS window with its alarm and covariance inflation, reason codes and excitation flags. It writes
 the caller's preallocated per-sample arrays, the ones ``RobustFilter.run`` collects, so that
