@@ -836,10 +836,11 @@ class RobustFilter:
             A GNSS/INS pose of this sample (ignored without the pose block).
         available : array_like of bool, shape (4,), optional
             Which of [r, Vx, ax, ay] hold a real measurement (all, by default): only those
-            update; none is a GAP (prediction only, with the pose fix if any, ``valid = 0``),
-            some masked a DROPOUT. A masked entry of ``z`` is not used as a measurement; the
-            low-speed test and a (re)start take ``z`` as given (``run`` holds the last
-            available value there).
+            update, and of them only those inside the innovation gate (OUTLIER; module
+            docstring, "Sensor faults"); none available is a GAP (prediction only, with the
+            pose fix if any, ``valid = 0``), some masked a DROPOUT. A masked entry of ``z`` is
+            not used as a measurement; the low-speed test and a (re)start take ``z`` as given
+            (``run`` holds the last available value there).
         """
         avail = _ALL_OUTPUTS if available is None else np.asarray(available, dtype=bool)
         if avail.shape != (N_OUTPUTS,):
