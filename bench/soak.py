@@ -85,6 +85,29 @@ def covariance_figures(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return min_eig, asym
 
 
+def error_figures(err: np.ndarray, valid: np.ndarray, resets: np.ndarray, window: int,
+                  min_eig: np.ndarray | None = None,
+                  asym: np.ndarray | None = None) -> dict[str, Any]:
+    """``per_hour`` (a row per ``window`` samples; a last partial window under half is
+    dropped), ``rmse_deg`` and ``drift_ratio`` of the beta error ``err`` [deg] over the
+    ``valid`` samples; ``resets`` marks the reset samples."""
+    n = err.size
+    per_hour = []
+    for a in range(0, n - window // 2, window):
+        sl = slice(a, min(a + window, n))
+        v = valid[sl]
+        e = err[sl][v]
+        row = {"hour": a // window + 1, "rmse_deg": float(np.sqrt(np.mean(e**2))),
+               "max_deg": float(np.max(np.abs(e))), "valid": float(v.mean()),
+               "resets": int(np.sum(resets[sl]))}
+        if min_eig is not None and asym is not None:
+            row["min_eig"] = float(min_eig[sl].min())
+            row["asym"] = float(asym[sl].max())
+        per_hour.append(row)
+    return {"per_hour": per_hour, "rmse_deg": float(np.sqrt(np.mean(err[valid] ** 2))),
+            "drift_ratio": per_hour[-1]["rmse_deg"] / per_hour[0]["rmse_deg"]}
+
+
 def soak(rec: Any, *, covariance: bool = True, window_s: float = 3600.0) -> dict[str, Any]:
     """Run the log through the compiled path; the figures (module docstring).
 
@@ -110,9 +133,6 @@ def soak(rec: Any, *, covariance: bool = True, window_s: float = 3600.0) -> dict
         "resets": int(np.sum(est["reason"] == Reason.RESET)),
     }
     err = np.degrees(est["beta"] - rec["true_beta"])
-    rate = rec.rate
-    per_hour = []
-    hour = int(round(window_s * rate))
     min_eig = asym = None
     if covariance:
         t1 = time.perf_counter()
@@ -127,21 +147,8 @@ def soak(rec: Any, *, covariance: bool = True, window_s: float = 3600.0) -> dict
         figures["max_asymmetry"] = float(asym.max())
         figures["spd"] = bool(min_eig.min() > 0.0)
         del full
-    for a in range(0, n - hour // 2, hour):  # a last partial window under half is dropped
-        sl = slice(a, min(a + hour, n))
-        v = est.valid[sl]
-        e = err[sl][v]
-        row = {"hour": a // hour + 1, "rmse_deg": float(np.sqrt(np.mean(e**2))),
-               "max_deg": float(np.max(np.abs(e))), "valid": float(v.mean()),
-               "resets": int(np.sum(est["reason"][sl] == Reason.RESET))}
-        if min_eig is not None and asym is not None:
-            row["min_eig"] = float(min_eig[sl].min())
-            row["asym"] = float(asym[sl].max())
-        per_hour.append(row)
-    figures["per_hour"] = per_hour
-    valid = est.valid
-    figures["rmse_deg"] = float(np.sqrt(np.mean(err[valid] ** 2)))
-    figures["drift_ratio"] = per_hour[-1]["rmse_deg"] / per_hour[0]["rmse_deg"]
+    figures.update(error_figures(err, est.valid, est["reason"] == Reason.RESET,
+                                 int(round(window_s * rec.rate)), min_eig, asym))
     return figures
 
 
@@ -174,24 +181,14 @@ def soak_robust(rec: Any, *, window_s: float = 3600.0, rows: int = 65_536) -> di
             a += m
     wall = time.perf_counter() - t0
     err = np.degrees(beta - rec["true_beta"])
-    hour = int(round(window_s * rec.rate))
-    per_hour = []
-    for b in range(0, n - hour // 2, hour):
-        sl = slice(b, min(b + hour, n))
-        v = valid[sl]
-        e = err[sl][v]
-        per_hour.append({"hour": b // hour + 1, "rmse_deg": float(np.sqrt(np.mean(e**2))),
-                         "max_deg": float(np.max(np.abs(e))), "valid": float(v.mean()),
-                         "resets": int(np.sum(reason[sl] == RobustReason.RESET)),
-                         "min_eig": float(min_eig[sl].min()), "asym": float(asym[sl].max())})
+    resets = reason == RobustReason.RESET
     return {"samples": n, "hours": rec.duration / 3600.0, "rows": a, "backend": "robust",
             "wall_s": wall, "samples_per_s": n / wall, "rows_in_order": a == n,
             "non_finite": finite, "valid_fraction": float(valid.mean()),
-            "resets": int(np.sum(reason == RobustReason.RESET)),
+            "resets": int(np.sum(resets)),
             "min_eigenvalue": float(min_eig.min()), "max_asymmetry": float(asym.max()),
-            "spd": bool(min_eig.min() > 0.0), "per_hour": per_hour,
-            "rmse_deg": float(np.sqrt(np.mean(err[valid] ** 2))),
-            "drift_ratio": per_hour[-1]["rmse_deg"] / per_hour[0]["rmse_deg"],
+            "spd": bool(min_eig.min() > 0.0),
+            **error_figures(err, valid, resets, int(round(window_s * rec.rate)), min_eig, asym),
             "parameters": params}
 
 
