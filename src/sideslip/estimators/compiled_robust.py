@@ -1141,7 +1141,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
     wd = np.zeros(max(w, 1))
     scale = np.ones(n)
     frozen = np.zeros(n, dtype=np.bool_)
-    otime = np.zeros(4)       # how long each output has been rejected by the gate
+    otime = np.zeros(4)       # how long each output has been beyond the gate, without a break
     used = np.zeros(4, dtype=np.bool_)
     gate = s[P_GATE]
 
@@ -1221,6 +1221,8 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         hrow[0, 4] = cd / mass
         hrow[1, 4] = sd / mass
         gl = _load_factors(fz, md)
+        any_avail = avail[k, 0] or avail[k, 1] or avail[k, 2] or avail[k, 3]
+        all_avail = avail[k, 0] and avail[k, 1] and avail[k, 2] and avail[k, 3]
 
         # --- predict: sigma points, transition, moments, + Q ---------------------------------
         exc_s = False
@@ -1268,10 +1270,9 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                     pts[ip, ipy] = st[10]
             _moments(pts, npts, n, wm0, wm1, wc0, wc1, xp, pp)
             # nothing is adapted in a gap or its re-acquisition: the held inputs are not the car's
-            measured = ((avail[k, 0] or avail[k, 1] or avail[k, 2] or avail[k, 3])
-                        and not reacq > 0.0)
             exc_s, exc_f, exc_i = _process_noise(x, fz, dt, cd, sd, iv, s, v, qd, frozen,
-                                                 age + dt >= settle and measured)
+                                                 age + dt >= settle and any_avail
+                                                 and not reacq > 0.0)
             for i in range(n):
                 pp[i, i] += qd[i]
         if not ok:
@@ -1281,7 +1282,6 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
                 o_exc, o_ll)
             continue
 
-        any_avail = avail[k, 0] or avail[k, 1] or avail[k, 2] or avail[k, 3]
         if any_avail and blind > s[P_MAX_BLIND]:
             # the open-loop prediction of a long gap is not trusted: start again
             active, age, wpos, filled, dof_sum, blind, reacq = _restart(
@@ -1412,7 +1412,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             reason = _SETTLING
         elif rejected_any:
             reason = _OUTLIER
-        elif not (avail[k, 0] and avail[k, 1] and avail[k, 2] and avail[k, 3]):
+        elif not all_avail:
             reason = _DROPOUT
         else:
             reason = _OK

@@ -484,7 +484,8 @@ class RobustState:
     reacquire : float
         Re-acquisition time left after a gap (gate open, ``valid = 0``) [s].
     outlier_time : tuple of 4 float
-        How long each of [r, Vx, ax, ay] has been rejected by the gate without a break [s].
+        How long each of [r, Vx, ax, ay] has been beyond the gate without a break [s] (it is
+        rejected for the first ``max_outlier_time`` of that).
     """
 
     x: Array
