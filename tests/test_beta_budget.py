@@ -3,7 +3,6 @@ correction term."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -20,15 +19,10 @@ from sideslip.estimators.beta_budget import (
 from sideslip.estimators.robust_filter import BetaTerms, RobustConfig, RobustFilter, run_robust
 from sideslip.estimators.state import State
 from sideslip.params.loader import load_vehicle
+from test_robust import _stiffer
 
 VEHICLE = load_vehicle("punto")
 
-
-def _scaled_tires(factor: float) -> sideslip.VehicleParams:
-    t = VEHICLE.tires
-    return dataclasses.replace(VEHICLE, tires=dataclasses.replace(
-        t, cornering_stiffness_front=t.cornering_stiffness_front * factor,
-        cornering_stiffness_rear=t.cornering_stiffness_rear * factor))
 
 
 def test_lowpass_step_response_is_the_exponential_on_uneven_samples() -> None:
@@ -138,7 +132,7 @@ def test_correction_rate_by_hand() -> None:
 
 def _band(maneuver: str, factor: float, cfg: RobustConfig) -> tuple[float, float, float]:
     """Mean beta_std, beta RMSE and +-2 sigma coverage of a run against the truth."""
-    rec = sideslip.simulate(maneuver, vehicle=_scaled_tires(factor), seed=0)
+    rec = sideslip.simulate(maneuver, vehicle=_stiffer(VEHICLE, factor), seed=0)
     est = run_robust(rec, VEHICLE, config=cfg)
     ok = est.valid
     err = np.asarray(est["beta"])[ok] - np.asarray(rec["true_beta"])[ok]
@@ -197,7 +191,7 @@ def test_without_the_pose_the_band_includes_the_stiffness_level() -> None:
     band includes what the parameter block's uncertainty explains (NO_POSE_BETA): on the step
     with tires 1.4x the file's, beta is 0.21 deg off and the band covers it 86 % of the time
     (with the friction part only: 26 %)."""
-    rec = sideslip.simulate("step", vehicle=_scaled_tires(1.4), seed=0)
+    rec = sideslip.simulate("step", vehicle=_stiffer(VEHICLE, 1.4), seed=0)
     friction_only = RobustConfig.robust(
         use_gnss=False, beta_terms_without_pose=BetaTerms(consider=0.025, rate=0.25))
 
