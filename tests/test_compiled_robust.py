@@ -299,19 +299,21 @@ def test_the_banks_two_threads_give_the_sequential_numbers(monkeypatch) -> None:
     monkeypatch.setattr(robust_filter, "ThreadPoolExecutor", Spy)
     monkeypatch.setattr(robust_filter, "_cpus", lambda: 2)
     threaded = f.run(rec, backend="numba")
-    assert len(submitted) == 2  # run() is one piece: a next() of each filter's pass
+    # run() is one piece: a next() of each filter's pass, and the next one (their ends)
+    # submitted before the piece is handed on (_in_step filters ahead)
+    assert len(submitted) == 4
     monkeypatch.setattr(robust_filter, "_cpus", lambda: 1)
     sequential = f.run(rec, backend="numba")
-    assert len(submitted) == 2
+    assert len(submitted) == 4
     monkeypatch.setattr(robust_filter, "_cpus", lambda: 2)
     monkeypatch.setenv("SIDESLIP_BANK_THREADS", "0")
     f.run(rec, backend="numba")
-    assert len(submitted) == 2
+    assert len(submitted) == 4
     monkeypatch.delenv("SIDESLIP_BANK_THREADS")
     for name in threaded.columns:
         np.testing.assert_array_equal(threaded[name], sequential[name], err_msg=name)
     pieces = list(f.run_pieces(rec, rows=131, backend="numba"))
-    assert len(submitted) == 2 + 2 * (len(pieces) + 1)  # each piece, then both passes' ends
+    assert len(submitted) == 4 + 2 * (len(pieces) + 1)  # each piece, then both passes' ends
     np.testing.assert_array_equal(np.concatenate([p["beta_std"] for p in pieces]),
                                   sequential["beta_std"])
 
@@ -423,3 +425,24 @@ def test_finite_check_sees_nan_and_inf() -> None:
             q = p.copy()
             q[i, j] = q[j, i] = bad
             assert not compiled_robust._finite(0.5, x, q, 14)
+
+
+def test_the_bank_filters_the_next_piece_while_this_one_is_used() -> None:
+    """_in_step hands a piece on only once the next piece of every pass is submitted, so the
+    mixture and writing of one piece overlap the filtering of the next (docs/performance.md);
+    the pieces come in order, whole, and a pass that ends early is an error."""
+    from sideslip.estimators.robust_filter import _in_step
+
+    submitted: list[int] = []
+
+    class Spy(ThreadPoolExecutor):
+        def submit(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+            submitted.append(1)
+            return super().submit(*args, **kwargs)
+
+    with Spy(2) as pool:
+        steps = _in_step([iter("abc"), iter("xyz")], pool)  # type: ignore[list-item]
+        assert next(steps) == ("a", "x") and len(submitted) == 4
+        assert list(steps) == [("b", "y"), ("c", "z")] and len(submitted) == 8
+        with pytest.raises(RuntimeError, match="different lengths"):
+            list(_in_step([iter("ab"), iter("x")], pool))  # type: ignore[list-item]

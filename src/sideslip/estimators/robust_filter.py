@@ -1428,17 +1428,21 @@ def _cpus() -> int:
 def _in_step(passes: list[Iterator[_Run]],
              pool: ThreadPoolExecutor | None) -> Iterator[tuple[_Run, ...]]:
     """The filters' passes advanced together, one piece of each at a time; with ``pool``,
-    each piece of the passes on its own thread (each pass only ever on one at a time)."""
+    each piece of the passes on its own thread (each pass only ever on one at a time), and
+    the next piece already filtering while the caller mixes and writes this one (the
+    caller's work is ~20 % of the whole: docs/performance.md). Each piece has its own arrays
+    (:meth:`RobustFilter._passes`), so filtering ahead changes none of the caller's."""
     if pool is None:
         yield from zip(*passes, strict=True)
         return
+    futures = [pool.submit(next, p, None) for p in passes]
     while True:
-        futures = [pool.submit(next, p, None) for p in passes]
         runs = [f.result() for f in futures]
         if all(r is None for r in runs):
             return
         if any(r is None for r in runs):
             raise RuntimeError("the bank's passes have different lengths")
+        futures = [pool.submit(next, p, None) for p in passes]
         yield tuple(runs)  # type: ignore[arg-type]
 
 
