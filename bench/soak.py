@@ -121,7 +121,7 @@ def soak(rec: Any, *, covariance: bool = True, window_s: float = 3600.0) -> dict
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        est = sideslip.estimate(rec)
+        est = sideslip.estimate(rec, method="ekf")
     wall = time.perf_counter() - t0
     cols = est.to_pandas()
     figures: dict[str, Any] = {

@@ -14,8 +14,8 @@ Run:  python bench/throughput.py [--hours 1.0] [--keep DIR]
   several) so that other load on a shared machine does not count; wall time is printed too.
 * End to end: ``sideslip estimate`` as a subprocess (the real CLI: start-up, imports, read,
   filter, kinematic beta, write) on a ``--hours`` long 100 Hz log built by concatenating
-  simulated maneuvers with continuous time, as CSV and as Parquet, and ``--method robust`` on
-  the Parquet file; wall time (warm: the second
+  simulated maneuvers with continuous time, ``--method ekf`` as CSV and as Parquet, and the
+  default method (``robust``) on the Parquet file; wall time (warm: the second
   of two runs, so the JIT cache and the page cache are warm) and the child's peak RSS
   (``/usr/bin/time -v`` when present, else ``resource.getrusage(RUSAGE_CHILDREN)`` in a fresh
   wrapper process per measurement).
@@ -27,7 +27,9 @@ Run:  python bench/throughput.py [--hours 1.0] [--keep DIR]
 * The truth simulator: simulated seconds per wall second at its integration rate.
 
 Floors (the issue "Speed"): compiled >= 1.5 M steps/s and >= 100x filterpy; Parquet end to end
-<= 3 s warm and <= 1 kB peak RSS per sample; simulator >= 50x real time.
+<= 3 s warm and <= 1 kB peak RSS per sample; simulator >= 50x real time. The end-to-end floors
+were set for the paper's EKF and are checked on ``--method ekf``; ``robust``, the default since
+it is the most accurate (docs/robust.md), is ~5x slower and its figures are reported.
 """
 
 from __future__ import annotations
@@ -260,8 +262,9 @@ def run_cli(args: list[str]) -> tuple[float, float]:
 
 
 def bench_end_to_end(rec, folder: Path) -> list[tuple[str, float, float, float]]:
-    """``sideslip estimate`` (the EKF) on the log as Parquet and CSV, and ``--method robust``
-    on the Parquet file: (label, wall [s], peak RSS [bytes], time to write the input [s])."""
+    """``sideslip estimate --method ekf`` on the log as Parquet and CSV, and the default method
+    (``robust``) on the Parquet file: (label, wall [s], peak RSS [bytes], time to write the
+    input [s])."""
     from sideslip.io.tables import write_recording
 
     rows = []
@@ -276,7 +279,7 @@ def bench_end_to_end(rec, folder: Path) -> list[tuple[str, float, float, float]]
                 str(out)]
         run_cli(args)  # cold: fills the JIT cache and the page cache
         wall, rss = min(run_cli(args) for _ in range(2))
-        rows.append((kind if method == "ekf" else f"{kind}, {method}", wall, rss, written))
+        rows.append((f"{kind}, {method}", wall, rss, written))
     return rows
 
 
@@ -355,8 +358,13 @@ def main() -> None:
         print(f"sideslip estimate, {n} samples, warm (wall time incl. start-up, read, write)")
         for label, wall, rss, written in bench_end_to_end(rec, folder):
             size = (folder / f"hour.{label.split(',')[0]}").stat().st_size / 1e6
+            floor = ""
+            if label == "parquet, ekf":
+                floor = (f"   floors 3 s, 1 kB: {'met' if wall <= 3.0 else 'NOT met'}, "
+                         f"{'met' if rss / n <= 1000.0 else 'NOT met'}")
             print(f"  {label:<16} {wall:6.2f} s   peak RSS {rss / 1e6:6.0f} MB = "
-                  f"{rss / n:5.0f} B/sample   (input {size:.0f} MB, written in {written:.1f} s)")
+                  f"{rss / n:5.0f} B/sample   (input {size:.0f} MB, written in {written:.1f} s)"
+                  f"{floor}")
     finally:
         if args.keep is None:
             shutil.rmtree(folder, ignore_errors=True)

@@ -40,3 +40,20 @@ def test_unknown_keyword_is_rejected() -> None:
         sideslip.estimate(rec, vehicle="punto", methd="ekf")  # type: ignore[call-arg]
     with pytest.raises(sideslip.SideslipError):
         sideslip.simulate("paper-sine", amplitude_typo=1.0)
+
+
+def test_the_default_method_is_robust_everywhere() -> None:
+    """The most accurate method on bench/robustness.py (docs/robust.md) is the default of the
+    library, the streaming writer and the CLI, and the estimates say which ran."""
+    import typer.main
+
+    from sideslip import api, cli
+
+    assert sideslip.DEFAULT_METHOD == "robust" and sideslip.DEFAULT_METHOD in sideslip.METHODS
+    for func in (api.estimate, api.estimate_to_file):
+        assert inspect.signature(func).parameters["method"].default == "robust"
+    for command in ("estimate", "report"):
+        params = typer.main.get_command(cli.app).commands[command].params  # type: ignore[attr-defined]
+        assert {p.name: p.default for p in params}["method"] == "robust"
+    rec = sideslip.simulate("paper-sine", duration=2.0)
+    assert sideslip.estimate(rec).metadata["method"] == "robust"

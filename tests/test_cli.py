@@ -126,3 +126,22 @@ def test_estimate_does_not_load_scipy_linalg_and_leaves_it_importable(tmp_path: 
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split() == ["False", "True", "6.0"]
     assert (tmp_path / "e.csv").stat().st_size > 0
+
+
+def test_a_long_log_without_numba_gets_a_hint(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without numba the default (robust) runs as numpy, ~560 samples/s: an hour of 100 Hz
+    would take ~11 min, so the CLI says so and names the extra; short logs get no note."""
+    import importlib.util
+
+    from sideslip import cli
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "numba" else real(name, *a))
+    hint = cli._slow_backend_hint("robust", 360_000)
+    assert hint is not None and "~11 min" in hint and "sideslip[fast]" in hint
+    assert cli._slow_backend_hint("robust", 10_000) is None       # 18 s: no note
+    assert cli._slow_backend_hint("ekf", 360_000) is not None       # 3 min
+    monkeypatch.setattr(importlib.util, "find_spec", real)
+    if real("numba") is not None:
+        assert cli._slow_backend_hint("robust", 360_000) is None

@@ -59,7 +59,8 @@ def test_csv_is_byte_identical(rec: Recording, whole: Estimates, tmp_path: Path)
     save_estimates(whole, tmp_path / "whole.csv")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        written = estimate_to_file(rec, tmp_path / "stream.csv", vehicle="punto", rows=ROWS)
+        written = estimate_to_file(rec, tmp_path / "stream.csv", vehicle="punto", method="ekf",
+                         rows=ROWS)
     assert (tmp_path / "stream.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
     assert written.rows == len(whole) and written.valid == int(whole.valid.sum())
     assert written.metadata["warnings"] == whole.metadata["warnings"]
@@ -70,7 +71,8 @@ def test_parquet_same_columns_values_and_metadata(rec: Recording, whole: Estimat
     save_estimates(whole, tmp_path / "whole.parquet")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        estimate_to_file(rec, tmp_path / "stream.parquet", vehicle="punto", rows=ROWS)
+        estimate_to_file(rec, tmp_path / "stream.parquet", vehicle="punto", method="ekf",
+                         rows=ROWS)
     a, groups_a = _parquet(tmp_path / "whole.parquet")
     b, groups_b = _parquet(tmp_path / "stream.parquet")
     assert groups_b > groups_a  # really written in pieces
@@ -89,7 +91,8 @@ def test_streamed_file_reads_back_as_the_whole_estimates(rec: Recording, whole: 
                                                          tmp_path: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        estimate_to_file(rec, tmp_path / "s.parquet", vehicle="punto", rows=ROWS)
+        estimate_to_file(rec, tmp_path / "s.parquet", vehicle="punto", method="ekf",
+                         rows=ROWS)
     back = read_estimates(tmp_path / "s.parquet")
     assert list(back.columns) == list(whole.columns)
     for name in whole.columns:
@@ -100,7 +103,8 @@ def test_stream_warns_as_estimate_does(rec: Recording, tmp_path: Path) -> None:
     from sideslip.io.validate import RepairWarning
 
     with pytest.warns(RepairWarning, match="yaw_rate"):
-        estimate_to_file(rec, tmp_path / "s.csv", vehicle="punto", rows=ROWS)
+        estimate_to_file(rec, tmp_path / "s.csv", vehicle="punto", method="ekf",
+                         rows=ROWS)
 
 
 @pytest.mark.parametrize("method", ["ukf", "robust"])
@@ -186,7 +190,7 @@ def test_estimator_error_mid_way_leaves_no_file(rec: Recording, tmp_path: Path,
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         with pytest.raises(_Boom):
-            estimate_to_file(rec, tmp_path / "e.parquet", rows=ROWS)
+            estimate_to_file(rec, tmp_path / "e.parquet", method="ekf", rows=ROWS)
     assert list(tmp_path.iterdir()) == []
 
 

@@ -80,7 +80,8 @@ def assert_same_estimates(rec: Recording, canon: Recording, tol_deg: float = 0.0
     """Estimating a read-back log gives the beta of estimating the same data given canonically."""
     import sideslip
 
-    a, b = sideslip.estimate(rec, vehicle="punto"), sideslip.estimate(canon, vehicle="punto")
+    a = sideslip.estimate(rec, vehicle="punto", method="ekf")
+    b = sideslip.estimate(canon, vehicle="punto", method="ekf")
     ok = a.valid & b.valid
     assert ok.mean() > 0.8
     assert np.max(np.abs(a["beta"][ok] - b["beta"][ok])) < np.radians(tol_deg)

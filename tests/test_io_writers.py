@@ -20,7 +20,7 @@ OFFSET = 1_700_000_123.25  # a Unix time, as from a ROS bag
 @pytest.fixture(scope="module")
 def est() -> Estimates:
     rec = canonical_recording(names=("steer", "yaw_rate", "ax", "ay", "omega_rl", "omega_rr"))
-    out = sideslip.estimate(rec, vehicle="punto")
+    out = sideslip.estimate(rec, vehicle="punto", method="ekf")
     beta = np.array(out["beta"])
     beta[3] = np.nan  # NaN must survive as JSON null
     return out.with_columns({"beta": beta})

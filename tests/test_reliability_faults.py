@@ -32,7 +32,7 @@ def clean() -> Recording:
 
 @pytest.fixture(scope="module")
 def clean_est(clean: Recording) -> Estimates:
-    return sideslip.estimate(clean)
+    return sideslip.estimate(clean, method="ekf")
 
 
 def _err_deg(est: Estimates, rec: Recording) -> np.ndarray:
@@ -46,7 +46,7 @@ def _rmse(err: np.ndarray, mask: np.ndarray) -> float:
 def _run(rec: Recording) -> tuple[Estimates, list[str]]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        est = sideslip.estimate(rec)
+        est = sideslip.estimate(rec, method="ekf")
     assert len(est) == len(rec)
     assert np.all(np.isfinite(est.to_pandas().to_numpy(dtype=float)))
     return est, [str(w.message) for w in caught]

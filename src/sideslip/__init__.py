@@ -16,7 +16,8 @@ _EXPORTS = {
     "estimate": "sideslip.api",
     "estimate_to_file": "sideslip.api",
     "evaluate": "sideslip.api",
-    "METHODS": "sideslip.api",
+    "METHODS": "sideslip.methods",
+    "DEFAULT_METHOD": "sideslip.methods",
     "load_vehicle": "sideslip.params.loader",
     "available_presets": "sideslip.params.loader",
     "VehicleParams": "sideslip.params.vehicle",
@@ -30,6 +31,7 @@ _EXPORTS = {
 }
 
 __all__ = [
+    "DEFAULT_METHOD",
     "METHODS",
     "BodyParams",
     "Estimates",
@@ -50,9 +52,10 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from sideslip.api import METHODS, estimate, estimate_to_file, evaluate, read, simulate
+    from sideslip.api import estimate, estimate_to_file, evaluate, read, simulate
     from sideslip.errors import SideslipError
     from sideslip.estimates import Estimates
+    from sideslip.methods import DEFAULT_METHOD, METHODS
     from sideslip.metrics import Metrics
     from sideslip.params.loader import available_presets, load_vehicle
     from sideslip.params.noise import NoiseSpec

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
+from sideslip.methods import DEFAULT_METHOD, ESTIMATORS, METHODS  # noqa: F401  (METHODS: re-exported)
 from sideslip.metrics import Metrics
 from sideslip.params.loader import load_vehicle, vehicle_from_dict
 from sideslip.params.noise import NoiseSpec
@@ -21,19 +22,6 @@ from sideslip.recording import REQUIRED_CHANNELS, Recording
 if TYPE_CHECKING:
     from sideslip.io.writers import WrittenEstimates
 
-#: Estimators selectable by ``method``: name -> (module, function, one-line description).
-#: Each function is ``run(recording, vehicle, noise=None) -> Estimates``.
-ESTIMATORS: dict[str, tuple[str, str, str]] = {
-    "ekf": ("sideslip.estimators.paper_ekf", "run_ekf",
-            "the paper's EKF: Dugoff tires + relaxation, loads from Eq 1"),
-    "ukf": ("sideslip.estimators.robust_filter", "run_ukf",
-            "unscented KF on the paper's model, Q and R (docs/robust.md)"),
-    "robust": ("sideslip.estimators.robust_filter", "run_robust",
-               "UKF + load-dependent stiffness + adaptive mu/stiffness + GNSS fusion "
-               "+ NIS monitor (docs/robust.md)"),
-}
-#: Names accepted by ``method``.
-METHODS: tuple[str, ...] = tuple(ESTIMATORS)
 #: Default samples per piece of :func:`estimate_to_file` (the sigma-point filters carry
 #: 14 x 14 covariances per sample, the EKF 8 x 8).
 PIECE_ROWS: dict[str, int] = {"ekf": 8_192, "ukf": 2_048, "robust": 2_048}
@@ -73,7 +61,7 @@ def read(path: str | Path, channels: str | Path | None = None, *,
 
 
 def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto",
-             method: str = "ekf", noise: NoiseSpec | None = None) -> Estimates:
+             method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None) -> Estimates:
     """Estimate sideslip, tire forces and friction use from a recording.
 
     Parameters
@@ -84,7 +72,8 @@ def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto"
     vehicle : str, Path or VehicleParams
         Preset name or TOML file of the car the estimator assumes.
     method : str
-        A key of :data:`ESTIMATORS`; ``"ekf"`` is the paper's extended Kalman filter.
+        A key of :data:`ESTIMATORS`, default :data:`DEFAULT_METHOD` (``"robust"``); ``"ekf"``
+        is the paper's extended Kalman filter (README, "Which method to use when").
     noise : NoiseSpec, optional
         Sensor noise the filter assumes (its R matrix); default the paper's.
 
@@ -110,7 +99,7 @@ def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto"
 
 
 def estimate_to_file(recording: Recording, out: str | Path,
-                     vehicle: str | Path | VehicleParams = "punto", method: str = "ekf",
+                     vehicle: str | Path | VehicleParams = "punto", method: str = DEFAULT_METHOD,
                      noise: NoiseSpec | None = None, *, rows: int | None = None,
                      time_offset: float = 0.0) -> WrittenEstimates:
     """Estimate as :func:`estimate` does and write the estimates to ``out``, piece by piece.

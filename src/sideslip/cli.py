@@ -18,6 +18,10 @@ from typing import Any, TypeVar
 import typer
 
 from sideslip.errors import SideslipError
+from sideslip.methods import DEFAULT_METHOD
+
+_METHOD_HELP = ("Estimator: robust (adaptive UKF bank + GNSS, the most accurate; docs/robust.md), "
+                "ekf (the paper's EKF, ~5x faster), ukf.")
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Estimate vehicle sideslip, tire forces and friction use; simulate runs.")
@@ -83,8 +87,7 @@ def estimate(
     log: Path = typer.Argument(..., help="Input log: .csv, .parquet, .bag, rosbag2 folder, "
                                ".db3, .mcap, .mf4 (ROS/MDF need --channels)."),
     vehicle: str = typer.Option("punto", help="Preset name or vehicle TOML file."),
-    method: str = typer.Option("ekf", help="Estimator: ekf (the paper's EKF), ukf, "
-                                       "robust (docs/robust.md)."),
+    method: str = typer.Option(DEFAULT_METHOD, help=_METHOD_HELP),
     out: Path = typer.Option(Path("estimates.csv"), help="Output file: .csv, .parquet, .mcap "
                              "(Foxglove/PlotJuggler) or .mf4."),
     channels: Path | None = typer.Option(None, "--channels",
@@ -140,8 +143,7 @@ def _numba_without_blas() -> Iterator[None]:
 def report(
     log: Path = typer.Argument(..., help="Input log (as for `estimate`)."),
     vehicle: str = typer.Option("punto", help="Preset name or vehicle TOML file."),
-    method: str = typer.Option("ekf", help="Estimator: ekf (the paper's EKF), ukf, "
-                                       "robust (docs/robust.md)."),
+    method: str = typer.Option(DEFAULT_METHOD, help=_METHOD_HELP),
     out: Path = typer.Option(Path("report.html"), help="Output HTML page."),
     channels: Path | None = typer.Option(None, "--channels",
                                          help="Channel map TOML (docs/logs.md)."),
@@ -184,6 +186,9 @@ def _run_estimate(run: Any, rec: Any, vehicle: str, method: str, quiet: bool) ->
         warnings.simplefilter("ignore")
         if quiet:
             return run(rec, vehicle=vehicle, method=method)
+        hint = _slow_backend_hint(method, len(rec))
+        if hint:
+            typer.echo(hint, err=True)
         from rich.console import Console
 
         with Console(stderr=True).status(f"estimating ({len(rec)} samples)"):
@@ -191,6 +196,21 @@ def _run_estimate(run: Any, rec: Any, vehicle: str, method: str, quiet: bool) ->
     for text in est.metadata.get("warnings", []):
         typer.echo(f"warning: {text}", err=True)
     return est
+
+
+def _slow_backend_hint(method: str, samples: int, min_seconds: float = 30.0) -> str | None:
+    """A note that numba would help, when it is missing and the log would take more than
+    ``min_seconds`` on the numpy reference (the default ``robust`` runs ~560 samples/s there)."""
+    from importlib.util import find_spec
+
+    from sideslip.methods import NUMPY_SAMPLES_PER_S
+
+    rate = NUMPY_SAMPLES_PER_S.get(method)
+    if rate is None or find_spec("numba") is not None or samples / rate < min_seconds:
+        return None
+    return (f"note: numba is not installed, so '{method}' runs as numpy (~{rate:,.0f} "
+            f"samples/s: ~{samples / rate / 60:.0f} min for these {samples} samples); "
+            "pip install 'sideslip[fast]' compiles it (40-800x faster)")
 
 
 @app.command()
