@@ -87,8 +87,7 @@ def test_reported_beta_std_assembles_the_propagated_parts(friction_scale: float)
     + friction_scale^2 friction part, recomputed here from the reported covariance; with the
     friction scale equal to the noise scale it is the plain 0.1 sigma_P."""
     rec = sideslip.simulate("circle", vehicle=VEHICLE, seed=1)
-    cfg = RobustConfig.robust(beta_consider=0.0, beta_rate_consider=0.0,
-                              beta_correction_consider=0.0, beta_friction_scale=friction_scale)
+    cfg = RobustConfig.robust(beta_terms=BetaTerms(), beta_friction_scale=friction_scale)
     est = run_robust(rec, VEHICLE, config=cfg)
     flt = RobustFilter(VEHICLE, config=cfg)._matching(rec)
     total, friction = _propagated_and_friction(est, flt)
@@ -105,9 +104,9 @@ def test_smoothed_timing_term_is_narrower_in_the_steady_turn_and_keeps_the_step(
     """The low-pass removes the force states' noise from d beta/dt (steady part of the step
     narrower) while the transient stays wide."""
     rec = sideslip.simulate("step", vehicle=VEHICLE, seed=2)
-    timing = {"beta_consider": 0.0, "beta_rate_consider": 0.25, "beta_correction_consider": 0.0}
-    cfg = RobustConfig.robust(**timing)
-    raw = run_robust(rec, VEHICLE, config=RobustConfig.robust(**timing,
+    timing = BetaTerms(rate=0.25)
+    cfg = RobustConfig.robust(beta_terms=timing)
+    raw = run_robust(rec, VEHICLE, config=RobustConfig.robust(beta_terms=timing,
                                                               beta_rate_smoothing=0.0))
     smooth = run_robust(rec, VEHICLE, config=cfg)
     t = rec.t
@@ -145,7 +144,7 @@ def test_correction_term_grows_with_the_model_error() -> None:
     """With only the correction term on (and the scaled P), the band of a lane change is wider
     on a file whose tires are 1/0.7 too stiff than on the right file, as the error is
     (measured: mean std 0.086 vs 0.036 deg, RMSE 0.065 vs 0.016 deg)."""
-    only = RobustConfig.robust(beta_consider=0.0, beta_rate_consider=0.0)
+    only = RobustConfig.robust(beta_terms=BetaTerms(correction=0.8))
     right, wrong = _band("lane-change", 1.0, only), _band("lane-change", 0.7, only)
     assert wrong[1] > 2.0 * right[1]
     assert wrong[0] > 1.5 * right[0]
@@ -156,8 +155,7 @@ def test_band_follows_the_error_not_the_slip_rate() -> None:
     session-4 budget) made the band ~9x the error (mean std 0.24 deg, RMSE 0.026 deg); with the
     correction term it is ~3x and still covers; on a wrong file it still covers >= 85 %
     (measured 89 %)."""
-    old = RobustConfig.robust(beta_consider=0.025, beta_rate_consider=0.25,
-                              beta_correction_consider=0.0)
+    old = RobustConfig.robust(beta_terms=BetaTerms(consider=0.025, rate=0.25))
     std_old, rmse, _ = _band("slalom", 1.0, old)
     std_new, rmse_new, cov = _band("slalom", 1.0, RobustConfig.robust())
     assert rmse_new == rmse  # the budget does not touch the estimate

@@ -15,6 +15,7 @@ from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.robust_filter import (
     NO_POSE_ADAPTATION,
     POSE_ADAPTATION,
+    BetaTerms,
     PoseSample,
     RobustConfig,
     RobustFilter,
@@ -516,3 +517,9 @@ def test_config_validation_names_the_field() -> None:
         ModelOptions(stiffness_exponent=1.5)
     with pytest.raises(ValueError, match="stiffness_rate"):
         AdaptationConfig(stiffness_rate=float("nan"))
+    # the filter decides the yaw-inertia block from the adaptation in use: a value in the
+    # model options would be overwritten, so it is refused rather than ignored
+    with pytest.raises(ValueError, match="adaptation.yaw_inertia"):
+        RobustConfig(model=ModelOptions(adaptive=True, adaptive_yaw_inertia=True))
+    with pytest.raises(ValueError, match="BetaTerms.rate"):
+        BetaTerms(rate=-0.1)

@@ -25,8 +25,8 @@ Two configurations of one filter (:class:`RobustFilter`):
 Reported beta_std
 -----------------
 beta_std^2 = (beta_noise_scale sigma_rest)^2 + (beta_friction_scale sigma_mu)^2
-+ (beta_consider beta)^2 + (beta_rate_consider <d beta/dt>)^2
-+ (beta_correction_consider <c>)^2 + beta_std_floor^2, with sigma_P^2 = d beta P d beta^T the
++ (consider beta)^2 + (rate <d beta/dt>)^2 + (correction <c>)^2 + beta_std_floor^2 (the three
+terms of ``beta_terms``, a :class:`BetaTerms`), with sigma_P^2 = d beta P d beta^T the
 propagated variance split into the part the friction state explains, sigma_mu^2
 (:func:`.beta_budget.explained_variance`), and the rest, sigma_rest^2; d beta/dt =
 ay_model / Vx - r from the filter's own states (never the truth) through a causal low-pass of
@@ -196,17 +196,30 @@ class RobustReason(IntEnum):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BetaTerms:
-    """The three consider terms of the reported beta_std, as :class:`RobustConfig` has them
-    (``beta_consider``, ``beta_rate_consider``, ``beta_correction_consider``).
+    """The consider terms of the reported beta_std (module docstring, "Reported beta_std"):
+    :class:`RobustConfig`'s ``beta_terms`` (with the pose) and ``beta_terms_without_pose``.
+
+    They widen the reported band without driving the gain ("consider" terms, Schmidt 1966).
 
     Parameters
     ----------
     consider : float
-        Relative model error of beta [-].
+        Relative model error of beta [-]: (consider beta)^2 in the variance. It stands for the
+        steady error of the tire shape (the model's curve vs the real one) in cornering.
     rate : float
-        Timing error [s] on the smoothed d beta/dt.
+        Timing error of the model's beta [s]: (rate <d beta/dt>)^2, the first-order error of a
+        beta that is right but shifted in time by that much (roll-lagged load transfer and tire
+        relaxation that Eq 1 and Eq 10 get wrong). d beta/dt is the filter's own, from its
+        states: ay_model / Vx - r, with ay_model the force states' lateral acceleration (the
+        model's prediction of the ay measurement), smoother than the accelerometer's,
+        low-passed by ``RobustConfig.beta_rate_smoothing``.
     correction : float
-        Correction time constant [s] on the smoothed correction rate.
+        Correction time constant of the filter's beta [s]: (correction <c>)^2 with
+        c = d beta_estimate/dt - d beta/dt the rate at which the measurements pull beta away
+        from the model's prediction (:func:`.beta_budget.correction_rate`), low-passed by
+        ``RobustConfig.beta_correction_smoothing``: a filter that keeps correcting at a rate
+        c, and corrects errors with that time constant, is that much behind. Near 0 where the
+        model fits (the corrections are white and average out), large where it does not.
     parameters : bool
         Report the part of sigma_P that the whole parameter block (mu, k_f, k_r, ...) explains
         at ``beta_friction_scale`` (full scale by default), not the friction state's alone.
@@ -249,35 +262,19 @@ class RobustConfig:
         The four-wheel model's error grows with how hard the tires work (transient slip, roll
         load transfer, tire shape), so its noise does too; 0 for the paper's budget.
         Measured on the robustness grid it makes beta *worse* (Vy then follows the GNSS more
-        than the model deserves), so the robust default is 0 and ``beta_consider`` is used.
-    beta_consider : float
-        Relative model error of beta that the reported ``beta_std`` includes without letting it
-        drive the gain (a "consider" term, Schmidt 1966): (beta_consider beta)^2 in the variance
-        [-] (module docstring, "Reported beta_std"). It stands for the steady error of the tire
-        shape (the model's curve vs the real one) in cornering.
-    beta_rate_consider : float
-        Timing error of the model's beta [s]: the reported variance also gets
-        (beta_rate_consider d beta/dt)^2, the first-order error of a beta that is right but
-        shifted in time by that much (roll-lagged load transfer and tire relaxation that Eq 1
-        and Eq 10 get wrong). d beta/dt is the filter's own, from its states:
-        ay_model / Vx - r, with ay_model the force states' lateral acceleration (the model's
-        prediction of the ay measurement), smoother than the accelerometer's.
+        than the model deserves), so the robust default is 0 and ``beta_terms.consider`` is
+        used.
+    beta_terms : BetaTerms
+        The consider terms of the reported beta_std (module docstring, "Reported beta_std");
+        none by default, the robust default's :data:`POSE_BETA`.
     beta_rate_smoothing : float
         Time constant [s] of the causal first-order low-pass applied to that d beta/dt before
         it enters the timing term (0: none; :func:`.beta_budget.lowpass`). The force states
         still carry some accelerometer noise, which, squared, widened every steady turn.
-    beta_correction_consider : float
-        Correction time constant of the filter's beta [s]: the reported variance also gets
-        (beta_correction_consider <c>)^2 with c = d beta_estimate/dt - d beta/dt the rate at
-        which the measurements pull beta away from the model's prediction
-        (:func:`.beta_budget.correction_rate`), low-passed by ``beta_correction_smoothing``:
-        a filter that keeps correcting at a rate c, and corrects errors with that time
-        constant, is that much behind. Near 0 where the model fits (the corrections are white
-        and average out), large where it does not.
     beta_correction_smoothing : float
         Time constant [s] of the causal low-pass of the correction rate (> 0).
     beta_terms_without_pose : BetaTerms or None
-        The three consider terms of a filter without the pose block (None: the ones above).
+        The consider terms of a filter without the pose block (None: ``beta_terms``).
         Without the pose the measurements barely correct beta, so the correction term cannot
         see the model's error there (module docstring, "Reported beta_std").
     beta_noise_scale : float
@@ -337,10 +334,8 @@ class RobustConfig:
     adaptation_without_pose: AdaptationConfig | None = None
     use_gnss: bool = True
     lateral_model_error: float = 0.0
-    beta_consider: float = 0.0
-    beta_rate_consider: float = 0.0
+    beta_terms: BetaTerms = field(default_factory=BetaTerms)
     beta_rate_smoothing: float = 0.0
-    beta_correction_consider: float = 0.0
     beta_correction_smoothing: float = 0.3
     beta_terms_without_pose: BetaTerms | None = None
     beta_noise_scale: float = 1.0
@@ -366,8 +361,7 @@ class RobustConfig:
     method: str = "robust"
 
     def __post_init__(self) -> None:
-        for name in ("lateral_model_error", "beta_consider", "beta_rate_consider",
-                     "beta_rate_smoothing", "beta_correction_consider", "beta_noise_scale",
+        for name in ("lateral_model_error", "beta_rate_smoothing", "beta_noise_scale",
                      "beta_friction_scale",
                      "beta_std_floor", "heading_noise", "position_noise",
                      "heading_floor", "position_floor", "init_heading_std", "init_position_std",
@@ -383,6 +377,11 @@ class RobustConfig:
                        self.beta_correction_smoothing)
         if not 0.0 < self.bank_prior < 1.0:
             raise ValueError("RobustConfig.bank_prior must be in (0, 1)")
+        if self.model.adaptive_yaw_inertia:
+            # RobustFilter sets it from the adaptation in use (with or without the pose)
+            raise ValueError("RobustConfig: the yaw-inertia scale is adapted where "
+                             "adaptation.yaw_inertia (AdaptationConfig) says so; leave "
+                             "model.adaptive_yaw_inertia False")
 
     @classmethod
     def ukf(cls) -> RobustConfig:
@@ -394,9 +393,7 @@ class RobustConfig:
     def robust(cls, **changes: Any) -> RobustConfig:
         """The robust estimator's defaults (with ``changes`` applied)."""
         return dataclasses.replace(cls(base=ROBUST_BASE, adaptation=POSE_ADAPTATION,
-                                       beta_consider=0.015,
-                                       beta_rate_consider=0.05, beta_rate_smoothing=0.1,
-                                       beta_correction_consider=0.8,
+                                       beta_terms=POSE_BETA, beta_rate_smoothing=0.1,
                                        beta_correction_smoothing=0.3,
                                        beta_terms_without_pose=NO_POSE_BETA,
                                        beta_noise_scale=0.1, beta_friction_scale=1.0,
@@ -412,6 +409,11 @@ class RobustConfig:
 #: Adaptation of the robust estimator without the pose (``adaptation_without_pose``;
 #: :mod:`.adaptive`, "Without the pose").
 NO_POSE_ADAPTATION = AdaptationConfig(max_yaw_accel=math.inf, max_stiffness_utilisation=0.5)
+
+#: The beta_std consider terms of the robust estimator with the pose (``beta_terms``; module
+#: docstring, "Reported beta_std"; chosen on the grid, docs/robust.md, "Process noise and
+#: consistency").
+POSE_BETA = BetaTerms(consider=0.015, rate=0.05, correction=0.8)
 
 #: The beta_std consider terms of the robust estimator without the pose (session 4's: the
 #: correction term needs the pose's corrections of beta; docs/robust.md).
@@ -604,9 +606,7 @@ class RobustFilter:
                             else cfg.adaptation_without_pose)
         options = dataclasses.replace(cfg.model, pose=pose,
                                       adaptive_yaw_inertia=self._adaptation.yaw_inertia)
-        self._beta_terms = (BetaTerms(consider=cfg.beta_consider, rate=cfg.beta_rate_consider,
-                                      correction=cfg.beta_correction_consider)
-                            if pose or cfg.beta_terms_without_pose is None
+        self._beta_terms = (cfg.beta_terms if pose or cfg.beta_terms_without_pose is None
                             else cfg.beta_terms_without_pose)
         self._model = RobustModel.build(self._vehicle, options)
         self._layout = self._model.layout
@@ -1228,7 +1228,7 @@ class RobustFilter:
                                    active=adaptive.active & fixed.active, bank_weight=w)
 
     def _beta_rate(self, xs: Array, steer: Array) -> Array:
-        """d beta/dt of the states (N, n) [rad/s]: ay_model / Vx - r (``beta_rate_consider``).
+        """d beta/dt of the states (N, n) [rad/s]: ay_model / Vx - r (``BetaTerms.rate``).
 
         ay_model is the body-axis lateral force of the force states over the mass (the model's
         ay, :func:`.robust_model.vehicle_measurement_matrix`); Vy' = ay - r Vx, so for a slowly

@@ -191,7 +191,8 @@ class ModelOptions:
     adaptive_yaw_inertia : bool
         Add the yaw-inertia scale s_Iz (Iz = s_Iz Iz_file) to the parameter block (only with
         ``adaptive``; module docstring, "Adaptive parameters"). ``RobustFilter`` sets it from
-        its ``AdaptationConfig.yaw_inertia``.
+        its ``AdaptationConfig.yaw_inertia`` (``RobustConfig`` refuses it set by hand, as it
+        would be overwritten).
     scale_min, scale_max : float
         Clip of the stiffness scales k_f, k_r inside the model [-].
     mu_min, mu_max : float
