@@ -60,7 +60,7 @@ def test_csv_is_byte_identical(rec: Recording, whole: Estimates, tmp_path: Path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         written = estimate_to_file(rec, tmp_path / "stream.csv", vehicle="punto", method="ekf",
-                         rows=ROWS)
+                                   rows=ROWS)
     assert (tmp_path / "stream.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
     assert written.rows == len(whole) and written.valid == int(whole.valid.sum())
     assert written.metadata["warnings"] == whole.metadata["warnings"]

@@ -12,7 +12,8 @@ from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
-from sideslip.methods import DEFAULT_METHOD, ESTIMATORS, METHODS  # noqa: F401  (METHODS: re-exported)
+from sideslip.methods import DEFAULT_METHOD, ESTIMATORS
+from sideslip.methods import METHODS as METHODS  # re-exported: sideslip.api.METHODS
 from sideslip.metrics import Metrics
 from sideslip.params.loader import load_vehicle, vehicle_from_dict
 from sideslip.params.noise import NoiseSpec

@@ -15,6 +15,8 @@ Two pieces need more than one line:
   time constant T is about T c behind: the correction term of the budget, (T <c>)^2. It is a
   model-error indicator of the innovation-based kind (Mehra 1972; Mohamed and Schwarz 1999
   for INS/GNSS), in beta's own units, so the accelerometer noise of R does not swamp it.
+  Measured on the robustness grid, the white part that a 0.3 s low-pass leaves is most of the
+  term on every cell (docs/robust.md): it sizes the corrections more than their bias.
 * :func:`explained_variance`: the part of the propagated beta variance that the uncertainty of
   one state explains, kept at full scale for the friction state while the rest of the
   propagated variance is scaled down (``beta_noise_scale``): that scale stands for a process

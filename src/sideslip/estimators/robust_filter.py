@@ -38,9 +38,10 @@ budgeted for mismatched files, is several times the error where the model fits; 
 state's variance is its prior less what the data taught it, and is kept; the model's own error
 is a few per cent of beta in steady cornering (tire shape), a short timing error, and, where
 the file is wrong, an error that the measurements keep correcting: a filter correcting at a
-rate c with a correction time constant T is about T c behind, and c averages out to ~0 where
-the model fits (its corrections are the innovations' white noise). Without the pose the
-measurements hardly correct beta, so the correction term cannot see the error there:
+rate c with a correction time constant T is about T c behind, and c averages out where the
+model fits (its corrections are the innovations' white noise), down to the noise its 0.3 s
+low-pass leaves, which on the grid is most of the term everywhere (docs/robust.md). Without
+the pose the measurements hardly correct beta, so the correction term cannot see the error there:
 ``beta_terms_without_pose`` (robust default ``NO_POSE_BETA``: 0.025, 0.25 s, no correction
 term, and the part of sigma_P that the whole parameter block explains at full scale in place
 of the friction part: without the pose the stiffness level stays uncertain, and so is beta).
@@ -218,8 +219,10 @@ class BetaTerms:
         c = d beta_estimate/dt - d beta/dt the rate at which the measurements pull beta away
         from the model's prediction (:func:`.beta_budget.correction_rate`), low-passed by
         ``RobustConfig.beta_correction_smoothing``: a filter that keeps correcting at a rate
-        c, and corrects errors with that time constant, is that much behind. Near 0 where the
-        model fits (the corrections are white and average out), large where it does not.
+        c, and corrects errors with that time constant, is that much behind. Where the model
+        fits, what is left is the noise of the corrections that the low-pass does not remove;
+        measured on the grid, that noise is most of the term everywhere (docs/robust.md, "The
+        default method, and coverage over more seeds").
     parameters : bool
         Report the part of sigma_P that the whole parameter block (mu, k_f, k_r, ...) explains
         at ``beta_friction_scale`` (full scale by default), not the friction state's alone.
