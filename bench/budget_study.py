@@ -1,0 +1,258 @@
+"""The robust filter's beta_std budget re-scored offline: how many cells of the robustness grid
+each variant of the budget puts inside the [85, 99] % band of +-2 sigma coverage.
+
+Run (the first line caches the truth and the valid masks the scoring needs)::
+
+    python bench/robustness.py --seeds 15 --jobs 2
+    python bench/budget_study.py --seeds 15 --jobs 2
+
+Each run of the grid (bench/robustness.py's: maneuver x vehicle x truth file x seed) is filtered
+once by the robust default with the pose, and the terms of its beta_std budget
+(``RobustFilter._beta_variance``; docs/robust.md, "Process noise and consistency") are stored
+per sample: the propagated variance of beta and the parts of it that the friction state and the
+whole parameter block explain, beta, the low-passed d beta/dt and correction rate, the raw
+correction rate, the a_y and yaw-rate innovations and their variances. Cache:
+``$SIDESLIP_BENCH_CACHE/budget`` (robustness.py's cache folder), keyed by the code as
+robustness.py keys its own.
+
+A variant is a formula over the stored terms. It is scored as robustness.py scores ``robust``:
+per run the fraction of samples with |error| <= 2 beta_std, on the samples where ``ekf``,
+``robust`` and ``robust-nognss`` are all valid, averaged over the seeds of a cell; cells beyond
+the limit are left out. The first two lines are checks: the stored beta_std and the default
+formula recomputed from the terms, which give robustness.py's counts. Printed per variant:
+the cells inside the band for each group of 5 seeds, for seeds 0-9 and for all seeds pooled,
+with the lowest and highest cell coverage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import inspect
+import itertools
+import math
+import multiprocessing as mp
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import robustness as rb  # noqa: E402  (the benchmark next to this file)
+
+Terms = dict[str, np.ndarray]
+#: a variant: the variance of beta [rad^2] (n,) from the terms of one run
+Variant = Callable[[Terms], np.ndarray]
+
+
+def terms_version() -> str:
+    """The robust default's version (robustness.py) and the code of :func:`dump_terms` (the
+    variants can change without filtering again)."""
+    h = hashlib.sha256(rb.REGISTRY["robust"][1]().encode())
+    h.update(inspect.getsource(dump_terms).encode())
+    return h.hexdigest()[:12]
+
+
+def terms_path(run: tuple[str, str, str, int], version: str) -> Path:
+    return rb.CACHE / "budget" / rb.cache_path(run, "budget-terms", version).name
+
+
+def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, str, int]:
+    """Filter one run with the robust default and store its budget terms."""
+    run, version = job
+    path = terms_path(run, version)
+    if path.exists():
+        return run
+    import sideslip
+    from sideslip.estimators.beta_budget import (
+        correction_rate,
+        explained_variance,
+        explained_variance_block,
+        lowpass,
+    )
+    from sideslip.estimators.robust_filter import BUDGET_START, RobustConfig, RobustFilter, _noise
+    from sideslip.estimators.state import Input, Output, State
+    from sideslip.params.loader import load_vehicle
+
+    maneuver, vname, mismatch, seed = run
+    nominal = load_vehicle(vname)
+    rec = sideslip.simulate(maneuver, vehicle=rb.truth_vehicle(nominal, mismatch), seed=seed)
+    cfg = RobustConfig.robust()
+    flt = RobustFilter(nominal, _noise(rec, None), cfg)._matching(rec)
+    inputs = flt._inputs_of(rec)
+    adaptive = next(flt._passes(inputs, len(rec), "numba"))
+    fixed = next(flt.fixed_twin()._passes(inputs, len(rec), "numba"))
+    mixed = flt._bank(adaptive, fixed, cfg.bank_prior, None)
+    est, _ = flt._estimates(mixed, None, BUDGET_START)
+    xs, ps, lay, t = mixed.xs, mixed.ps, flt.layout, mixed.t
+    vx, vy = xs[:, State.VX], xs[:, State.VY]
+    v2 = np.maximum(vx**2 + vy**2, 1e-12)
+    jac = np.stack([-vy / v2, vx / v2], axis=-1)
+    body = slice(State.VX, State.VY + 1)
+    beta = np.asarray(est["beta"])
+    raw = flt._beta_rate(xs, mixed.u[:, Input.STEER])
+    corr = correction_rate(beta, raw, t, math.nan, math.nan)
+    s_diag = np.einsum("nii->ni", mixed.s_all)
+    rb._save(path, err=beta - np.asarray(rec["true_beta"]), std=np.asarray(est["beta_std"]),
+             valid=np.asarray(est.valid, dtype=bool), beta=beta, t=t, vx=vx,
+             P=np.einsum("ni,nij,nj->n", jac, ps[:, body, body], jac),
+             F=explained_variance(jac, ps[:, body, lay.log_mu], ps[:, lay.log_mu, lay.log_mu]),
+             B=explained_variance_block(jac, ps[:, body, lay.params], ps[:, lay.params,
+                                                                          lay.params]),
+             lraw=lowpass(raw, t, cfg.beta_rate_smoothing, math.nan, math.nan),
+             lcorr=lowpass(corr, t, cfg.beta_correction_smoothing, math.nan, math.nan),
+             corr=corr, nu_ay=mixed.innov[:, Output.AY], s_ay=s_diag[:, Output.AY],
+             nu_r=mixed.innov[:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE])
+    return run
+
+
+def noise_share(tau: float, dt: float = 0.01) -> float:
+    """Share of a white input's variance that a first-order low-pass of time constant tau
+    leaves at sampling interval dt: (1 - a) / (1 + a), a = exp(-dt / tau)."""
+    a = math.exp(-dt / tau)
+    return (1.0 - a) / (1.0 + a)
+
+
+def extra_terms(d: Terms) -> Terms:
+    """Terms of the candidate variants, from the stored ones: the correction term less its
+    noise floor, and the a_y and yaw-rate innovations' means in excess of theirs."""
+    from sideslip.estimators.beta_budget import lowpass
+
+    t, out = d["t"], {}
+    for slow in (1.0, 3.0):
+        c2 = lowpass(d["corr"] ** 2, t, slow, math.nan, math.nan)
+        out[f"corr-debiased-{slow:g}"] = np.maximum(d["lcorr"] ** 2 - noise_share(0.3) * c2, 0.0)
+    for name, scale in (("ay", np.maximum(d["vx"], 5.0) ** -2), ("r", 1.0)):
+        for tau in (0.1, 0.3, 1.0):
+            mean = lowpass(d[f"nu_{name}"], t, tau, math.nan, math.nan)  # NaN (unused) holds
+            mean2 = np.nan_to_num(mean) ** 2
+            floor = noise_share(tau) * np.nan_to_num(d[f"s_{name}"])
+            out[f"{name}-{tau:g}"] = np.maximum(mean2 - floor, 0.0) * scale
+            out[f"{name}-{tau:g}-raw"] = mean2 * scale
+    return out
+
+
+def budget(consider: float = 0.015, rate: float = 0.05, correction: float = 0.8,
+           block: float = 0.0, noise: float = 0.1, corr_term: str | None = None,
+           extra: str | None = None, extra_scale: float = 0.0) -> Variant:
+    """The robust default's formula with other coefficients (0.1 sigma_rest, full-scale
+    friction part, consider beta, timing, correction; ``corr_term`` one of
+    :func:`extra_terms` in place of the squared correction rate) and optionally the parameter
+    block's part at ``block`` and one of :func:`extra_terms` times ``extra_scale`` squared."""
+    def var(d: Terms) -> np.ndarray:
+        v = (noise**2 * np.maximum(d["P"] - d["F"], 0.0) + d["F"] + (consider * d["beta"]) ** 2
+             + (rate * d["lraw"]) ** 2)
+        v = v + correction**2 * (d["lcorr"] ** 2 if corr_term is None else d[corr_term])
+        if block:
+            v = v + (block**2 - noise**2) * np.maximum(d["B"] - d["F"], 0.0)
+        if extra:
+            v = v + extra_scale**2 * d[extra]
+        return v
+    return var
+
+
+def variants() -> list[tuple[str, Variant]]:
+    out: list[tuple[str, Variant]] = [("stored beta_std", lambda d: d["std"] ** 2),
+                                      ("default, recomputed", budget())]
+    for c, r, k, b in itertools.product((0.0, 0.015, 0.025), (0.0, 0.02, 0.035, 0.05),
+                                        (0.6, 0.8, 1.0, 1.2, 1.5), (0.0, 0.2, 0.3)):
+        out.append((f"consider {c} rate {r} correction {k} block {b}", budget(c, r, k, b)))
+    for slow, c, r, k in itertools.product((1.0, 3.0), (0.0, 0.015), (0.02, 0.035, 0.05),
+                                           (0.8, 1.0, 1.2, 1.5, 2.0)):
+        out.append((f"correction debiased ({slow:g} s) consider {c} rate {r} correction {k}",
+                    budget(c, r, k, corr_term=f"corr-debiased-{slow:g}")))
+    for name, tau, raw, s, k in itertools.product(("ay", "r"), (0.1, 0.3, 1.0), ("", "-raw"),
+                                                  (0.1, 0.3, 1.0, 3.0), (0.6, 0.8)):
+        key = f"{name}-{tau:g}{raw}"
+        out.append((f"innovation {key} x {s} s, correction {k}",
+                    budget(correction=k, extra=key, extra_scale=s)))
+    return out
+
+
+def load_runs(runs: list[tuple[str, str, str, int]], version: str
+              ) -> list[tuple[tuple[str, str, str, int], Terms]]:
+    """The stored terms of each run within the grip, on robustness.py's common samples."""
+    tver = rb.truth_version()
+    masks = {n: rb.REGISTRY[n][1]() for n in ("ekf", "robust-nognss")}
+    out = []
+    for run in runs:
+        truth = rb._load(rb.cache_path(run, "truth", tver))
+        if truth is None:
+            raise SystemExit(f"{run}: no cached truth: run bench/robustness.py with these "
+                             "seeds first")
+        if "error" in truth or bool(truth["beyond"]):
+            continue
+        d = rb._load(terms_path(run, version))
+        assert d is not None
+        keep = d.pop("valid")
+        for n, ver in masks.items():
+            e = rb._load(rb.cache_path(run, n, ver))
+            if e is None:
+                raise SystemExit(f"{run}: no cached {n}: run bench/robustness.py first")
+            keep = keep & e["valid"]
+        d.update(extra_terms(d))
+        out.append((run, {k: v[keep] for k, v in d.items() if v.shape == keep.shape}))
+    return out
+
+
+def score(data: list[tuple[tuple[str, str, str, int], Terms]], var: Variant,
+          groups: list[range]) -> list[tuple[int, float, float]]:
+    """(cells inside [85, 99] %, lowest, highest cell coverage) per seed group."""
+    cov: dict[tuple[str, str, str], dict[int, float]] = {}
+    for run, d in data:
+        std = np.sqrt(np.maximum(var(d), 1e-24))
+        cov.setdefault(run[:3], {})[run[3]] = float(np.mean(np.abs(d["err"]) <= 2.0 * std))
+    out = []
+    for g in groups:
+        vals = np.array([np.mean([c[s] for s in g if s in c]) for c in cov.values()])
+        out.append((int(np.sum((vals >= 0.85) & (vals <= 0.99))), float(vals.min()),
+                    float(vals.max())))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=15)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+    import sideslip.sim
+
+    version = terms_version()
+    runs = [(m, v, mm, s) for s in range(args.seeds) for m in sideslip.sim.MANEUVERS
+            for v in rb.VEHICLES for mm in rb.MISMATCHES]
+    todo = [(r, version) for r in runs if not terms_path(r, version).exists()]
+    print(f"{len(runs)} runs, {len(todo)} to filter (terms version {version})", flush=True)
+    if todo:
+        os.environ.setdefault("SIDESLIP_BANK_THREADS", "0")
+        with mp.get_context("fork").Pool(args.jobs) as pool:
+            for i, _ in enumerate(pool.imap_unordered(dump_terms, todo, chunksize=4)):
+                if (i + 1) % 200 == 0:
+                    print(f"  {i + 1}/{len(todo)}", flush=True)
+    data = load_runs(runs, version)
+    # groups of 5 seeds (the benchmark's size), the first 10 (to choose on, scoring the rest)
+    # and all of them pooled
+    groups = [range(a, min(a + 5, args.seeds)) for a in range(0, args.seeds, 5)]
+    if args.seeds > 10:
+        groups.append(range(10))
+    groups.append(range(args.seeds))
+    names = [f"seeds {g.start}-{g.stop - 1}" for g in groups[:-1]] + ["pooled"]
+    print(f"{len(data) // args.seeds} cells within the grip; cells inside [85, 99] % "
+          f"[lowest, highest cell coverage] for " + " | ".join(names))
+    table = []
+    for label, var in variants():
+        res = score(data, var, groups)
+        table.append((label, res))
+        print(f"{label:64s} " + " | ".join(f"{n:3d} [{lo * 100:.1f}, {hi * 100:.1f}]"
+                                          for n, lo, hi in res), flush=True)
+    print(f"\n{len(table) - 2} variants. Most cells inside on seeds 0-4 (the benchmark's) and "
+          "pooled:")
+    for col in (0, len(groups) - 1):
+        best = max(table[2:], key=lambda row: row[1][col][0])
+        print(f"  {names[col]}: {best[1][col][0]} ({best[0]})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
