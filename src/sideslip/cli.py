@@ -112,7 +112,8 @@ def estimate(
     with _numba_without_blas():
         written = _run_estimate(run, rec, vehicle, method, quiet)
     if not quiet:
-        typer.echo(f"wrote {out}: {written.rows} rows, {written.valid} valid")
+        typer.echo(f"wrote {out}: {written.rows} rows, {written.valid} valid "
+                   f"(method {written.metadata.get('method', method)})")
 
 
 @contextmanager
