@@ -67,12 +67,13 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
         return run
     import sideslip
     from sideslip.estimators.beta_budget import (
+        beta_gradient,
         correction_rate,
         explained_variance,
         explained_variance_block,
         lowpass,
     )
-    from sideslip.estimators.robust_filter import BUDGET_START, RobustConfig, RobustFilter, _noise
+    from sideslip.estimators.robust_filter import RobustConfig, RobustFilter, _noise
     from sideslip.estimators.state import Input, Output, State
     from sideslip.params.loader import load_vehicle
 
@@ -80,31 +81,27 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
     nominal = load_vehicle(vname)
     rec = sideslip.simulate(maneuver, vehicle=rb.truth_vehicle(nominal, mismatch), seed=seed)
     cfg = RobustConfig.robust()
+    # the benchmark's robust estimate (run_robust), and the layout and held steer it used
     flt = RobustFilter(nominal, _noise(rec, None), cfg)._matching(rec)
-    inputs = flt._inputs_of(rec)
-    adaptive = next(flt._passes(inputs, len(rec), "numba"))
-    fixed = next(flt.fixed_twin()._passes(inputs, len(rec), "numba"))
-    mixed = flt._bank(adaptive, fixed, cfg.bank_prior, None)
-    est, _ = flt._estimates(mixed, None, BUDGET_START)
-    xs, ps, lay, t = mixed.xs, mixed.ps, flt.layout, mixed.t
-    vx, vy = xs[:, State.VX], xs[:, State.VY]
-    v2 = np.maximum(vx**2 + vy**2, 1e-12)
-    jac = np.stack([-vy / v2, vx / v2], axis=-1)
+    est = flt.run(rec, backend="numba")
+    lay, t, x = flt.layout, est.t, est.extras
+    xs, ps = x["augmented_state"], x["augmented_covariance"]
+    jac = beta_gradient(xs[:, State.VX], xs[:, State.VY])
     body = slice(State.VX, State.VY + 1)
     beta = np.asarray(est["beta"])
-    raw = flt._beta_rate(xs, mixed.u[:, Input.STEER])
+    raw = flt._beta_rate(xs, flt._inputs_of(rec).u[:, Input.STEER])
     corr = correction_rate(beta, raw, t, math.nan, math.nan)
-    s_diag = np.einsum("nii->ni", mixed.s_all)
+    s_diag = np.einsum("nii->ni", x["innovation_cov"])
     rb._save(path, err=beta - np.asarray(rec["true_beta"]), std=np.asarray(est["beta_std"]),
-             valid=np.asarray(est.valid, dtype=bool), beta=beta, t=t, vx=vx,
+             valid=np.asarray(est.valid, dtype=bool), beta=beta, t=t, vx=xs[:, State.VX],
              P=np.einsum("ni,nij,nj->n", jac, ps[:, body, body], jac),
              F=explained_variance(jac, ps[:, body, lay.log_mu], ps[:, lay.log_mu, lay.log_mu]),
              B=explained_variance_block(jac, ps[:, body, lay.params], ps[:, lay.params,
                                                                           lay.params]),
              lraw=lowpass(raw, t, cfg.beta_rate_smoothing, math.nan, math.nan),
              lcorr=lowpass(corr, t, cfg.beta_correction_smoothing, math.nan, math.nan),
-             corr=corr, nu_ay=mixed.innov[:, Output.AY], s_ay=s_diag[:, Output.AY],
-             nu_r=mixed.innov[:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE])
+             corr=corr, nu_ay=x["innovations"][:, Output.AY], s_ay=s_diag[:, Output.AY],
+             nu_r=x["innovations"][:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE])
     return run
 
 

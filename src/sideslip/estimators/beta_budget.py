@@ -92,6 +92,13 @@ def correction_rate(beta: Array, rate: Array, t: Array, t_prev: float,
     return out
 
 
+def beta_gradient(vx: Array, vy: Array) -> Array:
+    """d beta / d(Vx, Vy) = (-Vy, Vx) / V^2 (N, 2) of beta = atan(Vy / Vx), V^2 floored at
+    1e-12 m^2/s^2 so that a standstill gives 0, not NaN."""
+    v2 = np.maximum(vx**2 + vy**2, 1e-12)
+    return np.stack([-vy / v2, vx / v2], axis=-1)
+
+
 def explained_variance_block(jac: Array, cross: Array, cov: Array) -> Array:
     """Variance of a linearised output explained by a block of states (N,): with ``jac`` (N, m)
     its gradient over some states, ``cross`` (N, m, q) their cross-covariance with the block

@@ -117,6 +117,7 @@ from sideslip.estimators.adaptive import (
     parameter_prior,
 )
 from sideslip.estimators.beta_budget import (
+    beta_gradient,
     correction_rate,
     explained_variance,
     explained_variance_block,
@@ -1252,9 +1253,7 @@ class RobustFilter:
         rate and the last beta (``carry``, :data:`BUDGET_START` for the first piece; ``t_prev``
         its time)."""
         cfg, lay, xs, ps, terms = self._config, self._layout, run.xs, run.ps, self._beta_terms
-        vx, vy = xs[:, State.VX], xs[:, State.VY]
-        v2 = np.maximum(vx**2 + vy**2, 1e-12)
-        jac = np.stack([-vy / v2, vx / v2], axis=-1)
+        jac = beta_gradient(xs[:, State.VX], xs[:, State.VY])
         body = slice(State.VX, State.VY + 1)
         propagated = np.einsum("ni,nij,nj->n", jac, ps[:, body, body], jac)
         friction = np.zeros_like(propagated)
