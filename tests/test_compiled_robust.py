@@ -283,17 +283,24 @@ def test_pieces_are_exactly_one_run(case: str, backend: str) -> None:
         np.testing.assert_array_equal(arr, whole.extras[name], err_msg=name)
 
 
+def _counting_pool(submitted: list[int]) -> type[ThreadPoolExecutor]:
+    """A ThreadPoolExecutor that appends to ``submitted`` on every submit."""
+
+    class Spy(ThreadPoolExecutor):
+        def submit(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+            submitted.append(1)
+            return super().submit(*args, **kwargs)
+
+    return Spy
+
+
 def test_the_banks_two_threads_give_the_sequential_numbers(monkeypatch) -> None:
     """With more than one CPU the bank's two compiled filters run on two threads (the loop
     releases the GIL); on one CPU in turn. Both give the same numbers, bit for bit."""
     from sideslip.estimators import robust_filter
 
     submitted: list[int] = []
-
-    class Spy(ThreadPoolExecutor):
-        def submit(self, *args, **kwargs):  # type: ignore[no-untyped-def]
-            submitted.append(1)
-            return super().submit(*args, **kwargs)
+    Spy = _counting_pool(submitted)
 
     rec, f, _, _ = _runs("gnss-10Hz")
     monkeypatch.setattr(robust_filter, "ThreadPoolExecutor", Spy)
@@ -434,11 +441,7 @@ def test_the_bank_filters_the_next_piece_while_this_one_is_used() -> None:
     from sideslip.estimators.robust_filter import _in_step
 
     submitted: list[int] = []
-
-    class Spy(ThreadPoolExecutor):
-        def submit(self, *args, **kwargs):  # type: ignore[no-untyped-def]
-            submitted.append(1)
-            return super().submit(*args, **kwargs)
+    Spy = _counting_pool(submitted)
 
     with Spy(2) as pool:
         steps = _in_step([iter("abc"), iter("xyz")], pool)  # type: ignore[list-item]
