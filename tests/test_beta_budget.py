@@ -1,8 +1,9 @@
-"""The reported beta_std budget of the robust filter: its low-pass, its friction term and its
-correction term."""
+"""The reported beta_std budget of the robust filter: its low-pass, its friction term, its
+correction term and the bank's budget by hypothesis."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -16,7 +17,13 @@ from sideslip.estimators.beta_budget import (
     explained_variance_block,
     lowpass,
 )
-from sideslip.estimators.robust_filter import BetaTerms, RobustConfig, RobustFilter, run_robust
+from sideslip.estimators.robust_filter import (
+    BetaTerms,
+    RobustConfig,
+    RobustFilter,
+    _noise,
+    run_robust,
+)
 from sideslip.estimators.state import State
 from sideslip.params.loader import load_vehicle
 from test_robust import _stiffer
@@ -201,3 +208,62 @@ def test_without_the_pose_the_band_includes_the_stiffness_level() -> None:
 
     assert coverage(RobustConfig.robust(use_gnss=False)) > 0.8
     assert coverage(friction_only) < 0.4
+
+
+def _members(rec, cfg: RobustConfig) -> tuple[RobustFilter, Estimates, Estimates, Estimates]:
+    """The bank's filter and estimate and, filtered apart, its adaptive filter's and its fixed
+    twin's estimates."""
+    flt = RobustFilter(VEHICLE, _noise(rec, None), cfg)._matching(rec)
+    alone = dataclasses.replace(cfg, model_bank=False)
+    adaptive = RobustFilter(VEHICLE, _noise(rec, None), alone).run(rec)
+    return flt, flt.run(rec), adaptive, flt.fixed_twin().run(rec)
+
+
+def test_the_bank_budget_reports_the_hypotheses_spread_at_full_scale() -> None:
+    """BetaTerms.by_hypothesis: the mixture's sigma_P^2 holds the spread of its two hypotheses,
+    D = w (1 - w) (beta_a - beta_f)^2 to first order, recomputed here from the adaptive filter
+    and the fixed twin run apart; it is reported at full scale and only the rest is scaled
+    (0.1). On a lane change with tires 1/0.7 too stiff in the file the spread matters."""
+    rec = sideslip.simulate("lane-change", vehicle=_stiffer(VEHICLE, 0.7), seed=0)
+    cfg = RobustConfig.robust(beta_terms=BetaTerms(by_hypothesis=True))
+    flt, mixed, adaptive, fixed = _members(rec, cfg)
+    total, friction = _propagated_and_friction(mixed, flt)
+    w = np.asarray(mixed["adaptive_probability"])
+    beta_a = np.arctan2(adaptive["vy"], adaptive["vx"])
+    beta_f = np.arctan2(fixed["vy"], fixed["vx"])
+    spread = w * (1.0 - w) * (beta_a - beta_f) ** 2
+    on = mixed.valid
+    assert np.all(spread[on] <= total[on] * 1.001)  # a part of the mixture's variance
+    assert np.max(spread[on] / (0.01 * total[on])) > 3.0  # which the 0.1 scale hid
+    x = mixed.extras["augmented_state"]
+    jac = np.stack([-x[:, State.VY], x[:, State.VX]], axis=-1) / (
+        x[:, State.VX] ** 2 + x[:, State.VY] ** 2)[:, None]
+    body = slice(State.VX, State.VY + 1)
+    diff = adaptive.extras["augmented_state"][:, body] - fixed.extras["augmented_state"][:, body]
+    linear = w * (1.0 - w) * np.einsum("ni,ni->n", jac, diff) ** 2
+    big = on & (spread > 1e-3 * np.max(spread[on]))
+    np.testing.assert_allclose(linear[big], spread[big], rtol=2e-3)
+    expect = np.sqrt(0.01 * np.maximum(total - friction - linear, 0.0) + friction + linear)
+    np.testing.assert_allclose(mixed["beta_std"][on], expect[on], rtol=1e-9)
+
+
+def test_the_bank_budget_weights_the_timing_term_by_the_adaptive_probability() -> None:
+    """BetaTerms.by_hypothesis: the timing term is the adaptive hypothesis' model error, so it
+    enters weighted by that hypothesis' probability w: what it adds to the variance is w times
+    what it adds to the single budget (both from the same states: the budget does not change
+    the estimate)."""
+    rec = sideslip.simulate("slalom", vehicle=VEHICLE, seed=0)
+
+    def var(**terms: object) -> tuple[np.ndarray, Estimates]:
+        est = run_robust(rec, VEHICLE, config=RobustConfig.robust(beta_terms=BetaTerms(**terms)))
+        return np.asarray(est["beta_std"]) ** 2, est
+
+    split_timing, est = var(rate=0.25, by_hypothesis=True)
+    split, _ = var(by_hypothesis=True)
+    single_timing, _ = var(rate=0.25)
+    single, _ = var()
+    w = np.asarray(est["adaptive_probability"])
+    on = est.valid
+    assert np.max(w[on]) - np.min(w[on]) > 0.3  # the weight moves: not a constant factor
+    np.testing.assert_allclose((split_timing - split)[on], (w * (single_timing - single))[on],
+                               rtol=1e-9, atol=1e-16)

@@ -24,8 +24,8 @@ Two configurations of one filter (:class:`RobustFilter`):
 
 Reported beta_std
 -----------------
-beta_std^2 = (beta_noise_scale sigma_rest)^2 + (beta_friction_scale sigma_mu)^2
-+ (consider beta)^2 + (rate <d beta/dt>)^2 + (correction <c>)^2 + beta_std_floor^2 (the three
+beta_std^2 = beta_noise_scale^2 (sigma_rest^2 - D) + beta_friction_scale^2 sigma_mu^2 + D
++ (consider beta)^2 + w (rate <d beta/dt>)^2 + (correction <c>)^2 + beta_std_floor^2 (the
 terms of ``beta_terms``, a :class:`BetaTerms`), with sigma_P^2 = d beta P d beta^T the
 propagated variance split into the part the friction state explains, sigma_mu^2
 (:func:`.beta_budget.explained_variance`), and the rest, sigma_rest^2; d beta/dt =
@@ -33,24 +33,39 @@ ay_model / Vx - r from the filter's own states (never the truth) through a causa
 ``beta_rate_smoothing`` (:func:`.beta_budget.lowpass`); c the correction rate, how fast the
 measurements pull the reported beta away from the model's d beta/dt
 (:func:`.beta_budget.correction_rate`), low-passed by ``beta_correction_smoothing``. Defaults
-with the pose 0.1, 1, 0.015, 0.05 s, 0.1 s, 0.8 s, 0.3 s, 0. The propagated P, driven by a Q
-budgeted for mismatched files, is several times the error where the model fits; the friction
-state's variance is its prior less what the data taught it, and is kept; the model's own error
-is a few per cent of beta in steady cornering (tire shape), a short timing error, and, where
-the file is wrong, an error that the measurements keep correcting: a filter correcting at a
-rate c with a correction time constant T is about T c behind, and c averages out where the
-model fits (its corrections are the innovations' white noise), down to the noise its 0.3 s
-low-pass leaves, which on the grid is most of the term everywhere (docs/robust.md). Without
-the pose the measurements hardly correct beta, so the correction term cannot see the error there:
-``beta_terms_without_pose`` (robust default ``NO_POSE_BETA``: 0.025, 0.25 s, no correction
-term, and the part of sigma_P that the whole parameter block explains at full scale in place
-of the friction part: without the pose the stiffness level stays uncertain, and so is beta).
-The terms are "consider" terms (Schmidt 1966): they widen the reported band without
-driving the gain. They are applied to the bank's mixed state (``model_bank``). On the
-robustness grid 119 of 121 cells are inside [85, 99] % coverage (the session-4 budget, 0.025,
-0.25 s and no correction term: 114), and the band's mean is ~2x the RMSE against ~3.4-4.7x;
-on seeds the coefficients were not chosen on (5-9) 116 of 121 (that budget: 115). The
-coefficients were chosen on the grid's seeds 0-4: in-sample, docs/robust.md says so.
+with the pose 0.1, 1, no beta term, 0.06 s, 0.1 s, 0.8 s, 0.3 s, 0. The propagated P, driven by
+a Q budgeted for mismatched files, is several times the error where the model fits; the
+friction state's variance is its prior less what the data taught it, and is kept; the model's
+own error is a short timing error and, where the file is wrong, an error that the measurements
+keep correcting: a filter correcting at a rate c with a correction time constant T is about
+T c behind, and c averages out where the model fits (its corrections are the innovations'
+white noise), down to the noise its 0.3 s low-pass leaves, which on the grid is most of the
+term everywhere (docs/robust.md).
+
+The bank is budgeted as the mixture it is (``BetaTerms.by_hypothesis``, the robust default with
+the pose; the law of total variance over its two hypotheses, Bar-Shalom, Li and Kirubarajan
+2001, sec. 11.6): its sigma_P^2 holds the two filters' disagreement D = w (1 - w)
+(d beta . (x_a - x_f))^2 (w the adaptive hypothesis' probability, x_a - x_f the two filters'
+(Vx, Vy) difference), a spread between two estimates that is reported at full scale rather
+than scaled down with the Q-driven rest; and the timing term is the adaptive hypothesis' (its
+relaxation lengths follow a stiffness it is still learning), weighted by w, while the fixed
+twin, right where the file is, has none. Where the file is wrong, the twin is what the bank
+may trust in a first transient, before the adaptive filter has seen enough (a lane change
+with 15 % more mass than the file: the twin 0.25 deg off): D widens the band there. Where the
+file is right w is lower (mean 0.14-0.3 on the nominal steps and lane changes, 0.46-0.82 on
+the nominal slaloms, against 0.9-0.98 with the stiffness off; seeds 0-4), and so is the
+timing term.
+
+Without the pose the measurements hardly correct beta, so the correction term cannot see the
+error there: ``beta_terms_without_pose`` (robust default ``NO_POSE_BETA``: 0.025, 0.25 s, no
+correction term, one budget for the mixture, and the part of sigma_P that the whole parameter
+block explains at full scale in place of the friction part: without the pose the stiffness
+level stays uncertain, and so is beta). The terms are "consider" terms (Schmidt 1966): they
+widen the reported band without driving the gain. They are applied to the bank's mixed state
+(``model_bank``). On the robustness grid's 5 seeds all 121 cells are inside [85, 99] %
+coverage, and 120 and 119 of 121 on seeds 5-9 and 10-14 (session 6's single budget, 0.015,
+0.05 s: 119, 116, 118); over the 15 seeds pooled, 121. The coefficients were chosen on seeds
+0-9 (docs/robust.md, "The bank budgeted by hypothesis").
 
 Time update: sigma points of (x, P) (:class:`ukf.SigmaWeights`, alpha = 1, beta = 2, kappa = 0,
 all covariance weights positive), each propagated by the sub-stepped transition
@@ -227,12 +242,20 @@ class BetaTerms:
     parameters : bool
         Report the part of sigma_P that the whole parameter block (mu, k_f, k_r, ...) explains
         at ``beta_friction_scale`` (full scale by default), not the friction state's alone.
+    by_hypothesis : bool
+        With the bank (``RobustConfig.model_bank``), budget it as the mixture it is (the law
+        of total variance over the two hypotheses, module docstring): the timing term is the
+        adaptive hypothesis' and enters weighted by its probability w, and the hypotheses'
+        disagreement w (1 - w) (d beta . (x_a - x_f))^2, a spread between two estimates and
+        not the propagation of a Q budgeted for mismatch, is taken out of sigma_P's scaled part
+        and reported at full scale. Without a bank it changes nothing.
     """
 
     consider: float = 0.0
     rate: float = 0.0
     correction: float = 0.0
     parameters: bool = False
+    by_hypothesis: bool = False
 
     def __post_init__(self) -> None:
         for name in ("consider", "rate", "correction"):
@@ -266,8 +289,8 @@ class RobustConfig:
         The four-wheel model's error grows with how hard the tires work (transient slip, roll
         load transfer, tire shape), so its noise does too; 0 for the paper's budget.
         Measured on the robustness grid it makes beta *worse* (Vy then follows the GNSS more
-        than the model deserves), so the robust default is 0 and ``beta_terms.consider`` is
-        used.
+        than the model deserves), so the robust default is 0 and the model error goes into
+        the reported band instead (``beta_terms``).
     beta_terms : BetaTerms
         The consider terms of the reported beta_std (module docstring, "Reported beta_std");
         none by default, the robust default's :data:`POSE_BETA`.
@@ -415,9 +438,9 @@ class RobustConfig:
 NO_POSE_ADAPTATION = AdaptationConfig(max_yaw_accel=math.inf, max_stiffness_utilisation=0.5)
 
 #: The beta_std consider terms of the robust estimator with the pose (``beta_terms``; module
-#: docstring, "Reported beta_std"; chosen on the grid, docs/robust.md, "Process noise and
-#: consistency").
-POSE_BETA = BetaTerms(consider=0.015, rate=0.05, correction=0.8)
+#: docstring, "Reported beta_std"; chosen on the grid's seeds 0-9, docs/robust.md, "The bank
+#: budgeted by hypothesis").
+POSE_BETA = BetaTerms(rate=0.06, correction=0.8, by_hypothesis=True)
 
 #: The beta_std consider terms of the robust estimator without the pose (session 4's: the
 #: correction term needs the pose's corrections of beta; docs/robust.md).
@@ -1228,8 +1251,10 @@ class RobustFilter:
         xs, ps = mixture_moments(w, adaptive.xs, adaptive.ps, x_f, p_f, angle=lay.heading)
         both = adaptive.valid & fixed.valid
         reason = np.where(adaptive.reason == RobustReason.OK, fixed.reason, adaptive.reason)
+        body = slice(State.VX, State.VY + 1)
         return dataclasses.replace(adaptive, xs=xs, ps=ps, valid=both, reason=reason,
-                                   active=adaptive.active & fixed.active, bank_weight=w)
+                                   active=adaptive.active & fixed.active, bank_weight=w,
+                                   bank_diff=adaptive.xs[:, body] - fixed.xs[:, body])
 
     def _beta_rate(self, xs: Array, steer: Array) -> Array:
         """d beta/dt of the states (N, n) [rad/s]: ay_model / Vx - r (``BetaTerms.rate``).
@@ -1263,8 +1288,15 @@ class RobustFilter:
         elif lay.adaptive:
             friction = explained_variance(jac, ps[:, body, lay.log_mu],
                                           ps[:, lay.log_mu, lay.log_mu])
-        var = (cfg.beta_noise_scale**2 * np.maximum(propagated - friction, 0.0)
-               + cfg.beta_friction_scale**2 * friction
+        # the bank's law of total variance (BetaTerms.by_hypothesis): the hypotheses'
+        # disagreement at full scale, the timing term the adaptive hypothesis'
+        spread, timing_weight = np.zeros_like(propagated), np.ones_like(propagated)
+        if terms.by_hypothesis and run.bank_weight is not None and run.bank_diff is not None:
+            w = run.bank_weight
+            spread = w * (1.0 - w) * np.einsum("ni,ni->n", jac, run.bank_diff) ** 2
+            timing_weight = w
+        var = (cfg.beta_noise_scale**2 * np.maximum(propagated - friction - spread, 0.0)
+               + cfg.beta_friction_scale**2 * friction + spread
                + (terms.consider * beta) ** 2 + cfg.beta_std_floor**2)
         rate_prev, corr_prev, beta_prev = carry
         t0 = math.nan if t_prev is None else t_prev
@@ -1274,7 +1306,7 @@ class RobustFilter:
                 rate = raw
                 if cfg.beta_rate_smoothing > 0.0:
                     rate = lowpass(raw, run.t, cfg.beta_rate_smoothing, t0, rate_prev)
-                var += (terms.rate * rate) ** 2
+                var += timing_weight * (terms.rate * rate) ** 2
                 rate_prev = float(rate[-1]) if rate.size else rate_prev
             if terms.correction > 0.0:
                 corr = lowpass(correction_rate(beta, raw, run.t, t0, beta_prev), run.t,
@@ -1380,6 +1412,8 @@ class _Run:
     exc: NDArray[np.bool_]
     source: str
     bank_weight: Array | None = None
+    #: the bank's (Vx, Vy) of the adaptive filter less the fixed twin's (N, 2)
+    bank_diff: Array | None = None
 
     def outputs(self) -> tuple[NDArray[Any], ...]:
         """The arrays both backends fill, in their order: xs, ps, innov, s_all, pose_innov,
