@@ -1,27 +1,31 @@
 """The robust filter's beta_std budget re-scored offline: how many cells of the robustness grid
 each variant of the budget puts inside the [85, 99] % band of +-2 sigma coverage.
 
-Run (the first line caches the truth and the valid masks the scoring needs)::
+Run (the first lines cache the truth and the valid masks the scoring needs; seeds 15-19 are
+the ones no choice of the budget has seen, docs/robust.md, "The bank budgeted by
+hypothesis")::
 
     python bench/robustness.py --seeds 15 --jobs 2
-    python bench/budget_study.py --seeds 15 --jobs 2
+    python bench/robustness.py --first-seed 15 --seeds 5 --jobs 2
+    python bench/budget_study.py --seeds 20 --jobs 2
 
 Each run of the grid (bench/robustness.py's: maneuver x vehicle x truth file x seed) is filtered
 once by the robust default with the pose, and the terms of its beta_std budget
 (``RobustFilter._beta_variance``; docs/robust.md, "Process noise and consistency") are stored
-per sample: the propagated variance of beta and the parts of it that the friction state and the
-whole parameter block explain, beta, the low-passed d beta/dt and correction rate, the raw
-correction rate, the a_y and yaw-rate innovations and their variances. Cache:
-``$SIDESLIP_BENCH_CACHE/budget`` (robustness.py's cache folder), keyed by the code as
-robustness.py keys its own.
+per sample: the propagated variance of beta and the parts of it that the friction state, the
+whole parameter block and the bank's disagreement D explain, the bank's weight w, beta, the
+low-passed d beta/dt and correction rate, the raw correction rate, the a_y and yaw-rate
+innovations and their variances. Cache: ``$SIDESLIP_BENCH_CACHE/budget`` (robustness.py's
+cache folder), keyed by the code as robustness.py keys its own.
 
 A variant is a formula over the stored terms. It is scored as robustness.py scores ``robust``:
 per run the fraction of samples with |error| <= 2 beta_std, on the samples where ``ekf``,
 ``robust`` and ``robust-nognss`` are all valid, averaged over the seeds of a cell; cells beyond
 the limit are left out. The first two lines are checks: the stored beta_std and the default
-formula recomputed from the terms, which give robustness.py's counts. Printed per variant:
-the cells inside the band for each group of 5 seeds, for seeds 0-9 and for all seeds pooled,
-with the lowest and highest cell coverage.
+formula recomputed from the terms, which give robustness.py's counts; the third is session 6's
+budget (one budget for the bank's mixture). Printed per variant: the cells inside the band for
+each group of 5 seeds, for seeds 0-9 and for all seeds pooled, with the lowest and highest cell
+coverage; then the variants with the most cells inside, and the one chosen on seeds 0-9.
 """
 
 from __future__ import annotations
@@ -51,7 +55,8 @@ def terms_version() -> str:
     """The robust default's version (robustness.py) and the code of :func:`dump_terms` (the
     variants can change without filtering again)."""
     h = hashlib.sha256(rb.REGISTRY["robust"][1]().encode())
-    h.update(inspect.getsource(dump_terms).encode())
+    for f in (dump_terms, spread):
+        h.update(inspect.getsource(f).encode())
     return h.hexdigest()[:12]
 
 
@@ -83,6 +88,16 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
     cfg = RobustConfig.robust()
     # the benchmark's robust estimate (run_robust), and the layout and held steer it used
     flt = RobustFilter(nominal, _noise(rec, None), cfg)._matching(rec)
+    # the bank's two members and its weight, as run() mixes them (one piece: one call)
+    members: dict[str, object] = {}
+    mix = flt._bank
+
+    def spy(adaptive, fixed, prior, t_prev=None):  # type: ignore[no-untyped-def]
+        out = mix(adaptive, fixed, prior, t_prev)
+        members.update(a=adaptive, f=fixed, w=out.bank_weight)
+        return out
+
+    flt._bank = spy  # type: ignore[method-assign]
     est = flt.run(rec, backend="numba")
     lay, t, x = flt.layout, est.t, est.extras
     xs, ps = x["augmented_state"], x["augmented_covariance"]
@@ -101,8 +116,21 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
              lraw=lowpass(raw, t, cfg.beta_rate_smoothing, math.nan, math.nan),
              lcorr=lowpass(corr, t, cfg.beta_correction_smoothing, math.nan, math.nan),
              corr=corr, nu_ay=x["innovations"][:, Output.AY], s_ay=s_diag[:, Output.AY],
-             nu_r=x["innovations"][:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE])
+             nu_r=x["innovations"][:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE],
+             w=members["w"], D=spread(members, jac))
     return run
+
+
+def spread(members: dict[str, object], jac: np.ndarray) -> np.ndarray:
+    """The bank's disagreement in beta, w (1 - w) (d beta . (x_a - x_f))^2 [rad^2] (N,), from
+    the two members' (Vx, Vy) and the mixed state's gradient ``jac`` (the part of the mixture's
+    sigma_P^2 that the hypotheses' spread makes, ``BetaTerms.by_hypothesis``)."""
+    from sideslip.estimators.state import State
+
+    body = slice(State.VX, State.VY + 1)
+    diff = members["a"].xs[:, body] - members["f"].xs[:, body]  # type: ignore[attr-defined]
+    w = np.asarray(members["w"])
+    return np.asarray(w * (1.0 - w) * np.einsum("ni,ni->n", jac, diff) ** 2)
 
 
 def noise_share(tau: float, dt: float = 0.01) -> float:
@@ -131,16 +159,27 @@ def extra_terms(d: Terms) -> Terms:
     return out
 
 
-def budget(consider: float = 0.015, rate: float = 0.05, correction: float = 0.8,
+def budget(consider: float = 0.0, rate: float = 0.06, correction: float = 0.8,
            block: float = 0.0, noise: float = 0.1, corr_term: str | None = None,
-           extra: str | None = None, extra_scale: float = 0.0) -> Variant:
+           extra: str | None = None, extra_scale: float = 0.0,
+           by_hypothesis: bool = True, fixed_rate: float = 0.0,
+           spread_scale: float = 1.0) -> Variant:
     """The robust default's formula with other coefficients (0.1 sigma_rest, full-scale
     friction part, consider beta, timing, correction; ``corr_term`` one of
-    :func:`extra_terms` in place of the squared correction rate) and optionally the parameter
-    block's part at ``block`` and one of :func:`extra_terms` times ``extra_scale`` squared."""
+    :func:`extra_terms` in place of the squared correction rate; ``by_hypothesis``: the bank's
+    disagreement D at full scale and the timing term weighted by w, ``BetaTerms``) and
+    optionally the parameter block's part at ``block`` and one of :func:`extra_terms` times
+    ``extra_scale`` squared; with ``by_hypothesis``, a timing term ``fixed_rate`` of the fixed
+    hypothesis too and D at ``spread_scale``. ``by_hypothesis=False, consider=0.015,
+    rate=0.05`` is the session-6 default."""
     def var(d: Terms) -> np.ndarray:
-        v = (noise**2 * np.maximum(d["P"] - d["F"], 0.0) + d["F"] + (consider * d["beta"]) ** 2
-             + (rate * d["lraw"]) ** 2)
+        if by_hypothesis:
+            spread, w = d["D"], d["w"]
+            timing = w * rate**2 + (1.0 - w) * fixed_rate**2
+        else:
+            spread, timing = np.zeros_like(d["P"]), np.full_like(d["P"], rate**2)
+        v = (noise**2 * np.maximum(d["P"] - d["F"] - spread, 0.0) + d["F"]
+             + spread_scale**2 * spread + (consider * d["beta"]) ** 2 + timing * d["lraw"] ** 2)
         v = v + correction**2 * (d["lcorr"] ** 2 if corr_term is None else d[corr_term])
         if block:
             v = v + (block**2 - noise**2) * np.maximum(d["B"] - d["F"], 0.0)
@@ -151,20 +190,30 @@ def budget(consider: float = 0.015, rate: float = 0.05, correction: float = 0.8,
 
 
 def variants() -> list[tuple[str, Variant]]:
+    old = {"by_hypothesis": False, "consider": 0.015, "rate": 0.05}  # the session-6 budget
     out: list[tuple[str, Variant]] = [("stored beta_std", lambda d: d["std"] ** 2),
-                                      ("default, recomputed", budget())]
+                                      ("default, recomputed", budget()),
+                                      ("session-6 default (one budget for the mixture)",
+                                       budget(**old))]  # type: ignore[arg-type]
+    # the bank's two hypotheses budgeted apart (BetaTerms.by_hypothesis)
+    for c, r, k, rf, sp in itertools.product((0.0, 0.015), (0.04, 0.05, 0.055, 0.06, 0.065, 0.07),
+                                             (0.6, 0.8, 1.0), (0.0, 0.02), (0.5, 1.0)):
+        out.append((f"by hypothesis: consider {c} rate {r} correction {k} fixed rate {rf} "
+                    f"spread x{sp}", budget(c, r, k, fixed_rate=rf, spread_scale=sp)))
+    # session 6's search, on one budget for the mixture
     for c, r, k, b in itertools.product((0.0, 0.015, 0.025), (0.0, 0.02, 0.035, 0.05),
                                         (0.6, 0.8, 1.0, 1.2, 1.5), (0.0, 0.2, 0.3)):
-        out.append((f"consider {c} rate {r} correction {k} block {b}", budget(c, r, k, b)))
+        out.append((f"consider {c} rate {r} correction {k} block {b}",
+                    budget(c, r, k, b, by_hypothesis=False)))
     for slow, c, r, k in itertools.product((1.0, 3.0), (0.0, 0.015), (0.02, 0.035, 0.05),
                                            (0.8, 1.0, 1.2, 1.5, 2.0)):
         out.append((f"correction debiased ({slow:g} s) consider {c} rate {r} correction {k}",
-                    budget(c, r, k, corr_term=f"corr-debiased-{slow:g}")))
+                    budget(c, r, k, corr_term=f"corr-debiased-{slow:g}", by_hypothesis=False)))
     for name, tau, raw, s, k in itertools.product(("ay", "r"), (0.1, 0.3, 1.0), ("", "-raw"),
                                                   (0.1, 0.3, 1.0, 3.0), (0.6, 0.8)):
         key = f"{name}-{tau:g}{raw}"
         out.append((f"innovation {key} x {s} s, correction {k}",
-                    budget(correction=k, extra=key, extra_scale=s)))
+                    budget(correction=k, extra=key, extra_scale=s, **old)))  # type: ignore[arg-type]
     return out
 
 
@@ -243,11 +292,16 @@ def main(argv: list[str] | None = None) -> int:
         table.append((label, res))
         print(f"{label:64s} " + " | ".join(f"{n:3d} [{lo * 100:.1f}, {hi * 100:.1f}]"
                                           for n, lo, hi in res), flush=True)
-    print(f"\n{len(table) - 2} variants. Most cells inside on seeds 0-4 (the benchmark's) and "
+    print(f"\n{len(table) - 3} variants. Most cells inside on seeds 0-4 (the benchmark's) and "
           "pooled:")
     for col in (0, len(groups) - 1):
-        best = max(table[2:], key=lambda row: row[1][col][0])
+        best = max(table[3:], key=lambda row: row[1][col][0])
         print(f"  {names[col]}: {best[1][col][0]} ({best[0]})")
+    if args.seeds > 10:
+        # choose on seeds 0-9, score on the rest (ties: the first in variants()' order)
+        best = max(table[3:], key=lambda row: row[1][-2][0])
+        print(f"  chosen on seeds 0-9: {best[0]}: {best[1][-2][0]} there, "
+              f"{best[1][2][0]} on seeds 10-14")
     return 0
 
 
