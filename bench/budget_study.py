@@ -298,10 +298,13 @@ def main(argv: list[str] | None = None) -> int:
         best = max(table[3:], key=lambda row: row[1][col][0])
         print(f"  {names[col]}: {best[1][col][0]} ({best[0]})")
     if args.seeds > 10:
-        # choose on seeds 0-9, score on the rest (ties: the first in variants()' order)
-        best = max(table[3:], key=lambda row: row[1][-2][0])
-        print(f"  chosen on seeds 0-9: {best[0]}: {best[1][-2][0]} there, "
-              f"{best[1][2][0]} on seeds 10-14")
+        # choose on seeds 0-9 (column -2), score on the later groups (2 ...)
+        top = max(row[1][-2][0] for row in table[3:])
+        tied = [row for row in table[3:] if row[1][-2][0] == top]
+        later = "; ".join(f"{names[g]} {min(r[1][g][0] for r in tied)}-"
+                          f"{max(r[1][g][0] for r in tied)}" for g in range(2, len(groups) - 2))
+        print(f"  chosen on seeds 0-9: {len(tied)} variants reach {top} there; later: {later}; "
+              f"the default among them: {table[1][1][-2][0] == top}")
     return 0
 
 
