@@ -88,16 +88,6 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
     cfg = RobustConfig.robust()
     # the benchmark's robust estimate (run_robust), and the layout and held steer it used
     flt = RobustFilter(nominal, _noise(rec, None), cfg)._matching(rec)
-    # the bank's two members and its weight, as run() mixes them (one piece: one call)
-    members: dict[str, object] = {}
-    mix = flt._bank
-
-    def spy(adaptive, fixed, prior, t_prev=None):  # type: ignore[no-untyped-def]
-        out = mix(adaptive, fixed, prior, t_prev)
-        members.update(a=adaptive, f=fixed, w=out.bank_weight)
-        return out
-
-    flt._bank = spy  # type: ignore[method-assign]
     est = flt.run(rec, backend="numba")
     lay, t, x = flt.layout, est.t, est.extras
     xs, ps = x["augmented_state"], x["augmented_covariance"]
@@ -117,19 +107,16 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
              lcorr=lowpass(corr, t, cfg.beta_correction_smoothing, math.nan, math.nan),
              corr=corr, nu_ay=x["innovations"][:, Output.AY], s_ay=s_diag[:, Output.AY],
              nu_r=x["innovations"][:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE],
-             w=members["w"], D=spread(members, jac))
+             w=np.asarray(est["adaptive_probability"]),
+             D=spread(np.asarray(est["adaptive_probability"]), x["bank_difference"], jac))
     return run
 
 
-def spread(members: dict[str, object], jac: np.ndarray) -> np.ndarray:
+def spread(w: np.ndarray, diff: np.ndarray, jac: np.ndarray) -> np.ndarray:
     """The bank's disagreement in beta, w (1 - w) (d beta . (x_a - x_f))^2 [rad^2] (N,), from
-    the two members' (Vx, Vy) and the mixed state's gradient ``jac`` (the part of the mixture's
-    sigma_P^2 that the hypotheses' spread makes, ``BetaTerms.by_hypothesis``)."""
-    from sideslip.estimators.state import State
-
-    body = slice(State.VX, State.VY + 1)
-    diff = members["a"].xs[:, body] - members["f"].xs[:, body]  # type: ignore[attr-defined]
-    w = np.asarray(members["w"])
+    the adaptive hypothesis' probability ``w``, the two members' (Vx, Vy) difference ``diff``
+    (N, 2) and the mixed state's gradient ``jac`` (the part of the mixture's sigma_P^2 that the
+    hypotheses' spread makes, ``BetaTerms.by_hypothesis``)."""
     return np.asarray(w * (1.0 - w) * np.einsum("ni,ni->n", jac, diff) ** 2)
 
 

@@ -241,6 +241,7 @@ def test_the_bank_budget_reports_the_hypotheses_spread_at_full_scale() -> None:
     body = slice(State.VX, State.VY + 1)
     diff = adaptive.extras["augmented_state"][:, body] - fixed.extras["augmented_state"][:, body]
     linear = w * (1.0 - w) * np.einsum("ni,ni->n", jac, diff) ** 2
+    np.testing.assert_allclose(mixed.extras["bank_difference"], diff, rtol=1e-9, atol=1e-12)
     big = on & (spread > 1e-3 * np.max(spread[on]))
     np.testing.assert_allclose(linear[big], spread[big], rtol=2e-3)
     expect = np.sqrt(0.01 * np.maximum(total - friction - linear, 0.0) + friction + linear)

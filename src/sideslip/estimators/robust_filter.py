@@ -1388,6 +1388,9 @@ class RobustFilter:
         if run.bank_weight is not None:
             cols["adaptive_probability"] = run.bank_weight
             metadata["model_bank"] = True
+        if run.bank_diff is not None:
+            # the adaptive filter's (Vx, Vy) less the twin's: with w, the spread of the bank
+            extras["bank_difference"] = run.bank_diff
         return Estimates(columns=cols, metadata=metadata, extras=extras), carry
 
 
