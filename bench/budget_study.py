@@ -55,8 +55,7 @@ def terms_version() -> str:
     """The robust default's version (robustness.py) and the code of :func:`dump_terms` (the
     variants can change without filtering again)."""
     h = hashlib.sha256(rb.REGISTRY["robust"][1]().encode())
-    for f in (dump_terms, spread):
-        h.update(inspect.getsource(f).encode())
+    h.update(inspect.getsource(dump_terms).encode())
     return h.hexdigest()[:12]
 
 
@@ -72,6 +71,7 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
         return run
     import sideslip
     from sideslip.estimators.beta_budget import (
+        bank_spread,
         beta_gradient,
         correction_rate,
         explained_variance,
@@ -93,7 +93,7 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
     xs, ps = x["augmented_state"], x["augmented_covariance"]
     jac = beta_gradient(xs[:, State.VX], xs[:, State.VY])
     body = slice(State.VX, State.VY + 1)
-    beta = np.asarray(est["beta"])
+    beta, w = np.asarray(est["beta"]), np.asarray(est["adaptive_probability"])
     raw = flt._beta_rate(xs, flt._inputs_of(rec).u[:, Input.STEER])
     corr = correction_rate(beta, raw, t, math.nan, math.nan)
     s_diag = np.einsum("nii->ni", x["innovation_cov"])
@@ -107,17 +107,8 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
              lcorr=lowpass(corr, t, cfg.beta_correction_smoothing, math.nan, math.nan),
              corr=corr, nu_ay=x["innovations"][:, Output.AY], s_ay=s_diag[:, Output.AY],
              nu_r=x["innovations"][:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE],
-             w=np.asarray(est["adaptive_probability"]),
-             D=spread(np.asarray(est["adaptive_probability"]), x["bank_difference"], jac))
+             w=w, D=bank_spread(w, jac, x["bank_difference"]))
     return run
-
-
-def spread(w: np.ndarray, diff: np.ndarray, jac: np.ndarray) -> np.ndarray:
-    """The bank's disagreement in beta, w (1 - w) (d beta . (x_a - x_f))^2 [rad^2] (N,), from
-    the adaptive hypothesis' probability ``w``, the two members' (Vx, Vy) difference ``diff``
-    (N, 2) and the mixed state's gradient ``jac`` (the part of the mixture's sigma_P^2 that the
-    hypotheses' spread makes, ``BetaTerms.by_hypothesis``)."""
-    return np.asarray(w * (1.0 - w) * np.einsum("ni,ni->n", jac, diff) ** 2)
 
 
 def noise_share(tau: float, dt: float = 0.01) -> float:

@@ -99,6 +99,23 @@ def beta_gradient(vx: Array, vy: Array) -> Array:
     return np.stack([-vy / v2, vx / v2], axis=-1)
 
 
+def bank_spread(w: Array, jac: Array, diff: Array) -> Array:
+    """The bank's disagreement in beta, w (1 - w) (d beta . (x_a - x_f))^2 [rad^2] (N,): the
+    part of the two-filter mixture's propagated beta variance that the spread of its means
+    makes (``BetaTerms.by_hypothesis``; :func:`.model_bank.mixture_moments`).
+
+    Parameters
+    ----------
+    w : ndarray, shape (N,)
+        Probability of the adaptive hypothesis.
+    jac : ndarray, shape (N, 2)
+        d beta / d(Vx, Vy) of the mixed state (:func:`beta_gradient`).
+    diff : ndarray, shape (N, 2)
+        The adaptive filter's (Vx, Vy) less the fixed twin's [m/s].
+    """
+    return np.asarray(w * (1.0 - w) * np.einsum("ni,ni->n", jac, diff) ** 2, dtype=np.float64)
+
+
 def explained_variance_block(jac: Array, cross: Array, cov: Array) -> Array:
     """Variance of a linearised output explained by a block of states (N,): with ``jac`` (N, m)
     its gradient over some states, ``cross`` (N, m, q) their cross-covariance with the block

@@ -132,6 +132,7 @@ from sideslip.estimators.adaptive import (
     parameter_prior,
 )
 from sideslip.estimators.beta_budget import (
+    bank_spread,
     beta_gradient,
     correction_rate,
     explained_variance,
@@ -1290,11 +1291,11 @@ class RobustFilter:
                                           ps[:, lay.log_mu, lay.log_mu])
         # the bank's law of total variance (BetaTerms.by_hypothesis): the hypotheses'
         # disagreement at full scale, the timing term the adaptive hypothesis'
-        spread, timing_weight = np.zeros_like(propagated), np.ones_like(propagated)
+        spread: Array | float = 0.0
+        timing_weight: Array | float = 1.0
         if terms.by_hypothesis and run.bank_weight is not None and run.bank_diff is not None:
-            w = run.bank_weight
-            spread = w * (1.0 - w) * np.einsum("ni,ni->n", jac, run.bank_diff) ** 2
-            timing_weight = w
+            spread = bank_spread(run.bank_weight, jac, run.bank_diff)
+            timing_weight = run.bank_weight
         var = (cfg.beta_noise_scale**2 * np.maximum(propagated - friction - spread, 0.0)
                + cfg.beta_friction_scale**2 * friction + spread
                + (terms.consider * beta) ** 2 + cfg.beta_std_floor**2)
