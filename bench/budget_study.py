@@ -40,6 +40,7 @@ import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -168,11 +169,11 @@ def budget(consider: float = 0.0, rate: float = 0.06, correction: float = 0.8,
 
 
 def variants() -> list[tuple[str, Variant]]:
-    old = {"by_hypothesis": False, "consider": 0.015, "rate": 0.05}  # the session-6 budget
+    old: dict[str, Any] = {"by_hypothesis": False, "consider": 0.015, "rate": 0.05}  # session 6
     out: list[tuple[str, Variant]] = [("stored beta_std", lambda d: d["std"] ** 2),
                                       ("default, recomputed", budget()),
                                       ("session-6 default (one budget for the mixture)",
-                                       budget(**old))]  # type: ignore[arg-type]
+                                       budget(**old))]
     # the bank's two hypotheses budgeted apart (BetaTerms.by_hypothesis)
     for c, r, k, rf, sp in itertools.product((0.0, 0.015), (0.04, 0.05, 0.055, 0.06, 0.065, 0.07),
                                              (0.6, 0.8, 1.0), (0.0, 0.02), (0.5, 1.0)):
@@ -191,7 +192,7 @@ def variants() -> list[tuple[str, Variant]]:
                                                   (0.1, 0.3, 1.0, 3.0), (0.6, 0.8)):
         key = f"{name}-{tau:g}{raw}"
         out.append((f"innovation {key} x {s} s, correction {k}",
-                    budget(correction=k, extra=key, extra_scale=s, **old)))  # type: ignore[arg-type]
+                    budget(correction=k, extra=key, extra_scale=s, **old)))
     return out
 
 
