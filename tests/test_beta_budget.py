@@ -29,7 +29,8 @@ from sideslip.params.loader import load_vehicle
 from test_robust import _stiffer
 
 VEHICLE = load_vehicle("punto")
-
+#: the body velocities (Vx, Vy) in the state
+BODY = slice(State.VX, State.VY + 1)
 
 
 def test_lowpass_step_response_is_the_exponential_on_uneven_samples() -> None:
@@ -77,14 +78,19 @@ def test_explained_variance_is_the_variance_conditioning_removes() -> None:
     np.testing.assert_array_equal(none, 0.0)
 
 
-def _propagated_and_friction(est: Estimates, f: RobustFilter) -> tuple[np.ndarray, np.ndarray]:
-    x, p = est.extras["augmented_state"], est.extras["augmented_covariance"]
+def _beta_jacobian(est: Estimates) -> np.ndarray:
+    """d beta / d(Vx, Vy) (N, 2) of the estimate's state, by hand: (-Vy, Vx) / V^2."""
+    x = est.extras["augmented_state"]
     vx, vy = x[:, State.VX], x[:, State.VY]
-    jac = np.stack([-vy, vx], axis=-1) / (vx**2 + vy**2)[:, None]
-    body = slice(State.VX, State.VY + 1)
-    total = np.einsum("ni,nij,nj->n", jac, p[:, body, body], jac)
+    return np.stack([-vy, vx], axis=-1) / (vx**2 + vy**2)[:, None]
+
+
+def _propagated_and_friction(est: Estimates, f: RobustFilter) -> tuple[np.ndarray, np.ndarray]:
+    p = est.extras["augmented_covariance"]
+    jac = _beta_jacobian(est)
+    total = np.einsum("ni,nij,nj->n", jac, p[:, BODY, BODY], jac)
     mu = f.layout.log_mu
-    c = np.einsum("ni,ni->n", jac, p[:, body, mu])
+    c = np.einsum("ni,ni->n", jac, p[:, BODY, mu])
     return total, c**2 / p[:, mu, mu]
 
 
@@ -235,12 +241,8 @@ def test_the_bank_budget_reports_the_hypotheses_spread_at_full_scale() -> None:
     on = mixed.valid
     assert np.all(spread[on] <= total[on] * 1.001)  # a part of the mixture's variance
     assert np.max(spread[on] / (0.01 * total[on])) > 3.0  # which the 0.1 scale hid
-    x = mixed.extras["augmented_state"]
-    jac = np.stack([-x[:, State.VY], x[:, State.VX]], axis=-1) / (
-        x[:, State.VX] ** 2 + x[:, State.VY] ** 2)[:, None]
-    body = slice(State.VX, State.VY + 1)
-    diff = adaptive.extras["augmented_state"][:, body] - fixed.extras["augmented_state"][:, body]
-    linear = w * (1.0 - w) * np.einsum("ni,ni->n", jac, diff) ** 2
+    diff = adaptive.extras["augmented_state"][:, BODY] - fixed.extras["augmented_state"][:, BODY]
+    linear = w * (1.0 - w) * np.einsum("ni,ni->n", _beta_jacobian(mixed), diff) ** 2
     np.testing.assert_allclose(mixed.extras["bank_difference"], diff, rtol=1e-9, atol=1e-12)
     big = on & (spread > 1e-3 * np.max(spread[on]))
     np.testing.assert_allclose(linear[big], spread[big], rtol=2e-3)
