@@ -60,9 +60,12 @@ def test_lowpass_in_pieces_is_exactly_the_whole() -> None:
 
 
 def test_explained_variance_is_the_variance_conditioning_removes() -> None:
-    """For (g, theta) jointly Gaussian, Var(g) - Var(g | theta) = 1 / [P^-1]_gg removed."""
+    """For (g, theta) jointly Gaussian, Var(g) - Var(g | theta) = 1 / [P^-1]_gg removed.
+
+    The expected value is a difference of two variances of g: it is known to a few ulps of
+    Var(g), not of itself, so the tolerance is relative to Var(g) where it is small."""
     rng = np.random.default_rng(5)
-    jac, cross, var, expect = [], [], [], []
+    jac, cross, var, expect, scale = [], [], [], [], []
     for _ in range(20):
         a = rng.standard_normal((3, 3))
         p = a @ a.T + 0.1 * np.eye(3)  # states (vx, vy, theta)
@@ -72,8 +75,11 @@ def test_explained_variance_is_the_variance_conditioning_removes() -> None:
         conditional = 1.0 / np.linalg.inv(m)[0, 0]
         jac.append(j), cross.append(p[:2, 2]), var.append(p[2, 2])
         expect.append(m[0, 0] - conditional)
+        scale.append(m[0, 0])
     got = explained_variance(np.array(jac), np.array(cross), np.array(var))
-    np.testing.assert_allclose(got, expect, rtol=1e-9)
+    # the inverse of a 2 x 2 of condition number up to ~1e3 loses ~1e3 ulps of Var(g)
+    tolerance = 1e-9 * np.abs(expect) + 1e-12 * np.array(scale)
+    assert np.all(np.abs(got - np.array(expect)) <= tolerance), (got, expect)
     none = explained_variance(np.ones((2, 2)), np.ones((2, 2)), np.zeros(2))
     np.testing.assert_array_equal(none, 0.0)
 

@@ -27,10 +27,14 @@ ESTIMATE_COLUMNS: tuple[str, ...] = (
 )
 
 #: Columns an estimator may add: ``beta_kinematic`` when the log has position and heading,
-#: standard deviations of other states, the normalised innovation squared, a reason code.
+#: standard deviations of other states, the axle forces and friction use with their standard
+#: deviations (:mod:`sideslip.estimators.friction_use`), the normalised innovation squared, a
+#: reason code.
 OPTIONAL_COLUMNS: tuple[str, ...] = (
     "beta_kinematic", "beta_kinematic_valid", "vy_std", "yaw_rate_std", "vx_std",
-    *(f"fy_{w}_std" for w in WHEELS), "fx_front_std", "nis", "reason",
+    *(f"fy_{w}_std" for w in WHEELS), "fx_front_std",
+    *(f"mu_y_{w}_std" for w in WHEELS), "fy_front", "fy_rear", "fy_front_std", "fy_rear_std",
+    "mu_y_front", "mu_y_rear", "mu_y_front_std", "mu_y_rear_std", "nis", "reason",
 )
 
 #: Unit of each column, for files and plots.
@@ -42,7 +46,10 @@ ESTIMATE_UNITS: Mapping[str, str] = MappingProxyType({
     **{f"mu_y_{w}": "-" for w in WHEELS},
     "valid": "-", "beta_kinematic": "rad", "beta_kinematic_valid": "-",
     "vy_std": "m/s", "yaw_rate_std": "rad/s", "vx_std": "m/s",
-    **{f"fy_{w}_std": "N" for w in WHEELS}, "fx_front_std": "N", "nis": "-", "reason": "-",
+    **{f"fy_{w}_std": "N" for w in WHEELS}, "fx_front_std": "N",
+    **{f"mu_y_{w}_std": "-" for w in WHEELS}, "fy_front": "N", "fy_rear": "N",
+    "fy_front_std": "N", "fy_rear_std": "N", "mu_y_front": "-", "mu_y_rear": "-",
+    "mu_y_front_std": "-", "mu_y_rear_std": "-", "nis": "-", "reason": "-",
 })
 
 

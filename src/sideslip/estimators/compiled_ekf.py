@@ -97,6 +97,11 @@ _FLOAT_MAX = float(np.finfo(np.float64).max)
 # Reason codes (sideslip.estimators.paper_ekf.Reason; checked by the tests).
 _OK, _LOW_SPEED, _SETTLING, _RESET, _GAP, _OUTLIER, _DROPOUT = 0, 1, 2, 3, 4, 5, 6
 
+# The off-diagonal entries of P stored per sample (sideslip.estimators.state.CROSS_PAIRS; checked
+# by the tests): P[Vx, Vy], P[Fy_fl, Fy_fr], P[Fy_rl, Fy_rr].
+_CROSS_I = (1, 3, 5)
+_CROSS_J = (2, 4, 6)
+
 # Layout of the scalar parameter vector.
 P_MASS, P_IZ, P_A, P_B, P_L, P_C_REAR_AXLE, P_MU, P_SIGMA, P_GUARD = 0, 1, 2, 3, 4, 5, 6, 7, 8
 P_MIN_SPEED, P_HYST, P_SETTLE, P_GATE, P_MAX_OUTLIER, P_MAX_BLIND = 9, 10, 11, 12, 13, 14
@@ -192,7 +197,7 @@ def run_compiled(ekf: PaperEKF, t: NDArray[np.float64], u: NDArray[np.float64],
         return np.require(a, dtype=dtype, requirements=["C", "W"])
 
     _run(own(t, np.float64), own(u, np.float64), own(z, np.float64), own(avail, np.bool_),
-         scalars, vectors, full, carry, out.x, out.std, out.cov_vx_vy, out.innovation, out.nis,
+         scalars, vectors, full, carry, out.x, out.std, out.cross, out.innovation, out.nis,
          out.valid, out.reason, out.active, out.used, out.rejected, out.covariance,
          out.innovation_cov)
 
@@ -482,12 +487,14 @@ def _store_results(k: int, x: NDArray[np.float64], p: NDArray[np.float64], activ
                    full: bool, o_x: NDArray[np.float64], o_std: NDArray[np.float64],
                    o_cov: NDArray[np.float64], o_active: NDArray[np.bool_],
                    o_p: NDArray[np.float64]) -> None:
-    """Sample k's state, standard deviations, P[Vx, Vy], mode (and P when ``full``)."""
+    """Sample k's state, standard deviations, the cross covariances (``_CROSS_I``,
+    ``_CROSS_J``), mode (and P when ``full``)."""
     for i in range(8):
         o_x[k, i] = x[i]
         d = p[i, i]
         o_std[k, i] = math.sqrt(d) if d > 0.0 else 0.0
-    o_cov[k] = p[1, 2]
+    for c in range(3):  # state.CROSS_PAIRS
+        o_cov[k, c] = p[_CROSS_I[c], _CROSS_J[c]]
     o_active[k] = active
     if full:
         for i in range(8):

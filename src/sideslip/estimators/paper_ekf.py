@@ -88,13 +88,23 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators import kalman
+from sideslip.estimators.friction_use import friction_use
 from sideslip.estimators.paper_model import (
     PaperModel,
     measurement,
     substep_count,
     transition,
 )
-from sideslip.estimators.state import FY, FZ, N_OUTPUTS, N_STATES, Input, Output, State
+from sideslip.estimators.state import (
+    CROSS_PAIRS,
+    FY,
+    FZ,
+    N_OUTPUTS,
+    N_STATES,
+    Input,
+    Output,
+    State,
+)
 from sideslip.estimators.tuning import (
     initial_covariance,
     measurement_noise,
@@ -362,8 +372,9 @@ class RunArrays:
         State mean.
     std : ndarray, shape (n, 8)
         sqrt of the diagonal of P.
-    cov_vx_vy : ndarray, shape (n,)
-        P[Vx, Vy] (for beta_std).
+    cross : ndarray, shape (n, 3)
+        The off-diagonal entries of P the outputs need, :data:`.state.CROSS_PAIRS`:
+        P[Vx, Vy] (for beta_std) and P[Fy_fl, Fy_fr], P[Fy_rl, Fy_rr] (for the axle forces).
     innovation : ndarray, shape (n, 4)
     nis : ndarray, shape (n,)
     valid : ndarray of bool, shape (n,)
@@ -381,7 +392,7 @@ class RunArrays:
 
     x: Array
     std: Array
-    cov_vx_vy: Array
+    cross: Array
     innovation: Array
     nis: Array
     valid: BoolArray
@@ -397,7 +408,7 @@ class RunArrays:
         """Preallocated arrays for ``n`` samples (``full``: with the covariance extras)."""
         m = n if full else 0
         return cls(x=np.empty((n, N_STATES)), std=np.empty((n, N_STATES)),
-                   cov_vx_vy=np.empty(n), innovation=np.zeros((n, N_OUTPUTS)),
+                   cross=np.empty((n, len(CROSS_PAIRS))), innovation=np.zeros((n, N_OUTPUTS)),
                    nis=np.zeros(n), valid=np.zeros(n, dtype=bool),
                    reason=np.zeros(n, dtype=np.int8), active=np.zeros(n, dtype=bool),
                    used=np.zeros((n, N_OUTPUTS), dtype=bool),
@@ -803,15 +814,15 @@ class PaperEKF:
         beta = np.where(active, sideslip_angle(vx, vy), beta_kin)
         v2 = np.maximum(vx**2 + vy**2, 1e-12)
         # d beta / d(Vx, Vy) = (-Vy, Vx) / V^2
-        beta_var = (vy**2 * std[:, State.VX] ** 2 - 2.0 * vx * vy * out.cov_vx_vy
+        beta_var = (vy**2 * std[:, State.VX] ** 2 - 2.0 * vx * vy * out.cross[:, 0]
                     + vx**2 * std[:, State.VY] ** 2) / (v2 * v2)
         beta_std = np.where(active, np.sqrt(np.maximum(beta_var, 0.0)), cfg.low_speed_beta_std)
 
         alpha = slip_angles(vx, vy, r, steer, body.cg_to_front_axle, body.cg_to_rear_axle,
                             body.track_width)
         alpha = np.where(active[:, None], alpha, 0.0)
-        safe_fz = np.where(fz > cfg.min_load, fz, 1.0)
-        mu_y = np.where(fz > cfg.min_load, fy / safe_fz, 0.0)
+        use = friction_use(fy, std[:, FY] ** 2, out.cross[:, 1:], fz, veh,
+                           self._noise.accel_std, cfg.min_load)
 
         cols: dict[str, Array] = {"t": t, "beta": beta, "beta_std": beta_std, "vx": vx,
                                   "vy": vy, "yaw_rate": r}
@@ -822,8 +833,8 @@ class PaperEKF:
             cols[f"fz_{w}"] = fz[:, i]
         for i, w in enumerate(WHEELS):
             cols[f"alpha_{w}"] = alpha[:, i]
-        for i, w in enumerate(WHEELS):
-            cols[f"mu_y_{w}"] = mu_y[:, i]
+        for w in WHEELS:
+            cols[f"mu_y_{w}"] = use.pop(f"mu_y_{w}")
         cols["valid"] = out.valid.astype(float)
         cols["vx_std"] = std[:, State.VX]
         cols["vy_std"] = std[:, State.VY]
@@ -831,6 +842,7 @@ class PaperEKF:
         for i, w in enumerate(WHEELS):
             cols[f"fy_{w}_std"] = std[:, State.FY_FL + i]
         cols["fx_front_std"] = std[:, State.FX_FRONT]
+        cols.update(use)
         cols["nis"] = out.nis
         cols["reason"] = out.reason.astype(float)
         metadata = {"method": "ekf", "vehicle": veh.name, "config": cfg.as_dict(),
@@ -852,7 +864,8 @@ def _store(out: RunArrays, k: int, state: EkfState, info: StepInfo | None, full:
     p = state.P
     out.x[k] = state.x
     out.std[k] = np.sqrt(np.maximum(np.diag(p), 0.0))
-    out.cov_vx_vy[k] = p[State.VX, State.VY]
+    for c, (i, j) in enumerate(CROSS_PAIRS):
+        out.cross[k, c] = p[i, j]
     out.active[k] = state.active
     if full:
         out.covariance[k] = p

@@ -139,6 +139,7 @@ from sideslip.estimators.beta_budget import (
     explained_variance_block,
     lowpass,
 )
+from sideslip.estimators.friction_use import friction_use
 from sideslip.estimators.gnss import (
     HEADING_FLOOR,
     POSITION_FLOOR,
@@ -162,12 +163,23 @@ from sideslip.estimators.robust_model import (
     Layout,
     ModelOptions,
     RobustModel,
+    split_exponent,
     steady_forces,
     substep_count,
     transition_batch,
     vehicle_measurement_matrix,
 )
-from sideslip.estimators.state import FY, FZ, N_OUTPUTS, N_STATES, Input, Output, State
+from sideslip.estimators.state import (
+    FY,
+    FY_LEFT,
+    FY_RIGHT,
+    FZ,
+    N_OUTPUTS,
+    N_STATES,
+    Input,
+    Output,
+    State,
+)
 from sideslip.estimators.tuning import (
     initial_covariance,
     measurement_noise,
@@ -1338,9 +1350,9 @@ class RobustFilter:
         alpha = slip_angles(vx, vy, r, steer, body.cg_to_front_axle, body.cg_to_rear_axle,
                             body.track_width)
         alpha = np.where(active[:, None], alpha, 0.0)
-        min_load = cfg.base.min_load
-        safe_fz = np.where(fz > min_load, fz, 1.0)
-        mu_y = np.where(fz > min_load, fy / safe_fz, 0.0)
+        use = friction_use(fy, std[:, FY] ** 2, ps[:, FY_LEFT, FY_RIGHT], fz, veh,
+                           self._noise.accel_std, cfg.base.min_load,
+                           split_exponent(self._model.options))
         cols: dict[str, Array] = {"t": t, "beta": beta, "beta_std": beta_std, "vx": vx,
                                   "vy": vy, "yaw_rate": r}
         for i, w in enumerate(WHEELS):
@@ -1350,8 +1362,8 @@ class RobustFilter:
             cols[f"fz_{w}"] = fz[:, i]
         for i, w in enumerate(WHEELS):
             cols[f"alpha_{w}"] = alpha[:, i]
-        for i, w in enumerate(WHEELS):
-            cols[f"mu_y_{w}"] = mu_y[:, i]
+        for w in WHEELS:
+            cols[f"mu_y_{w}"] = use.pop(f"mu_y_{w}")
         cols["valid"] = valid.astype(float)
         cols["vx_std"] = std[:, State.VX]
         cols["vy_std"] = std[:, State.VY]
@@ -1359,6 +1371,7 @@ class RobustFilter:
         for i, w in enumerate(WHEELS):
             cols[f"fy_{w}_std"] = std[:, State.FY_FL + i]
         cols["fx_front_std"] = std[:, State.FX_FRONT]
+        cols.update(use)
         cols["nis"] = run.nis
         cols["reason"] = run.reason
         opt = self._model.options

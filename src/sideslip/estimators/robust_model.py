@@ -277,6 +277,19 @@ def stiffness_factor(fz: Array, fz0: Array, options: ModelOptions) -> Array:
                       dtype=np.float64)
 
 
+def split_exponent(options: ModelOptions) -> float:
+    """d ln C_alpha / d ln Fz at the static load [-]: the exponent of the model's left/right
+    split of an axle's force (:func:`.friction_use.split_error_factor`). 0 for a constant
+    stiffness and for ``stiffness_split = "axle"`` (an even split); p for the power law;
+    (1 - x^2) / (1 + x^2) with x = 1 / p_Ky2 for the sin-atan form."""
+    if options.stiffness_load == "constant" or options.stiffness_split == "axle":
+        return 0.0
+    if options.stiffness_load == "power":
+        return float(options.stiffness_exponent)
+    x = 1.0 / options.pacejka_load
+    return (1.0 - x * x) / (1.0 + x * x)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RobustModel:
     """Constants of the model for one vehicle and set of options.

@@ -63,3 +63,14 @@ FY = slice(int(State.FY_FL), int(State.FY_RR) + 1)
 BODY = slice(int(State.YAW_RATE), int(State.VY) + 1)
 #: Slice of the four loads in the input.
 FZ = slice(int(Input.FZ_FL), int(Input.FZ_RR) + 1)
+#: The off-diagonal covariance entries every filter reports per sample (beyond the diagonal):
+#: P[Vx, Vy] for beta_std, P[Fy_fl, Fy_fr] and P[Fy_rl, Fy_rr] for the axle forces.
+CROSS_PAIRS: tuple[tuple[int, int], ...] = (
+    (int(State.VX), int(State.VY)),
+    (int(State.FY_FL), int(State.FY_FR)),
+    (int(State.FY_RL), int(State.FY_RR)),
+)
+#: Left and right wheel state of each axle (front, rear): ``P[:, FY_LEFT, FY_RIGHT]`` is the
+#: covariance of the two forces of each axle.
+FY_LEFT: tuple[int, int] = (int(State.FY_FL), int(State.FY_RL))
+FY_RIGHT: tuple[int, int] = (int(State.FY_FR), int(State.FY_RR))

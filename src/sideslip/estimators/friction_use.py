@@ -1,0 +1,163 @@
+"""Lateral friction use mu_y = F_y / F_z (paper Eq 21) per tire and per axle, with honest
+standard deviations: the output columns every estimator shares.
+
+How well each is known
+----------------------
+The sensors determine the *axle* lateral forces: with ay and the yaw acceleration they fix
+F_y,front + F_y,rear and a F_y,front - b F_y,rear. How one axle's force is split between its
+left and right tire they hardly see (the split moves the yaw moment only through the steer
+angle times the half track), so the split is the tire model's: a tire model whose cornering
+stiffness does not depend on the load (the paper's Dugoff tire in its linear range) gives the
+inner and outer tire the same force, a fully load-proportional one (a tire at its friction
+limit) forces in proportion to the loads, and real tires lie in between (cornering stiffness
+grows less than linearly with the load: Pacejka 2012, sec. 4.3.2). The per-tire force
+therefore carries a model error the filter's covariance does not hold.
+
+To first order in the lateral load transfer, a tire whose force grows as F_z^p gives tire i
+the share 1/2 + p (F_z,i / F_z,axle - 1/2) of its axle's force. The model's split has its own
+exponent p_m (0 for the paper's constant stiffness, the load exponent for the robust model's
+degressive one); the real tire's p is taken as uniform over :data:`TIRE_LOAD_EXPONENT`, 0.4 to
+1: 0.38-0.72 is the local exponent of published passenger-car Magic Formula sets at their
+nominal load (Pacejka 2012, sec. 4.3.2; :mod:`.robust_model`), and near the friction limit the
+force tends to mu F_z, exponent 1. The split's error is reported as a "consider" term (Schmidt
+1966) of standard deviation
+
+    sigma_split,i = |F_y,axle| |F_z,i / F_z,axle - 1/2| sqrt(E[(p - p_m)^2]),
+
+equal and opposite on the two tires of an axle, so that it cancels in the axle sum.
+
+The loads come from the measured accelerations by Eq 1, so they carry the accelerometer's
+noise: d F_z,i / d a_x = -+ m h / (2 L) and d F_z,i / d a_y = -+ m h b / (E L) (front;
+a / (E L) rear). The axle load depends on a_x only (the lateral transfer moves load between
+the tires of an axle, not between the axles), which is why the axle mu_y is the better known.
+Eq 1's own model error (roll dynamics, the roll-stiffness distribution it ignores) is not in
+the band; docs/accuracy.md gives the coverage measured against the truth simulator.
+
+The standard deviation of a ratio is propagated to first order,
+sigma_mu^2 = (sigma_Fy / F_z)^2 + (mu sigma_Fz / F_z)^2, the force and load errors taken as
+independent.
+
+References
+----------
+Pacejka, H. B. (2012). *Tire and Vehicle Dynamics*, 3rd ed., Butterworth-Heinemann.
+Schmidt, S. F. (1966). Application of state-space methods to navigation problems.
+*Advances in Control Systems* 3, 293-340.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sideslip.params.vehicle import VehicleParams
+from sideslip.physics.wheels import WHEELS
+
+Array = NDArray[np.float64]
+
+#: The axles and the two wheel indices (into fl, fr, rl, rr) of each.
+AXLES: dict[str, tuple[int, int]] = {"front": (0, 1), "rear": (2, 3)}
+
+#: Range [-] of the exponent p of the real tire's lateral force over its load, F_y ~ F_z^p
+#: (module docstring), taken as uniform.
+TIRE_LOAD_EXPONENT: tuple[float, float] = (0.4, 1.0)
+
+#: Columns :func:`friction_use` returns besides ``mu_y_<w>``.
+FRICTION_USE_COLUMNS: tuple[str, ...] = (
+    *(f"mu_y_{w}_std" for w in WHEELS),
+    *(f"fy_{a}" for a in AXLES), *(f"fy_{a}_std" for a in AXLES),
+    *(f"mu_y_{a}" for a in AXLES), *(f"mu_y_{a}_std" for a in AXLES),
+)
+
+
+def load_sensitivity(vehicle: VehicleParams) -> tuple[Array, Array]:
+    """d F_z / d a_x and d F_z / d a_y of each tire's load by Eq 1 [kg], shape (4,) each
+    (fl, fr, rl, rr)."""
+    body = vehicle.body
+    m, h, e, wheelbase = body.mass, body.cg_height, body.track_width, body.wheelbase
+    pitch = m * h / (2.0 * wheelbase)
+    roll_front = m * h * body.cg_to_rear_axle / (e * wheelbase)
+    roll_rear = m * h * body.cg_to_front_axle / (e * wheelbase)
+    d_ax = np.array([-pitch, -pitch, pitch, pitch])
+    d_ay = np.array([-roll_front, roll_front, -roll_rear, roll_rear])
+    return d_ax, d_ay
+
+
+def split_error_factor(model_exponent: float) -> float:
+    """sqrt(E[(p - p_m)^2]) [-] for p uniform over :data:`TIRE_LOAD_EXPONENT`: the error of
+    the model's left/right split in units of the load-proportional split's distance from the
+    even one (module docstring).
+
+    Parameters
+    ----------
+    model_exponent : float
+        p_m, the exponent of the model's own split [-]: 0 for a load-independent cornering
+        stiffness.
+    """
+    lo, hi = TIRE_LOAD_EXPONENT
+    cube = (hi - model_exponent) ** 3 - (lo - model_exponent) ** 3
+    return math.sqrt(cube / (3.0 * (hi - lo)))
+
+
+def _ratio(num: Array, den: Array, min_load: float) -> Array:
+    """num / den where den > min_load, else 0 (a lifted or unloaded wheel)."""
+    safe = np.where(den > min_load, den, 1.0)
+    return np.where(den > min_load, num / safe, 0.0)
+
+
+def friction_use(fy: Array, fy_var: Array, fy_cross: Array, fz: Array,
+                 vehicle: VehicleParams, accel_std: float, min_load: float,
+                 split_exponent: float = 0.0) -> dict[str, Array]:
+    """mu_y per tire and per axle, the axle forces, and their standard deviations.
+
+    Parameters
+    ----------
+    fy : ndarray, shape (n, 4)
+        Lateral tire forces fl, fr, rl, rr [N] (the filter's mean).
+    fy_var : ndarray, shape (n, 4)
+        Their variances [N^2] (the filter's covariance diagonal).
+    fy_cross : ndarray, shape (n, 2)
+        Covariance of the left and right force of the front and of the rear axle [N^2].
+    fz : ndarray, shape (n, 4)
+        The loads the filter used (Eq 1 from the measured accelerations) [N].
+    vehicle : VehicleParams
+        For the loads' sensitivity to the accelerometer (:func:`load_sensitivity`).
+    accel_std : float
+        White noise of the accelerometer the loads were computed from [m/s^2].
+    min_load : float
+        Loads at or below this give mu_y = 0 and no band (a lifted wheel) [N].
+    split_exponent : float
+        The exponent p_m of the model's left/right split (:func:`split_error_factor`): 0 for
+        a cornering stiffness independent of the load.
+
+    Returns
+    -------
+    dict of str to ndarray, shape (n,)
+        ``mu_y_<w>`` and :data:`FRICTION_USE_COLUMNS`: ``mu_y_<w>_std`` [-], ``fy_front``,
+        ``fy_rear`` [N], ``fy_front_std``, ``fy_rear_std`` [N], ``mu_y_front``, ``mu_y_rear``,
+        ``mu_y_front_std``, ``mu_y_rear_std`` [-] (module docstring).
+    """
+    d_ax, d_ay = load_sensitivity(vehicle)
+    fz_var = (d_ax**2 + d_ay**2) * accel_std**2  # (4,)
+    split_factor = split_error_factor(split_exponent)
+    out: dict[str, Array] = {}
+    mu = _ratio(fy, fz, min_load)
+    for k, (axle, (left, right)) in enumerate(AXLES.items()):
+        f_axle = fy[:, left] + fy[:, right]
+        z_axle = fz[:, left] + fz[:, right]
+        var_axle = np.maximum(fy_var[:, left] + fy_var[:, right] + 2.0 * fy_cross[:, k], 0.0)
+        mu_axle = _ratio(f_axle, z_axle, min_load)
+        z_axle_var = (d_ax[left] + d_ax[right]) ** 2 * accel_std**2
+        out[f"fy_{axle}"] = f_axle
+        out[f"fy_{axle}_std"] = np.sqrt(var_axle)
+        out[f"mu_y_{axle}"] = mu_axle
+        out[f"mu_y_{axle}_std"] = _ratio(np.sqrt(var_axle + mu_axle**2 * z_axle_var), z_axle,
+                                         min_load)
+        for i in (left, right):
+            split = split_factor * f_axle * (_ratio(fz[:, i], z_axle, min_load) - 0.5)
+            var = np.maximum(fy_var[:, i], 0.0) + split**2 + mu[:, i] ** 2 * fz_var[i]
+            out[f"mu_y_{WHEELS[i]}_std"] = _ratio(np.sqrt(var), fz[:, i], min_load)
+    cols = {f"mu_y_{w}": mu[:, i] for i, w in enumerate(WHEELS)}
+    cols.update({name: out[name] for name in FRICTION_USE_COLUMNS})
+    return cols
