@@ -128,8 +128,9 @@ N_VECTORS = 12
 
 # --- layout of the carry between pieces of a log ---------------------------------------------
 C_T, C_ACTIVE, C_AGE, C_POS, C_COUNT, C_BLIND, C_REACQ = 0, 1, 2, 3, 4, 5, 6
-C_OUTLIER = 7  # the four outputs' rejection times
-C_X = 11  # then x (n), P row-major (n * n), the window's NIS (w) and dof (w)
+C_OUTLIER = 7  # the gates' memory (9): the rejection times of the four outputs, of the heading
+#                and of the position fixes, and the last fresh fixes' innovations
+C_X = 16  # then x (n), P row-major (n * n), the window's NIS (w) and dof (w)
 
 
 def carry_size(n: int, window: int) -> int:
@@ -806,10 +807,12 @@ def _fresh_window(wn: NDArray[np.float64], wd: NDArray[np.float64],
 
 @_inline
 def _fresh_timers(otime: NDArray[np.float64]) -> tuple[float, float]:
-    """The gate's rejection times zeroed (in place); returns (blind, reacquire) of a fresh
-    filter."""
-    for i in range(4):
+    """The gates' memory of a fresh filter, in place: the rejection times 0, no last pose
+    innovations (NaN); returns (blind, reacquire) of a fresh filter."""
+    for i in range(6):
         otime[i] = 0.0
+    for i in range(6, 9):
+        otime[i] = np.nan
     return 0.0, 0.0
 
 
@@ -986,18 +989,7 @@ def _start(k: int, u_all: NDArray[np.float64], z_all: NDArray[np.float64],
         x[2] = z1 * s[P_B] * math.tan(steer) / s[P_L]
     x[7] = m * z2
     if md.pose:
-        ih = iv[I_HEAD]
-        for a in range(3):
-            x[ih + a] = pose_z[k, a]
-            p[ih + a, ih + a] = v[V_POSE_P0, a]
-        age = s[P_STALE_AGE]
-        if age > 0.0:
-            if not fresh[k, 0]:
-                p[ih, ih] += (z0 * age) ** 2
-            if not fresh[k, 1]:
-                moved = z1 * age
-                p[ih + 1, ih + 1] += moved ** 2
-                p[ih + 2, ih + 2] += moved ** 2
+        _anchor_pose(k, pose_z, fresh, z0, z1, True, iv[I_HEAD], n, s, v, x, p)
     if md.adapt:
         if have_prev:
             for a in range(npar):
@@ -1025,6 +1017,28 @@ def _start(k: int, u_all: NDArray[np.float64], z_all: NDArray[np.float64],
             alpha = v[V_STEERED, i] * steer - math.atan(vy_w / gd)
             x[3 + i] = _steady_force(math.tan(alpha), tcs[0][i], tcs[1][i], md)
     return running
+
+
+@_inline
+def _anchor_pose(k: int, pose_z: NDArray[np.float64], fresh: NDArray[np.bool_], zr: float,
+                 zvx: float, heading: bool, ih: int, n: int, s: NDArray[np.float64],
+                 v: NDArray[np.float64], x: NDArray[np.float64], p: NDArray[np.float64]) -> None:
+    """RobustFilter._anchor_pose at sample k, in place: the position (and with ``heading`` the
+    heading) states set to the fix with the initial pose variance, uncorrelated; a held fix
+    gets the std of its age (r, Vx of the sample times ``stale_fix_age``)."""
+    age = s[P_STALE_AGE]
+    for a in range(0 if heading else 1, 3):
+        i = ih + a
+        x[i] = pose_z[k, a]
+        for j in range(n):
+            p[i, j] = 0.0
+            p[j, i] = 0.0
+        var = v[V_POSE_P0, a]
+        if a == 0 and not fresh[k, 0]:
+            var += (zr * age) ** 2
+        elif a > 0 and not fresh[k, 1]:
+            var += (zvx * age) ** 2
+        p[i, i] = var
 
 
 @_inline
@@ -1141,7 +1155,10 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
     wd = np.zeros(max(w, 1))
     scale = np.ones(n)
     frozen = np.zeros(n, dtype=np.bool_)
-    otime = np.zeros(4)       # how long each output has been beyond the gate, without a break
+    # the gates' memory (_fresh_timers): how long each output (r, Vx, ax, ay), the heading and
+    # the position fixes have been beyond the gate, without a break; then the innovations of
+    # the last fresh heading and position fixes (RobustFilter.gate_pose)
+    otime = np.zeros(9)
     used = np.zeros(4, dtype=np.bool_)
     gate = s[P_GATE]
 
@@ -1159,7 +1176,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         age = carry[C_AGE]
         blind = carry[C_BLIND]
         reacq = carry[C_REACQ]
-        for i in range(4):
+        for i in range(9):
             otime[i] = carry[C_OUTLIER + i]
         wpos = int(carry[C_POS])
         filled = int(carry[C_COUNT])
@@ -1325,6 +1342,50 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
             rej = out and otime[i] <= s[P_MAX_OUTLIER]
             used[i] = avail[k, i] and not rej
             rejected_any = rejected_any or rej
+        # the pose fixes' step gate, and re-anchoring where the pose's reference jumped
+        # (RobustFilter.gate_pose): otime[4], otime[5] the heading's and the position's
+        # rejection runs, otime[6:9] the last fresh fixes' innovations
+        if pose:
+            limit = gate * gate
+            open_gate = reacquiring or not limit > 0.0
+            for c in range(2):
+                fresh_c = fresh[k, c]
+                if not fresh_c:
+                    otime[4 + c] = otime[4 + c] + dt if otime[4 + c] > 0.0 else 0.0
+                    continue
+                beyond = False
+                step = False
+                for a in range(0 if c == 0 else 1, 1 if c == 0 else 3):
+                    if a == 0:
+                        d = _wrap(pose_z[k, 0] - xp[ih])
+                    else:
+                        d = pose_z[k, a] - xp[ih + a]
+                    bound = limit * (pp[ih + a, ih + a] + v[V_POSE_R, a])
+                    beyond = beyond or d * d > bound
+                    step = step or (d - otime[6 + a]) ** 2 > bound
+                    otime[6 + a] = d
+                if open_gate:
+                    otime[4 + c] = 0.0
+                elif otime[4 + c] > 0.0:
+                    otime[4 + c] = otime[4 + c] + dt if beyond else 0.0
+                else:
+                    otime[4 + c] = dt if beyond and step else 0.0
+            rej_h = fresh[k, 0] and otime[4] > 0.0
+            rej_p = fresh[k, 1] and otime[5] > 0.0
+            jump_h = rej_h and otime[4] > s[P_MAX_OUTLIER]
+            jump_p = rej_p and otime[5] > s[P_MAX_OUTLIER]
+            if jump_h or jump_p:
+                _anchor_pose(k, pose_z, fresh, zr, zvx, jump_h, ih, n, s, v, xp, pp)
+                otime[5] = 0.0
+                otime[7] = 0.0
+                otime[8] = 0.0
+                if jump_h:
+                    otime[4] = 0.0
+                    otime[6] = 0.0
+            suspended = fresh[k, 1] and otime[4] > 0.0
+            use_h = use_h and not rej_h
+            use_p = use_p and not rej_p and not otime[4] > 0.0 and not (jump_h or jump_p)
+            rejected_any = rejected_any or rej_h or rej_p or suspended
         # the used vehicle outputs, in the order r, Vx, ax, ay (RobustFilter.step)
         m = 0
         for i in range(4):
@@ -1486,7 +1547,7 @@ def _run(t: NDArray[np.float64], u_all: NDArray[np.float64], z_all: NDArray[np.f
         carry[C_AGE] = age
         carry[C_BLIND] = blind
         carry[C_REACQ] = reacq
-        for i in range(4):
+        for i in range(9):
             carry[C_OUTLIER + i] = otime[i]
         carry[C_POS] = wpos
         carry[C_COUNT] = filled

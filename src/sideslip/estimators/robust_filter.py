@@ -149,7 +149,7 @@ from sideslip.estimators.gnss import (
     pose_noise,
     pose_track,
 )
-from sideslip.estimators.kinematic import has_pose
+from sideslip.estimators.kinematic import has_pose, wrap_angle
 from sideslip.estimators.model_bank import LN_2PI, mixture_moments, mode_probabilities
 from sideslip.estimators.paper_ekf import (
     EkfConfig,
@@ -503,6 +503,19 @@ _STILL = Excitation(stiffness=False, friction=False, lateral_accel=0.0, utilisat
 ROBUST_BASE = EkfConfig(body_accel_noise=0.02, max_blind_time=0.2)
 
 
+class PoseGate(NamedTuple):
+    """What the pose fixes' step gate remembers (:meth:`RobustFilter.gate_pose`): the time
+    [s] of the current rejection run of the heading and of the position fixes (0: none), and
+    the innovation [psi, X, Y] of the last fresh fix of each (NaN: none yet) [rad], [m]."""
+
+    time: tuple[float, float]
+    innovation: tuple[float, float, float]
+
+
+#: The pose gate of a (re)started filter.
+POSE_GATE_START = PoseGate((0.0, 0.0), (math.nan, math.nan, math.nan))
+
+
 @dataclass(frozen=True, slots=True)
 class RobustState:
     """Filter state after a sample (immutable; :meth:`RobustFilter.step` returns a new one).
@@ -528,6 +541,8 @@ class RobustState:
     outlier_time : tuple of 4 float
         How long each of [r, Vx, ax, ay] has been beyond the gate without a break [s] (it is
         rejected for the first ``max_outlier_time`` of that).
+    pose_gate : PoseGate
+        The pose fixes' rejection runs (:meth:`RobustFilter.gate_pose`).
     """
 
     x: Array
@@ -540,6 +555,7 @@ class RobustState:
     blind: float = 0.0
     reacquire: float = 0.0
     outlier_time: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    pose_gate: PoseGate = field(default_factory=lambda: POSE_GATE_START)
 
 
 @dataclass(frozen=True, slots=True)
@@ -798,25 +814,15 @@ class RobustFilter:
             x = self._parked_x(x, u, z)
         p = self._base_p0()
         if lay.has_pose:
-            std = self._pose_std
-            extra = np.array([cfg.init_heading_std, cfg.init_position_std,
-                              cfg.init_position_std])
             if pose is not None:
-                x[[lay.heading, lay.pos_x, lay.pos_y]] = pose.z
-            elif previous is not None:
-                x[[lay.heading, lay.pos_x, lay.pos_y]] = previous.x[[lay.heading, lay.pos_x,
-                                                                     lay.pos_y]]
-            idx = [lay.heading, lay.pos_x, lay.pos_y]
-            p[idx, idx] = std**2 + extra**2
-            if pose is not None and cfg.stale_fix_age > 0.0:
-                # a held fix is up to stale_fix_age old: the car has moved on since
-                age = cfg.stale_fix_age
-                if not pose.heading:
-                    p[lay.heading, lay.heading] += (float(z[Output.YAW_RATE]) * age) ** 2
-                if not pose.position:
-                    moved = float(z[Output.VX]) * age
-                    p[lay.pos_x, lay.pos_x] += moved**2
-                    p[lay.pos_y, lay.pos_y] += moved**2
+                self._anchor_pose(x, p, z, pose, heading=True, position=True)
+            else:
+                idx = [lay.heading, lay.pos_x, lay.pos_y]
+                if previous is not None:
+                    x[idx] = previous.x[idx]
+                extra = np.array([cfg.init_heading_std, cfg.init_position_std,
+                                  cfg.init_position_std])
+                p[idx, idx] = self._pose_std**2 + extra**2
         if lay.adaptive:
             ps = lay.params
             if previous is not None:
@@ -829,6 +835,105 @@ class RobustFilter:
         return RobustState(x=x, P=p, active=running, age=0.0,
                            window_nis=np.zeros(self._window), window_dof=np.zeros(self._window),
                            window_pos=0)
+
+    def _anchor_pose(self, x: Array, p: Array, z: Array, pose: PoseSample, *, heading: bool,
+                     position: bool) -> None:
+        """Set the heading and/or the position states to the fix, in place, with the initial
+        pose variance and no correlation with the other states: the pose block starts afresh
+        on this fix (at a (re)start, and where the pose's reference jumped). A held fix is up
+        to ``stale_fix_age`` old: the car has turned and moved on since, by r and Vx of ``z``
+        times that age."""
+        lay, cfg = self._layout, self._config
+        age = cfg.stale_fix_age
+        std = self._pose_std
+        parts = []
+        if heading:
+            extra = cfg.init_heading_std**2
+            if not pose.heading:
+                extra += (float(z[Output.YAW_RATE]) * age) ** 2
+            parts.append((lay.heading, 0, std[0] ** 2 + extra))
+        if position:
+            extra = cfg.init_position_std**2
+            if not pose.position:
+                extra += (float(z[Output.VX]) * age) ** 2
+            parts += [(lay.pos_x, 1, std[1] ** 2 + extra), (lay.pos_y, 2, std[2] ** 2 + extra)]
+        for i, c, var in parts:
+            x[i] = pose.z[c]
+            p[i, :] = 0.0
+            p[:, i] = 0.0
+            p[i, i] = var
+
+    def gate_pose(self, x_pred: Array, p_pred: Array, z: Array, pose: PoseSample,
+                  memory: PoseGate, dt: float, gating: bool) -> tuple[bool, bool, PoseGate, bool]:
+        """The pose fixes' step gate, and re-anchoring where the pose's reference jumped.
+
+        The pose is what tells the filter that a vehicle sensor is wrong (a gyro that drifts
+        makes the heading innovation grow), so a fix is not rejected for being far from the
+        prediction: only for *stepping* there. A fresh heading (position) fix starts a
+        rejection run when its innovation exceeds ``gate_sigma`` sqrt(S_ii) (for the position:
+        either coordinate) and also differs from the previous fresh fix's innovation by more
+        than that: the pose moved by more than the gate between two fixes, which no body motion
+        between two samples explains (a GNSS jump, an INS heading re-initialised, a new datum,
+        two logs joined). The run's fixes are rejected (reason OUTLIER) while they stay beyond
+        the gate; a fix back inside ends it (a glitch). A run longer than ``max_outlier_time``
+        is a jump of the pose's reference: the block is re-anchored on the fix
+        (:meth:`_anchor_pose`, in ``x_pred`` and ``p_pred``; a heading jump re-anchors the
+        position too, since both share one frame) and the fix is not used as a measurement.
+        While the heading is in a run the position fixes are not used either: track minus a
+        stale heading is a wrong beta. Samples without a fresh fix neither break a run nor
+        start one; its time runs on. The gate is open (no runs) while ``gating`` is False
+        (re-acquiring after a gap).
+
+        Returns
+        -------
+        use_heading, use_position : bool
+            Whether the fresh heading and position fixes enter the update.
+        memory : PoseGate
+            The runs' times and the fresh fixes' innovations after this sample.
+        rejected : bool
+            A fix was rejected or the block re-anchored (reason OUTLIER).
+        """
+        lay, base = self._layout, self._config.base
+        var = self._pose_std**2
+        limit = base.gate_sigma**2
+        times = list(memory.time)
+        last = list(memory.innovation)
+        parts = ((0, pose.heading, ((lay.heading, 0),)),
+                 (1, pose.position, ((lay.pos_x, 1), (lay.pos_y, 2))))
+        for c, fresh, coords in parts:
+            if not fresh:
+                times[c] = times[c] + dt if times[c] > 0.0 else 0.0
+                continue
+            beyond = step = False
+            for i, k in coords:
+                nu = float(pose.z[k] - x_pred[i])
+                if k == 0:
+                    nu = float(wrap_angle(np.asarray(nu)))
+                bound = limit * (p_pred[i, i] + var[k])
+                beyond = beyond or nu * nu > bound
+                step = step or (nu - last[k]) ** 2 > bound  # False while last is NaN
+                last[k] = nu
+            if not (gating and limit > 0.0):
+                times[c] = 0.0
+            elif times[c] > 0.0:
+                times[c] = times[c] + dt if beyond else 0.0
+            else:
+                times[c] = dt if beyond and step else 0.0
+        rejected = [fresh and times[c] > 0.0 for c, fresh, _ in parts]
+        jumped = [r and times[c] > base.max_outlier_time for c, r in enumerate(rejected)]
+        if jumped[0] or jumped[1]:
+            self._anchor_pose(x_pred, p_pred, z, pose, heading=jumped[0], position=True)
+            times[1] = 0.0
+            last[1] = last[2] = 0.0
+            if jumped[0]:
+                times[0] = last[0] = 0.0
+        use_h = pose.heading and not rejected[0]
+        use_p = pose.position and not rejected[1] and not times[0] > 0.0 \
+            and not (jumped[0] or jumped[1])
+        suspended = pose.position and times[0] > 0.0
+        return (use_h, use_p, PoseGate(time=(times[0], times[1]),
+                                       innovation=(last[0], last[1], last[2])),
+                rejected[0] or rejected[1] or suspended)
 
     def _no_update(self, reason: RobustReason, valid: bool = False) -> RobustStepInfo:
         return RobustStepInfo(innovation=np.zeros(N_OUTPUTS), innovation_cov=self._r.copy(),
@@ -931,9 +1036,12 @@ class RobustFilter:
         h_veh, nu_veh = h_full[used], nu_full[used]
         r_veh = self._r[np.ix_(used, used)]
         m_veh = int(used.sum())
-        use_h = use_p = False
+        use_h = use_p = pose_rejected = False
+        pose_gate = state.pose_gate
         if pose is not None and lay.has_pose:
-            use_h, use_p = pose.heading, pose.position
+            use_h, use_p, pose_gate, pose_rejected = self.gate_pose(
+                x_pred, p_pred, z, pose, pose_gate, dt, not reacquiring)
+        rejected_any = bool(rejected.any()) or pose_rejected
         nu_pose = np.zeros(3)
         if pose is not None and (use_h or use_p):
             h_pose = pose_measurement(lay, use_h, use_p)
@@ -987,7 +1095,7 @@ class RobustFilter:
             reacquire = min(state.reacquire + dt, base.settle_time)
         settled = age >= base.settle_time and not reacquiring
         valid = settled and any_avail
-        reason = RobustReason(int(sample_reason(any_avail, settled, bool(rejected.any()),
+        reason = RobustReason(int(sample_reason(any_avail, settled, rejected_any,
                                                 bool(avail.all()))))
         wn, wd, pos = state.window_nis, state.window_dof, state.window_pos
         if cfg.nis_monitor and dof > 0:
@@ -1021,7 +1129,8 @@ class RobustFilter:
                               loglik=loglik)
         return RobustState(x=x, P=p, active=True, age=age, window_nis=wn, window_dof=wd,
                            window_pos=pos, blind=blind, reacquire=reacquire,
-                           outlier_time=outlier_time), info  # type: ignore[arg-type]
+                           outlier_time=outlier_time,  # type: ignore[arg-type]
+                           pose_gate=pose_gate), info
 
     def _parked_x(self, x: Array, u: Array, z: Array) -> Array:
         veh = self._vehicle
