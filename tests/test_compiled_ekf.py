@@ -136,7 +136,7 @@ def test_auto_backend_is_compiled_and_lean_runs_match() -> None:
 def test_reason_codes_match_the_enum() -> None:
     assert (compiled_ekf._OK, compiled_ekf._LOW_SPEED, compiled_ekf._SETTLING,
             compiled_ekf._RESET, compiled_ekf._GAP, compiled_ekf._OUTLIER,
-            compiled_ekf._DROPOUT) == tuple(int(r) for r in Reason)
+            compiled_ekf._DROPOUT) == tuple(int(r) for r in Reason if r != Reason.IMPLAUSIBLE)
 
 
 def test_unknown_backend_is_an_error() -> None:

@@ -252,7 +252,7 @@ def test_reason_codes_match_the_enum() -> None:
     assert (compiled_robust._OK, compiled_robust._LOW_SPEED, compiled_robust._SETTLING,
             compiled_robust._RESET, compiled_robust._GAP, compiled_robust._OUTLIER,
             compiled_robust._DROPOUT, compiled_robust._NIS_ALARM) == tuple(
-        int(r) for r in RobustReason)
+        int(r) for r in RobustReason if r != RobustReason.IMPLAUSIBLE)
 
 
 def _concatenated(pieces) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:

@@ -12,6 +12,8 @@ from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
+from sideslip.estimators.guard import Measured, guard_start, implausible, measured_for_guard
+from sideslip.estimators.paper_ekf import Reason
 from sideslip.methods import DEFAULT_METHOD, ESTIMATORS
 from sideslip.methods import METHODS as METHODS  # re-exported: sideslip.api.METHODS
 from sideslip.metrics import Metrics
@@ -96,7 +98,7 @@ def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto"
     estimate_to_file : the same estimates written to a file piece by piece (bounded memory).
     """
     job = _Job.start(recording, vehicle, method)
-    return job.finish(job.run_whole(noise), 0)
+    return job.finish(job.run_whole(noise), 0, guard_start())[0]
 
 
 def estimate_to_file(recording: Recording, out: str | Path,
@@ -154,11 +156,12 @@ def estimate_to_file(recording: Recording, out: str | Path,
     writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
     job = _Job.start(recording, vehicle, method)
     with writer:
-        start = 0
+        start, carry = 0, guard_start()
         for piece in job.run_pieces(noise, rows):
-            writer.write(job.finish(piece, start))
+            done, carry = job.finish(piece, start, carry)
+            writer.write(done)
             start += len(piece)
-            del piece  # the next piece's arrays are allocated while this one's are freed
+            del piece, done  # the next piece's arrays are allocated while this one's are freed
     return writer.summary
 
 
@@ -171,6 +174,7 @@ class _Job:
     recording: Recording  # prepared (stuck sensors masked)
     found: list[str]
     kinematic: tuple[NDArray[np.float64], NDArray[np.bool_]] | None
+    measured: Measured  # what the plausibility guard checks the estimates against
 
     @classmethod
     def start(cls, recording: Recording, vehicle: str | Path | VehicleParams,
@@ -187,7 +191,8 @@ class _Job:
         recording, found = prepare(recording)
         warn_all(found, recording.source, RepairWarning)
         kinematic = kinematic_sideslip(recording) if has_pose(recording) else None
-        return cls(method, params, recording, found, kinematic)
+        return cls(method, params, recording, found, kinematic,
+                   measured_for_guard(recording, params))
 
     def run_whole(self, noise: NoiseSpec | None) -> Estimates:
         """The method's estimates of the whole recording."""
@@ -211,16 +216,31 @@ class _Job:
         run = getattr(import_module(found[0]), found[1])
         yield from run(self.recording, self.params, noise, rows=rows)
 
-    def finish(self, est: Estimates, start: int) -> Estimates:
-        """Samples ``start:start + len(est)`` with the kinematic beta and the metadata."""
+    def finish(self, est: Estimates, start: int, carry: NDArray[np.float64]
+               ) -> tuple[Estimates, NDArray[np.float64]]:
+        """Samples ``start:start + len(est)`` with the plausibility guard applied
+        (:mod:`sideslip.estimators.guard`: a valid sample the measurements forbid becomes
+        ``valid = 0``, reason IMPLAUSIBLE), the kinematic beta and the metadata; and the
+        guard's carry for the next piece."""
+        sl = slice(start, start + len(est))
+        bad, carry = implausible(est.t, est["beta"], est["vx"], est.valid,
+                                 self.measured.rows(sl), self.params, carry)
+        columns: dict[str, Any] = {}
+        if bad.any():
+            columns["valid"] = np.where(bad, 0.0, est["valid"])
+            columns["reason"] = np.where(bad, float(Reason.IMPLAUSIBLE), est["reason"])
         if self.kinematic is not None:
-            sl = slice(start, start + len(est))
             beta_k, ok = self.kinematic
-            est = est.with_columns({"beta_kinematic": beta_k[sl], "beta_kinematic_valid": ok[sl]})
+            columns.update({"beta_kinematic": beta_k[sl], "beta_kinematic_valid": ok[sl]})
+        if columns:
+            est = est.with_columns(columns)
+        codes = {**est.metadata.get("reason_codes", {}),
+                 str(int(Reason.IMPLAUSIBLE)): Reason.IMPLAUSIBLE.name.lower()}
         meta = {**est.metadata, "method": self.method, "vehicle": self.params.name,
                 "vehicle_params": dataclasses.asdict(self.params),
-                "source": self.recording.source, "warnings": self.found}
-        return Estimates(columns=est.columns, metadata=meta, extras=est.extras)
+                "source": self.recording.source, "warnings": self.found,
+                "reason_codes": codes}
+        return Estimates(columns=est.columns, metadata=meta, extras=est.extras), carry
 
 
 def evaluate(estimates: Estimates, recording: Recording,

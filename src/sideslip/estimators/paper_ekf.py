@@ -69,8 +69,10 @@ Reason codes
 ------------
 The ``reason`` column holds a :class:`Reason` (an int). One code per sample, the first that
 applies of: GAP, LOW_SPEED, RESET, SETTLING (these are the ``valid = 0`` ones), OUTLIER,
-DROPOUT, OK. ``Estimates.metadata["reason_codes"]`` maps code to name and :func:`reason_names`
-gives the name per sample.
+DROPOUT, OK; :func:`sideslip.estimate` then sets IMPLAUSIBLE (``valid = 0``) on a valid sample
+that its physical plausibility guard rejects (:mod:`.guard`).
+``Estimates.metadata["reason_codes"]`` maps code to name and :func:`reason_names` gives the
+name per sample.
 """
 
 from __future__ import annotations
@@ -251,7 +253,9 @@ class Reason(IntEnum):
     LOW_SPEED (parked below ``min_speed``), RESET (numerical failure or persistent rejection:
     restarted from this sample), SETTLING (within ``settle_time`` of a (re)start).
     ``valid = 1``: OUTLIER (at least one output rejected by the gate), DROPOUT (at least one
-    output masked by an ``avail_*`` channel), OK.
+    output masked by an ``avail_*`` channel), OK. IMPLAUSIBLE (``valid = 0``) is set on a valid
+    sample that the measurements forbid by :func:`sideslip.estimate`'s guard
+    (:mod:`.guard`), whatever the method; the filters never set it.
     """
 
     OK = 0
@@ -261,6 +265,7 @@ class Reason(IntEnum):
     GAP = 4
     OUTLIER = 5
     DROPOUT = 6
+    IMPLAUSIBLE = 7
 
 
 #: Code -> lower-case name of every :class:`Reason` (in the estimates' metadata).
@@ -718,7 +723,7 @@ class PaperEKF:
         """
         backend = piece_backend(backend, rows)
         recording.require(("steer", "yaw_rate", "ax", "ay"))
-        source = _vx_source(recording)
+        source = vx_source(recording)
         if source != self._vx_source:
             yield from PaperEKF(self._vehicle, self._noise, self._config,
                                 vx_source=source).run_pieces(recording, rows=rows,
@@ -879,7 +884,7 @@ def _store(out: RunArrays, k: int, state: EkfState, info: StepInfo | None, full:
         out.rejected[k] = info.rejected
 
 
-def _vx_source(recording: Recording) -> str:
+def vx_source(recording: Recording) -> str:
     """Where the EKF's measured Vx comes from: ``"wheels"`` (Eq 5) or the ``vx`` channel."""
     if recording.has("omega_rl", "omega_rr"):
         return "wheels"

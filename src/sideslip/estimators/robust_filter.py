@@ -211,7 +211,8 @@ class RobustReason(IntEnum):
     accepted measurement; but an output beyond the gate for longer than ``max_outlier_time``
     is used again (this filter expects its model to be wrong) where the EKF resets. NIS_ALARM
     (10, a code the EKF does not use) marks a sample where the divergence monitor fired and
-    inflated the covariance; the sample stays ``valid``.
+    inflated the covariance; the sample stays ``valid``. IMPLAUSIBLE (``valid = 0``) is
+    :func:`sideslip.estimate`'s physical plausibility guard (:mod:`.guard`), as for the EKF.
     """
 
     OK = 0
@@ -221,6 +222,7 @@ class RobustReason(IntEnum):
     GAP = 4
     OUTLIER = 5
     DROPOUT = 6
+    IMPLAUSIBLE = 7
     NIS_ALARM = 10
 
 
