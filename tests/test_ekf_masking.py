@@ -199,7 +199,7 @@ def test_reason_codes_documented_in_metadata() -> None:
     assert (REASON_CODES[4], REASON_CODES[5], REASON_CODES[6]) == ("gap", "outlier", "dropout")
     names = reason_names(est)
     assert names.shape == (len(est),) and names[0] == "settling" and names[-1] == "ok"
-    assert [int(r) for r in Reason] == [0, 1, 2, 3, 4, 5, 6]  # stable codes in files
+    assert [int(r) for r in Reason] == [0, 1, 2, 3, 4, 5, 6, 7]  # stable codes in files
 
 
 def test_hold_last() -> None:
