@@ -94,7 +94,7 @@ def test_no_overlap_and_empty() -> None:
 
 
 def test_renormalise_quaternion_restores_unit_norm_and_leaves_zeros() -> None:
-    from sideslip.io.resample import renormalise_quaternion
+    from sideslip.timebase import renormalise_quaternion
 
     # halfway between yaw 0 and yaw 90 deg, interpolated component-wise: norm cos(pi/8)-ish
     h = np.sqrt(0.5)

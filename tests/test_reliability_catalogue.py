@@ -45,7 +45,6 @@ class Case:
     messages: list[str] = field(default_factory=list)  # substrings of stderr
     rows: int | None = None  # rows of the estimates file
     same_times: np.ndarray | None = None  # output t must equal these
-    input_times: np.ndarray | None = None  # these must all be output times (resampled logs)
     flagged: list[tuple[float, float]] = field(default_factory=list)  # reason != OK there
     invalid: list[tuple[float, float]] = field(default_factory=list)  # valid == 0 there
     reasons: set[int] | None = None  # allowed reason codes in the flagged ranges
@@ -208,11 +207,13 @@ def five_second_gap(tmp: Path, b: pd.DataFrame) -> Case:
     frame = b.copy()
     frame.loc[250:, "t"] += 5.0  # the logger stopped for 5 s
     log = _csv(tmp, frame)
+    # one row per input row, at its own time; the rows after the hole while re-acquiring
     return Case(_loud(log, tmp), "ok",
-                ["warning: t: irregular time base", "resampled onto 100 Hz (501 -> 1001 "
-                 "samples); 500 samples bridge a hole longer than 0.1 s", "flagged gap = 1"],
-                rows=1001, input_times=frame.t.to_numpy(), flagged=[(2.5, 7.49)],
-                invalid=[(2.5, 7.49)], reasons={Reason.GAP})
+                ["warning: t: irregular time base", "estimated on a 100 Hz grid (1001 samples) "
+                 "and mapped back to the 501 time stamps; 500 grid samples bridge holes longer "
+                 "than 0.1 s (the first t = 2.500..7.490 s)"],
+                rows=501, same_times=frame.t.to_numpy(), flagged=[(7.5, 7.74)],
+                invalid=[(7.5, 7.74)], reasons={Reason.GAP, Reason.SETTLING})
 
 
 def irregular_sampling(tmp: Path, b: pd.DataFrame) -> Case:
@@ -222,8 +223,9 @@ def irregular_sampling(tmp: Path, b: pd.DataFrame) -> Case:
     frame["t"] = frame["t"] + jitter
     log = _csv(tmp, frame)
     return Case(_loud(log, tmp), "ok",
-                ["warning: t: irregular time base", "resampled onto 100 Hz (501 -> 501"],
-                rows=501, same_times=np.round(np.arange(501) * 0.01, 9))
+                ["warning: t: irregular time base", "estimated on a 100 Hz grid (501 samples) "
+                 "and mapped back to the 501 time stamps"],
+                rows=501, same_times=frame.t.to_numpy())
 
 
 def steer_in_degrees(tmp: Path, b: pd.DataFrame) -> Case:
@@ -461,10 +463,6 @@ def check(case: Case, code: int, stderr: str, tmp: Path) -> None:
     assert np.all(np.diff(t) > 0)
     if case.same_times is not None:
         np.testing.assert_allclose(t, case.same_times, atol=1e-6)
-    if case.input_times is not None:
-        k = np.clip(np.searchsorted(t, case.input_times), 1, t.size - 1)
-        nearest = np.minimum(np.abs(t[k] - case.input_times), np.abs(t[k - 1] - case.input_times))
-        assert nearest.max() < 1e-6  # every input sample is still there
     flagged = _in(t, case.flagged)
     assert np.all(frame["reason"][flagged] != Reason.OK)
     if case.reasons is not None:

@@ -21,6 +21,7 @@ from sideslip.params.loader import load_vehicle, vehicle_from_dict
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
 from sideslip.recording import REQUIRED_CHANNELS, Recording
+from sideslip.timebase import TimeMap, describe, irregular, to_grid
 
 if TYPE_CHECKING:
     from sideslip.io.writers import WrittenEstimates
@@ -98,7 +99,8 @@ def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto"
     estimate_to_file : the same estimates written to a file piece by piece (bounded memory).
     """
     job = _Job.start(recording, vehicle, method)
-    return job.finish(job.run_whole(noise), 0, guard_start())[0]
+    est = job.finish(job.run_whole(noise), 0, guard_start())[0]
+    return est if job.times is None else TimeMap(job.recording.t, job.times).map(est)
 
 
 def estimate_to_file(recording: Recording, out: str | Path,
@@ -155,11 +157,12 @@ def estimate_to_file(recording: Recording, out: str | Path,
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
     writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
     job = _Job.start(recording, vehicle, method)
+    mapper = None if job.times is None else TimeMap(job.recording.t, job.times)
     with writer:
         start, carry = 0, guard_start()
         for piece in job.run_pieces(noise, rows):
             done, carry = job.finish(piece, start, carry)
-            writer.write(done)
+            writer.write(done if mapper is None else mapper.map(done))
             start += len(piece)
             del piece, done  # the next piece's arrays are allocated while this one's are freed
     return writer.summary
@@ -171,10 +174,11 @@ class _Job:
 
     method: str
     params: VehicleParams
-    recording: Recording  # prepared (stuck sensors masked)
+    recording: Recording  # prepared (stuck sensors masked), on its grid if irregular
     found: list[str]
     kinematic: tuple[NDArray[np.float64], NDArray[np.bool_]] | None
     measured: Measured  # what the plausibility guard checks the estimates against
+    times: NDArray[np.float64] | None  # the input's own time stamps where it was irregular
 
     @classmethod
     def start(cls, recording: Recording, vehicle: str | Path | VehicleParams,
@@ -186,13 +190,20 @@ class _Job:
         recording.require(REQUIRED_CHANNELS)
         from sideslip.estimators.kinematic import has_pose, kinematic_sideslip
         from sideslip.io.plausibility import warn_all
-        from sideslip.io.validate import RepairWarning, prepare
+        from sideslip.io.validate import RepairWarning, check_time_base, prepare
 
-        recording, found = prepare(recording)
+        check_time_base(recording)
+        times, found = None, []
+        if irregular(recording.t):  # estimated on a grid, mapped back (sideslip.timebase)
+            times = recording.t
+            recording, info = to_grid(recording)
+            found.append(describe(times, info))
+        recording, stuck = prepare(recording)
+        found += stuck
         warn_all(found, recording.source, RepairWarning)
         kinematic = kinematic_sideslip(recording) if has_pose(recording) else None
         return cls(method, params, recording, found, kinematic,
-                   measured_for_guard(recording, params))
+                   measured_for_guard(recording, params), times)
 
     def run_whole(self, noise: NoiseSpec | None) -> Estimates:
         """The method's estimates of the whole recording."""

@@ -113,26 +113,31 @@ class Estimates:
         """Boolean mask of trustworthy samples."""
         return self.columns["valid"] > 0.5
 
-    def rows(self, start: int, stop: int) -> Estimates:
-        """Samples ``start:stop`` as views of the columns (no copy); same metadata, no extras.
+    def rows(self, start: int, stop: int, *, extras: bool = False) -> Estimates:
+        """Samples ``start:stop`` as views of the columns (no copy); same metadata.
 
         Parameters
         ----------
         start, stop : int
             Row range, as for a slice.
+        extras : bool
+            Keep the extras' rows too (views); none by default.
         """
         sl = slice(start, stop)
         return Estimates(columns={k: v[sl] for k, v in self.columns.items()},
-                         metadata=self.metadata)
+                         metadata=self.metadata,
+                         extras={k: v[sl] for k, v in self.extras.items()} if extras else {})
 
     @classmethod
-    def concatenate(cls, pieces: Sequence[Estimates]) -> Estimates:
-        """The pieces one after the other (metadata of the first, no extras).
+    def concatenate(cls, pieces: Sequence[Estimates], *, extras: bool = False) -> Estimates:
+        """The pieces one after the other (metadata of the first).
 
         Parameters
         ----------
         pieces : sequence of Estimates
             At least one; every piece has the columns of the first.
+        extras : bool
+            Concatenate the extras too (every piece has those of the first); none by default.
 
         Raises
         ------
@@ -145,8 +150,10 @@ class Estimates:
         for piece in pieces[1:]:
             if list(piece.columns) != names:
                 raise SideslipError("estimates: pieces with different columns")
+        more = {k: np.concatenate([p.extras[k] for p in pieces]) for k in pieces[0].extras} \
+            if extras else {}
         return cls(columns={n: np.concatenate([p.columns[n] for p in pieces]) for n in names},
-                   metadata=pieces[0].metadata)
+                   metadata=pieces[0].metadata, extras=more)
 
     def with_columns(self, columns: Mapping[str, ArrayLike]) -> Estimates:
         """A copy with columns added or replaced."""

@@ -38,9 +38,10 @@ from sideslip.io.channel_map import (
     parse_channel_map,
 )
 from sideslip.io.plausibility import check, check_time, warn_all
-from sideslip.io.resample import Signal, renormalise_quaternion, resample
+from sideslip.io.resample import Signal, resample
 from sideslip.io.units import UNITS, factor
 from sideslip.recording import CHANNEL_UNITS, Recording
+from sideslip.timebase import renormalise_quaternion
 
 TABLE_SUFFIXES = (".csv", ".parquet", ".pq")
 

@@ -34,9 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.recording import SENSOR_FLAGS
-
-#: Channels unwrapped before interpolation (angles that jump by 2 pi).
-WRAPPING: frozenset[str] = frozenset({"heading", "true_heading"})
+from sideslip.timebase import WRAPPING, gap_mask, gap_threshold
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -85,20 +83,6 @@ class Resampled:
     info: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
-def renormalise_quaternion(channels: dict[str, NDArray[np.float64]]) -> None:
-    """Scale ``quat_w..quat_z`` (when all four are present) back to unit norm, in place.
-
-    Interpolating a quaternion component by component shortens it between samples; an all-zero
-    sample is left as it is.
-    """
-    quat = ("quat_w", "quat_x", "quat_y", "quat_z")
-    if all(q in channels for q in quat):
-        norm = np.sqrt(sum(channels[q] ** 2 for q in quat))
-        norm = np.where(norm > 0, norm, 1.0)
-        for q in quat:
-            channels[q] = channels[q] / norm
-
-
 def clean(t: ArrayLike, values: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Sort by time, keep the last of repeated stamps, drop non-finite samples."""
     ts: NDArray[np.float64] = np.asarray(t, dtype=float)
@@ -111,32 +95,6 @@ def clean(t: ArrayLike, values: ArrayLike) -> tuple[NDArray[np.float64], NDArray
         last = np.append(np.diff(ts) > 0, True)
         ts, vs = ts[last], vs[last]
     return ts, vs
-
-
-def gap_threshold(t: NDArray[np.float64], max_gap: float, override: float | None) -> float:
-    """The channel's gap threshold [s] (see the module docstring)."""
-    if override is not None:
-        return override
-    median_dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    return max(max_gap, 2.0 * median_dt)
-
-
-def gap_mask(t_samples: NDArray[np.float64], t_grid: NDArray[np.float64],
-             threshold: float) -> NDArray[np.bool_]:
-    """True where interpolating ``t_samples`` at ``t_grid`` bridges more than ``threshold``."""
-    right = np.searchsorted(t_samples, t_grid, side="left")  # first sample >= t
-    exact = (right < t_samples.size) & (t_samples[np.minimum(right, t_samples.size - 1)]
-                                        == t_grid)
-    nxt = np.where(right < t_samples.size, t_samples[np.minimum(right, t_samples.size - 1)],
-                   np.inf)
-    prv = np.where(right > 0, t_samples[np.maximum(right - 1, 0)], -np.inf)
-    d_next = nxt - t_grid
-    d_prev = t_grid - prv
-    inside = np.isfinite(d_next) & np.isfinite(d_prev)
-    with np.errstate(invalid="ignore"):
-        gap = np.where(inside, d_next + d_prev > threshold,
-                       np.minimum(d_next, d_prev) > threshold / 2.0)
-    return gap & ~exact
 
 
 def resample(signals: Sequence[Signal], *, rate: float, max_gap: float,

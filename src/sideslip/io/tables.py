@@ -320,9 +320,9 @@ def read_recording(path: str | Path) -> Recording:
 
     Dirty tables are repaired and flagged, never silently (:func:`sideslip.io.validate.
     repair_table`): identical duplicate rows dropped, NaN/inf runs filled and flagged through
-    ``gap`` / ``avail_*``, an irregular time base or a hole resampled onto the median rate with
-    ``gap`` = 1 over the hole. Each repair is emitted as a
-    :class:`~sideslip.io.validate.RepairWarning` and kept in ``metadata["warnings"]``.
+    ``gap`` / ``avail_*``. Each repair is emitted as a
+    :class:`~sideslip.io.validate.RepairWarning` and kept in ``metadata["warnings"]``. The
+    time stamps are the file's own, irregular or not (:mod:`sideslip.timebase`).
 
     Raises
     ------
@@ -343,13 +343,10 @@ def read_recording(path: str | Path) -> Recording:
         if col != "t" and col not in CHANNEL_UNITS:
             units.setdefault(col, "unknown")
     units = {k: v for k, v in units.items() if k in cols and k not in CHANNEL_UNITS}
-    t, channels, found, resampled = repair_table(
-        cols.pop("t"), cols, str(path))
+    t, channels, found = repair_table(cols.pop("t"), cols, str(path))
     del cols
     warn_all(found, str(path), RepairWarning)
     metadata = {**extra.get("metadata", {}), "warnings": found}
-    if resampled:
-        metadata["resampled"] = resampled
     # The arrays are this reader's own: read-only, the Recording takes them without a copy.
     t = _frozen(t)
     channels = {k: _frozen(v) for k, v in channels.items()}

@@ -27,19 +27,16 @@ NaN/inf run in a channel         filled (linear between the finite neighbours, t
                                  ``avail_vx`` = 0; ``avail_*`` NaN -> 0, ``gap`` NaN -> 1; other
                                  channels filled only. A warning names the channel, the count
                                  and the sample range. A channel with no finite value: error.
-irregular time base              any interval off the median by more than 25 % (jitter, holes):
-                                 resampled onto the nominal rate (the median over 10 intervals,
-                                 snapped to a whole Hz within 0.5 %; linear; flags conservatively:
-                                 a time-base sample next to a flagged input sample is flagged);
-                                 time-base samples that bridge a hole longer than the gap
-                                 threshold (the larger of 0.1 s and twice the median interval,
-                                 as for channel maps) get ``gap`` = 1. A warning gives the
-                                 rates, the counts and the holes; ``metadata["resampled"]``
-                                 the figures.
+irregular time base              any interval off the nominal one by more than 25 % (jitter,
+                                 holes): kept as it is. :func:`sideslip.estimate` estimates on
+                                 a uniform grid at the nominal rate and maps the estimates back
+                                 onto these time stamps, one row each, with a warning
+                                 (:mod:`sideslip.timebase`); a time stamp after a hole longer
+                                 than the gap threshold (the larger of 0.1 s and twice the
+                                 nominal interval, as for channel maps) is not valid there
+                                 (reason gap).
 time base too coarse             (:func:`prepare`) median interval > 0.2 s, e.g. time in ms:
                                  error (the estimator would sub-step for minutes)
-unflagged hole in a Recording    (:func:`prepare`) an interval > 1 s: error (read the log with
-                                 :func:`sideslip.read`, which resamples and flags it)
 stuck sensor                     (:func:`prepare`, :func:`flag_stuck`) a sensor exactly
                                  constant for >= ``stuck_time`` (0.5 s, and >= 10 samples)
                                  while the car moves (> 3 m/s): ``avail_<sensor>`` = 0 there,
@@ -61,7 +58,6 @@ from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.io.plausibility import PlausibilityWarning
-from sideslip.io.resample import WRAPPING, gap_mask, gap_threshold, renormalise_quaternion
 from sideslip.recording import FLAG_CHANNELS, SENSOR_FLAGS, Recording
 
 Array = NDArray[np.float64]
@@ -73,18 +69,8 @@ class RepairWarning(PlausibilityWarning):
 
 #: Where a non-finite sample of a channel is flagged (:data:`sideslip.recording.SENSOR_FLAGS`).
 FLAG_OF = SENSOR_FLAGS
-#: An interval off the median by more than this fraction makes the time base irregular.
-IRREGULAR_FRACTION = 0.25
-#: Default gap threshold [s] (as ``[input] max_gap`` of a channel map).
-DEFAULT_MAX_GAP = 0.1
-#: Resampling a time base with holes may add at most MAX_GROWTH x n + MAX_EXTRA_SAMPLES
-#: samples (an hour-long hole at 100 Hz fits; a stray time stamp 30 years off does not).
-MAX_GROWTH = 10
-MAX_EXTRA_SAMPLES = 1_000_000
 #: Longest median sample interval an estimator accepts [s] (5 Hz).
 MAX_MEDIAN_INTERVAL = 0.2
-#: Longest single sample interval an estimator accepts [s].
-MAX_INTERVAL = 1.0
 #: Sensors checked for being stuck, and the flag that masks them.
 STUCK_CHANNELS: Mapping[str, str] = {"yaw_rate": "avail_yaw_rate", "ax": "avail_ax",
                                      "ay": "avail_ay", "vx": "avail_vx",
@@ -196,69 +182,8 @@ def _fill(t: Array, channels: dict[str, Array], where: str) -> list[str]:
     return found
 
 
-def _nominal_interval(t: Array) -> float:
-    """The logger's nominal sample interval [s]: the median of (t[k+m] - t[k]) / m.
-
-    Over m = 10 intervals time-stamp jitter averages out (the median of single intervals of a
-    jittered 100 Hz log is off by a few per cent); windows across a hole are outliers the
-    median ignores.
-    """
-    m = max(1, min(10, (t.size - 1) // 3))
-    return float(np.median((t[m:] - t[:-m]) / m))
-
-
-def _resample(t: Array, channels: dict[str, Array], where: str
-              ) -> tuple[Array, dict[str, Array], list[str], dict[str, Any]]:
-    """Onto a uniform base at the median rate if the time base is irregular (docstring)."""
-    if t.size < 3:
-        return t, channels, [], {}
-    dt = np.diff(t)
-    med = _nominal_interval(t)
-    if not np.any(np.abs(dt - med) > IRREGULAR_FRACTION * med):
-        return t, channels, [], {}
-    rate = 1.0 / med
-    # loggers run at whole rates: snap to one within 0.5 %, else keep 4 significant digits
-    rate = float(round(rate)) if rate >= 1.0 and abs(rate - round(rate)) < 0.005 * rate \
-        else float(f"{rate:.4g}")
-    span = (t[-1] - t[0]) * rate
-    if not span < MAX_GROWTH * t.size + MAX_EXTRA_SAMPLES:
-        k = int(np.argmax(dt))
-        raise SideslipError(f"{where}: channel 't': time jumps by {float(dt[k]):g} s at sample "
-                            f"{k + 1} ({float(t[k])!r} s -> {float(t[k + 1])!r} s): resampling "
-                            f"onto {rate:g} Hz would need {span:.3g} samples for {t.size}; "
-                            "a wrong time stamp, or split the log there")
-    n = int(np.floor(span + 1e-6)) + 1
-    grid = t[0] + np.arange(n) / rate
-    threshold = gap_threshold(t, DEFAULT_MAX_GAP, None)
-    holes = gap_mask(t, grid, threshold)
-    right = np.clip(np.searchsorted(t, grid, side="left"), 0, t.size - 1)
-    left = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
-    out: dict[str, Array] = {}
-    for name, col in channels.items():
-        if name in FLAG_CHANNELS:
-            bad = FLAG_CHANNELS[name]
-            unusable = col > 0.5 if bad == 1.0 else col < 0.5
-            out[name] = np.where(unusable[left] | unusable[right], bad, 1.0 - bad)
-        elif name == "gnss_fresh":
-            out[name] = col[left]
-        elif name in WRAPPING:
-            out[name] = np.interp(grid, t, np.unwrap(col))
-        else:
-            out[name] = np.interp(grid, t, col)
-    renormalise_quaternion(out)
-    out["gap"] = np.maximum(out.get("gap", np.zeros(n)), holes.astype(float))
-    text = (f"t: irregular time base (intervals {dt.min():.4g}..{dt.max():.4g} s, median "
-            f"{med:.4g} s): resampled onto {rate:g} Hz ({t.size} -> {n} samples)")
-    if holes.any():
-        text += (f"; {int(holes.sum())} samples bridge a hole longer than {threshold:g} s "
-                 f"{_describe(holes, grid)}: flagged gap = 1")
-    info = {"rate": rate, "input_samples": int(t.size), "samples": n,
-            "gap_threshold_s": threshold, "gap_samples": int(holes.sum())}
-    return grid, out, [text], info
-
-
 def repair_table(t: Any, channels: Mapping[str, Any], where: str
-                 ) -> tuple[Array, dict[str, Array], list[str], dict[str, Any]]:
+                 ) -> tuple[Array, dict[str, Array], list[str]]:
     """Check and repair the columns of a canonical table (module docstring).
 
     Parameters
@@ -273,13 +198,11 @@ def repair_table(t: Any, channels: Mapping[str, Any], where: str
     Returns
     -------
     t : ndarray
-        Finite, strictly increasing.
+        Finite, strictly increasing (the file's own, identical duplicates dropped).
     channels : dict of str to ndarray
-        Finite; flag channels added where samples were filled or holes bridged.
+        Finite; flag channels added where samples were filled.
     warnings : list of str
         One line each, without the file name.
-    info : dict
-        ``metadata["resampled"]`` when the time base was resampled, else empty.
 
     Raises
     ------
@@ -294,8 +217,7 @@ def repair_table(t: Any, channels: Mapping[str, Any], where: str
         tt = tt[keep]
         cols = {name: v[keep] for name, v in cols.items()}
     found += _fill(tt, cols, where)
-    tt, cols, more, info = _resample(tt, cols, where)
-    return tt, cols, found + more, info
+    return tt, cols, found
 
 
 def _speed(rec: Recording) -> Array | None:
@@ -374,36 +296,28 @@ def flag_stuck(recording: Recording, *, stuck_time: float = 0.5, min_samples: in
 
 
 def check_time_base(recording: Recording) -> None:
-    """Raise a one-line :class:`SideslipError` if the estimator cannot use the time base.
-
-    Median interval above :data:`MAX_MEDIAN_INTERVAL` (time in ms or s confused, a log far too
-    slow for vehicle dynamics), or a single interval above :data:`MAX_INTERVAL` (a hole nobody
-    flagged: :func:`sideslip.read` resamples canonical and mapped logs and flags their holes).
-    """
+    """Raise a one-line :class:`SideslipError` if the estimator cannot use the time base: a
+    median interval above :data:`MAX_MEDIAN_INTERVAL` (time in ms or s confused, a log far too
+    slow for vehicle dynamics). Holes and jitter are the estimator's to handle
+    (:mod:`sideslip.timebase`)."""
     t = recording.t
     if t.size < 2:
         return
-    dt = np.diff(t)
-    med = float(np.median(dt))
-    where = recording.source
+    med = float(np.median(np.diff(t)))
     if med > MAX_MEDIAN_INTERVAL:
-        raise SideslipError(f"{where}: channel 't': median sample interval {med:g} s is too "
-                            f"coarse for the estimator (needs <= {MAX_MEDIAN_INTERVAL:g} s); "
-                            "time in milliseconds? (canonical files need seconds; a channel map "
-                            "can set [input] time_unit = \"ms\")")
-    k = int(np.argmax(dt))
-    if dt[k] > MAX_INTERVAL:
-        raise SideslipError(f"{where}: channel 't': time jumps by {float(dt[k]):g} s at sample "
-                            f"{k + 1} ({float(t[k]):g} s -> {float(t[k + 1]):g} s), longer "
-                            f"than {MAX_INTERVAL:g} s; read the log with sideslip.read, which "
-                            "resamples it and flags the hole as gap")
+        raise SideslipError(f"{recording.source}: channel 't': median sample interval {med:g} s "
+                            f"is too coarse for the estimator (needs <= "
+                            f"{MAX_MEDIAN_INTERVAL:g} s); time in milliseconds? (canonical "
+                            "files need seconds; a channel map can set [input] time_unit = "
+                            "\"ms\")")
 
 
 def prepare(recording: Recording, *, stuck_time: float = 0.5) -> tuple[Recording, list[str]]:
     """Everything :func:`sideslip.estimate` checks before running an estimator.
 
     :func:`check_time_base`, then :func:`flag_stuck`. Returns the recording (the same number of
-    samples, ``avail_*`` possibly updated) and the warnings.
+    samples, ``avail_*`` possibly updated) and the warnings. An irregular time base is put on
+    its grid first (:func:`sideslip.timebase.to_grid`), by the caller.
     """
     check_time_base(recording)
     return flag_stuck(recording, stuck_time=stuck_time)
