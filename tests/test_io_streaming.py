@@ -16,7 +16,8 @@ from sideslip.api import estimate_to_file
 from sideslip.cli import app
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
-from sideslip.io.tables import read_estimates, write_recording
+from sideslip.io import read_estimates
+from sideslip.io.tables import write_recording
 from sideslip.io.writers import EstimatesWriter, save_estimates
 from sideslip.recording import Recording
 

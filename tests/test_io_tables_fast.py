@@ -22,7 +22,7 @@ from sideslip.estimates import ESTIMATE_COLUMNS, Estimates
 from sideslip.io.tables import (
     _read_columns,
     _read_frame_pandas,
-    read_estimates,
+    read_estimates_table,
     read_recording,
     write_estimates,
     write_recording,
@@ -66,7 +66,7 @@ def test_estimates_round_trip_nan_and_valid(tmp_path: Path, suffix: str) -> None
     est = Estimates(columns=cols, metadata={"method": "ekf", "vehicle": "punto",
                                             "seed": np.int64(3), "tup": (1, 2)})
     write_estimates(est, tmp_path / f"e{suffix}")
-    back = read_estimates(tmp_path / f"e{suffix}")
+    back = read_estimates_table(tmp_path / f"e{suffix}")
     assert list(back.columns) == list(est.columns)
     for name in est.columns:
         np.testing.assert_allclose(back[name], est[name], rtol=1e-9, atol=0)

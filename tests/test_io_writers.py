@@ -72,7 +72,7 @@ def test_mf4_round_trip_with_asammdf(est: Estimates, tmp_path: Path) -> None:
 
 
 def test_csv_and_parquet_still_work(est: Estimates, tmp_path: Path) -> None:
-    from sideslip.io.tables import read_estimates
+    from sideslip.io import read_estimates
 
     for name in ("e.csv", "e.parquet"):
         save_estimates(est, tmp_path / name)

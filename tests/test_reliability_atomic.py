@@ -136,9 +136,10 @@ def test_a_completed_write_leaves_only_the_target(run: tuple[Recording, Estimate
                                                   tmp_path: Path) -> None:
     for name, write in _writers(*run).items():
         write(tmp_path / name)
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(NAMES)
+    # the targets and the estimates CSV's metadata sidecar
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*NAMES, "estimates.csv.json"])
     back = sideslip.io.read_estimates(tmp_path / "estimates.csv")
-    assert len(back) == len(run[1])
+    assert len(back) == len(run[1]) and back.metadata["method"] == run[1].metadata["method"]
     np.testing.assert_allclose(back.t, run[1].t, rtol=1e-9)
 
 

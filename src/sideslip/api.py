@@ -223,21 +223,59 @@ class _Job:
         return Estimates(columns=est.columns, metadata=meta, extras=est.extras)
 
 
-def evaluate(estimates: Estimates, recording: Recording,
+def evaluate(estimates: Estimates | str | Path, recording: Recording | str | Path,
              vehicle: str | Path | VehicleParams | None = None) -> Metrics:
     """Score estimates against the recording's ``true_*`` channels (see :mod:`sideslip.metrics`).
 
-    ``vehicle`` defaults to the one recorded in the estimates' metadata.
+    Parameters
+    ----------
+    estimates : Estimates, str or Path
+        The estimates, or their file in any output format (:func:`sideslip.io.read_estimates`).
+        Rows are matched to the recording by time (:func:`sideslip.metrics.match_times`), so a
+        file at another rate or over a part of the recording is scored on its own samples.
+    recording : Recording, str or Path
+        With ``true_beta``; or a canonical CSV/Parquet file of it.
+    vehicle : str, Path or VehicleParams, optional
+        For the baselines; default the one recorded in the estimates' metadata
+        (``vehicle_params``).
+
+    Raises
+    ------
+    SideslipError
+        No vehicle given and none recorded (an older estimates file, or one another tool
+        wrote: say which), no truth, no time overlap.
     """
     from sideslip.metrics import evaluate as _evaluate
 
-    if vehicle is None:
-        stored = estimates.metadata.get("vehicle_params")
-        params = vehicle_from_dict(_toml_shape(stored), "estimates metadata") if stored \
-            else load_vehicle("punto")
-    else:
-        params = load_vehicle(vehicle)
-    return _evaluate(estimates, recording, params)
+    name = "estimates"
+    if isinstance(estimates, (str, Path)):
+        from sideslip.io.writers import read_estimates
+
+        name, estimates = str(estimates), read_estimates(estimates)
+    if isinstance(recording, (str, Path)):
+        from sideslip.io.tables import read_recording
+
+        recording = read_recording(recording)
+    params = load_vehicle(vehicle) if vehicle is not None else _recorded_vehicle(estimates, name)
+    return _evaluate(estimates, recording, params, name=name)
+
+
+def _recorded_vehicle(estimates: Estimates, name: str) -> VehicleParams:
+    """The vehicle the estimates' metadata records; a one-line error when it records none."""
+    stored = estimates.metadata.get("vehicle_params")
+    ask = ("pass the vehicle they were made with (--vehicle NAME or FILE; vehicle= in "
+           "sideslip.evaluate)")
+    if not stored:
+        named = estimates.metadata.get("vehicle")
+        what = (f"name the vehicle {named!r} but not its parameters" if named else
+                "do not say which vehicle made them (no sideslip metadata: an older file or "
+                "one another tool wrote)")
+        raise SideslipError(f"{name}: the estimates {what}; {ask}")
+    try:
+        return vehicle_from_dict(_toml_shape(stored), f"{name}: vehicle_params")
+    except (KeyError, TypeError):
+        raise SideslipError(f"{name}: the recorded vehicle_params are incomplete; {ask}") \
+            from None
 
 
 def _toml_shape(stored: dict[str, Any]) -> dict[str, Any]:

@@ -225,11 +225,13 @@ def evaluate(
 ) -> None:
     """Score estimates against the truth of a simulated log."""
     from sideslip.api import evaluate as run_evaluate
-    from sideslip.io.tables import read_estimates, read_recording
 
-    rec = read_recording(log)
-    est = read_estimates(estimates)
-    metrics = run_evaluate(est, rec, vehicle=vehicle)
+    # any output format; rows matched to the recording by time, not by count
+    metrics = run_evaluate(estimates, log, vehicle=vehicle)
+    unmatched = metrics.info.get("unmatched_rows", 0)
+    if unmatched:
+        typer.echo(f"note: {unmatched} of {metrics.info['estimate_rows']} rows of {estimates} "
+                   f"are outside {log}'s time range (or in a hole in it): not scored", err=True)
     if as_json:
         typer.echo(json.dumps(metrics.to_dict(), indent=2))
     else:

@@ -10,11 +10,20 @@ consistent. The mean NEES over N samples is compared with the two-sided 95 % int
 [chi2.ppf(0.025, n N) / N, chi2.ppf(0.975, n N) / N], which treats the samples as independent;
 consecutive filter errors are correlated, so the interval is a lower bound on the honest spread.
 The same holds for the NIS of the innovations with n = 4.
+
+Estimates and recording are matched by time, not by row count (:func:`match_times`): estimates
+on the recording's own time base match sample for sample; estimates at another rate, on a
+shifted grid or over a part of the recording are scored at their own times, with the truth (and
+the recording's channels the baselines use) interpolated linearly onto them between the two
+recording samples either side. Interpolation rather than the nearest sample: a 50 Hz estimate
+half a 100 Hz sample off its truth would otherwise carry a 5 ms timing error, about 0.03 deg of
+beta at 0.1 rad/s, the size of the errors being scored. A recording interval longer than 1.5
+median intervals is a hole: estimates inside it are not scored (no truth is invented there).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -142,38 +151,148 @@ def baseline_betas(
     return betas, defined
 
 
-def evaluate(estimates: Estimates, recording: Recording, vehicle: VehicleParams) -> Metrics:
+@dataclass(frozen=True)
+class TimeMatch:
+    """Where estimate rows fall on a recording's time base (:func:`match_times`).
+
+    Parameters
+    ----------
+    rows : ndarray of int, shape (m,)
+        The estimate rows that fall on the recording (the others are not scored).
+    left : ndarray of int, shape (m,)
+        For each, the recording sample at or before it.
+    weight : ndarray, shape (m,)
+        Linear weight of the sample after ``left``; 0 on a recording sample.
+    shift : float
+        [s] added to the estimates' ``t`` to put them on the recording's clock.
+    """
+
+    rows: NDArray[np.intp]
+    left: NDArray[np.intp]
+    weight: NDArray[np.float64]
+    shift: float = 0.0
+
+    def values(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Recording channel ``x`` at the matched rows' times (exact on a sample)."""
+        x = np.asarray(x)
+        right = np.minimum(self.left + 1, x.shape[0] - 1)
+        w = self.weight.reshape((-1,) + (1,) * (x.ndim - 1))
+        on_sample = w == 0.0
+        return np.where(on_sample, x[self.left], x[self.left] * (1.0 - w) + x[right] * w)
+
+    def flags(self, mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """A boolean recording channel at the matched rows: true where both samples used are."""
+        right = np.minimum(self.left + 1, mask.shape[0] - 1)
+        return np.asarray(mask[self.left] & ((self.weight == 0.0) | mask[right]))
+
+
+def time_shift(estimates: Estimates, recording: Recording) -> float:
+    """[s] to add to the estimates' ``t`` to put them on the recording's clock.
+
+    Both may record a ``time_offset`` (the Unix time of their t = 0, e.g. a ROS log read
+    through a channel map): the shift is the difference. Estimates without one (or 0) are on
+    the recording's own clock (estimates made in memory from it, or a CSV written without an
+    offset).
+    """
+    est_offset = float(estimates.metadata.get("time_offset") or 0.0)
+    if est_offset == 0.0:
+        return 0.0
+    return est_offset - float(recording.metadata.get("time_offset") or 0.0)
+
+
+def match_times(estimates: Estimates, recording: Recording, *,
+                name: str = "estimates") -> TimeMatch:
+    """Match estimate rows to the recording by time (the module docstring says how).
+
+    A row on a recording sample (within 1e-3 of the median interval, float noise of a
+    written file) takes that sample; a row between two samples at most 1.5 median intervals
+    apart is interpolated between them; any other row (outside the recording, in a hole) is
+    not matched.
+
+    Raises
+    ------
+    SideslipError
+        No row falls on the recording (no time overlap: another run, or another clock); the
+        message names ``name`` and the recording's source.
+    """
+    shift = time_shift(estimates, recording)
+    te = np.asarray(estimates.t, dtype=float) + shift
+    tr = np.asarray(recording.t, dtype=float)
+    n = tr.size
+    dt = float(np.median(np.diff(tr))) if n > 1 else 0.0
+    tol = 1e-3 * dt if n > 1 else 1e-9
+    i = np.searchsorted(tr, te, side="right") - 1  # tr[i] <= te < tr[i + 1]
+    lo = np.clip(i, 0, n - 1)
+    hi = np.clip(i + 1, 0, n - 1)
+    on_left = (i >= 0) & (np.abs(te - tr[lo]) <= tol)
+    on_right = (i + 1 < n) & (np.abs(tr[hi] - te) <= tol)
+    span = tr[hi] - tr[lo]
+    inside = (i >= 0) & (i + 1 < n) & (span <= 1.5 * dt)
+    matched = on_left | on_right | inside
+    if not matched.any():
+        moved = f", moved by the time offsets {shift:+.3f} s" if shift else ""
+        t_est = estimates.t
+        raise SideslipError(
+            f"{name} and {recording.source} do not overlap in time: the estimates span "
+            f"{t_est[0]:.3f}..{t_est[-1]:.3f} s{moved}, the recording {tr[0]:.3f}..{tr[-1]:.3f} "
+            "s: not the same run, or not the same clock")
+    exact = on_left | on_right
+    left = np.where(on_right & ~on_left, hi, lo)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        weight = np.where(exact, 0.0, (te - tr[lo]) / np.where(span > 0, span, 1.0))
+    rows = np.flatnonzero(matched)
+    return TimeMatch(rows=rows, left=left[rows], weight=weight[rows], shift=shift)
+
+
+def evaluate(estimates: Estimates, recording: Recording, vehicle: VehicleParams, *,
+             name: str = "estimates") -> Metrics:
     """Score ``estimates`` against the truth channels of ``recording``.
 
     Parameters
     ----------
     estimates : Estimates
-        One row per sample of ``recording``.
+        Of the recording (or of a part of it, or at another rate): the rows are matched by
+        time (:func:`match_times`), the ``time_offset`` of both taken into account.
     recording : Recording
         Must hold ``true_beta``; force, load and velocity metrics are added when the matching
         ``true_*`` channels exist.
     vehicle : VehicleParams
         For m (Fx_front vs m a_x) and the linear baselines.
+    name : str
+        What the estimates are called in messages (their file).
+
+    Returns
+    -------
+    Metrics
+        ``info`` holds ``method`` (``"unknown method"`` when the metadata does not say),
+        ``vehicle``, ``samples`` (the estimate rows matched), ``valid``, ``estimate_rows``,
+        ``unmatched_rows`` and ``time_shift_s``.
 
     Raises
     ------
     SideslipError
-        No truth, or estimates and recording of different lengths.
+        No truth, no time overlap, no valid matched sample.
     """
     if "true_beta" not in recording:
         raise SideslipError(f"{recording.source}: no truth to evaluate against "
                             "(missing channel 'true_beta')")
-    if len(estimates) != len(recording):
-        raise SideslipError(f"estimates have {len(estimates)} rows, {recording.source} has "
-                            f"{len(recording)} samples: not the same run")
-    mask = estimates.valid
+    match = match_times(estimates, recording, name=name)
+    mask = estimates.valid[match.rows]
     n_valid = int(mask.sum())
     if n_valid == 0:
-        raise SideslipError("estimates: no valid sample to evaluate")
+        raise SideslipError(f"{name}: no valid sample to evaluate")
+    rows = match.rows[mask]
+
+    def est(column: str) -> NDArray[np.float64]:
+        return np.asarray(estimates[column][rows])
+
+    def true(channel: str) -> NDArray[np.float64]:
+        return match.values(recording[channel])[mask]
+
     deg = np.degrees
-    truth_beta = recording["true_beta"][mask]
-    err_beta = estimates["beta"][mask] - truth_beta
-    std = estimates["beta_std"][mask]
+    truth_beta = true("true_beta")
+    err_beta = est("beta") - truth_beta
+    std = est("beta_std")
     v: dict[str, float] = {
         "beta_rmse_deg": float(deg(rmse(err_beta))),
         "beta_max_deg": float(deg(max_abs(err_beta))),
@@ -181,74 +300,78 @@ def evaluate(estimates: Estimates, recording: Recording, vehicle: VehicleParams)
         "beta_peak_true_deg": float(deg(max_abs(truth_beta))),
         "beta_coverage_2sigma": float(np.mean(np.abs(err_beta) <= 2.0 * std)),
         "beta_nees_mean": float(np.mean((err_beta / np.maximum(std, 1e-12)) ** 2)),
-        "valid_fraction": n_valid / len(recording),
+        "valid_fraction": n_valid / len(match.rows),
     }
     if "true_vy" in recording:
-        v["vy_rmse"] = rmse(estimates["vy"][mask] - recording["true_vy"][mask])
+        v["vy_rmse"] = rmse(est("vy") - true("true_vy"))
     if "true_vx" in recording:
-        v["vx_rmse"] = rmse(estimates["vx"][mask] - recording["true_vx"][mask])
+        v["vx_rmse"] = rmse(est("vx") - true("true_vx"))
     if "true_yaw_rate" in recording:
-        v["yaw_rate_rmse_deg_s"] = float(deg(rmse(estimates["yaw_rate"][mask]
-                                                  - recording["true_yaw_rate"][mask])))
-    _force_metrics(v, estimates, recording, mask, vehicle)
-    _consistency(v, estimates, recording, mask)
+        v["yaw_rate_rmse_deg_s"] = float(deg(rmse(est("yaw_rate") - true("true_yaw_rate"))))
+    _force_metrics(v, est, true, recording, vehicle)
+    _consistency(v, estimates, rows, true, recording)
     baselines = {}
     betas, defined = baseline_betas(recording, vehicle)
-    for name, beta in betas.items():
-        keep = mask & defined[name]
-        e = beta[keep] - recording["true_beta"][keep]
-        baselines[name] = {"beta_rmse_deg": float(deg(rmse(e))),
+    for base, beta in betas.items():
+        keep = match.flags(defined[base])[mask]
+        e = match.values(beta)[mask][keep] - truth_beta[keep]
+        baselines[base] = {"beta_rmse_deg": float(deg(rmse(e))),
                            "beta_max_deg": float(deg(max_abs(e))),
                            "samples": int(keep.sum())}
-    info = {"method": estimates.metadata.get("method", "estimate"),
-            "vehicle": vehicle.name, "samples": len(recording), "valid": n_valid}
+    info = {"method": estimates.metadata.get("method", "unknown method"),
+            "vehicle": vehicle.name, "samples": len(match.rows), "valid": n_valid,
+            "estimate_rows": len(estimates), "unmatched_rows": len(estimates) - len(match.rows),
+            "time_shift_s": match.shift}
     return Metrics(values=v, baselines=baselines, info=info)
 
 
-def _force_metrics(v: dict[str, float], est: Estimates, rec: Recording,
-                   mask: NDArray[np.bool_], vehicle: VehicleParams) -> None:
+Column = Callable[[str], NDArray[np.float64]]
+
+
+def _force_metrics(v: dict[str, float], est: Column, true: Column, rec: Recording,
+                   vehicle: VehicleParams) -> None:
+    """Tire-force scores; ``est``/``true`` give an estimate column / a recording channel on the
+    scored samples."""
     if rec.has(*(f"true_fy_{w}" for w in WHEELS)):
         for axle, pair in (("front", ("fl", "fr")), ("rear", ("rl", "rr"))):
-            truth = rec[f"true_fy_{pair[0]}"][mask] + rec[f"true_fy_{pair[1]}"][mask]
-            e = est[f"fy_{pair[0]}"][mask] + est[f"fy_{pair[1]}"][mask] - truth
+            truth = true(f"true_fy_{pair[0]}") + true(f"true_fy_{pair[1]}")
+            e = est(f"fy_{pair[0]}") + est(f"fy_{pair[1]}") - truth
             v[f"fy_{axle}_rmse_n"] = rmse(e)
             v[f"fy_{axle}_rmse_pct_peak"] = 100.0 * rmse(e) / max(max_abs(truth), 1e-9)
         for w in WHEELS:
-            truth = rec[f"true_fy_{w}"][mask]
-            e = est[f"fy_{w}"][mask] - truth
+            truth = true(f"true_fy_{w}")
+            e = est(f"fy_{w}") - truth
             v[f"fy_{w}_rmse_n"] = rmse(e)
             v[f"fy_{w}_rmse_pct_peak"] = 100.0 * rmse(e) / max(max_abs(truth), 1e-9)
     if rec.has(*(f"true_fz_{w}" for w in WHEELS)):
-        v["fz_rmse_n"] = rmse(np.concatenate([est[f"fz_{w}"][mask] - rec[f"true_fz_{w}"][mask]
+        v["fz_rmse_n"] = rmse(np.concatenate([est(f"fz_{w}") - true(f"true_fz_{w}")
                                               for w in WHEELS]))
     if "true_ax" in rec:
-        v["fx_front_vs_m_ax_rmse_n"] = rmse(est["fx_front"][mask]
-                                            - vehicle.body.mass * rec["true_ax"][mask])
+        v["fx_front_vs_m_ax_rmse_n"] = rmse(est("fx_front") - vehicle.body.mass * true("true_ax"))
     if rec.has("true_fx_fl", "true_fx_fr"):
-        v["fx_front_rmse_n"] = rmse(est["fx_front"][mask]
-                                    - (rec["true_fx_fl"] + rec["true_fx_fr"])[mask])
+        v["fx_front_rmse_n"] = rmse(est("fx_front") - (true("true_fx_fl") + true("true_fx_fr")))
 
 
-def _consistency(v: dict[str, float], est: Estimates, rec: Recording,
-                 mask: NDArray[np.bool_]) -> None:
+def _consistency(v: dict[str, float], est: Estimates, rows: NDArray[np.intp], true: Column,
+                 rec: Recording) -> None:
     if "state" in est.extras and "covariance" in est.extras and rec.has(
             *_TRUTH_STATE, "true_fx_fl", "true_fx_fr"):
-        truth = np.column_stack([rec[c] for c in _TRUTH_STATE]
-                                + [rec["true_fx_fl"] + rec["true_fx_fr"]])[mask]
-        err = est.extras["state"][mask] - truth
-        cov = est.extras["covariance"][mask]
+        truth = np.column_stack([true(c) for c in _TRUTH_STATE]
+                                + [true("true_fx_fl") + true("true_fx_fr")])
+        err = est.extras["state"][rows] - truth
+        cov = est.extras["covariance"][rows]
         nees = np.einsum("ni,ni->n", err, np.linalg.solve(cov, err[..., None])[..., 0])
         lo, hi = chi2_mean_bounds(err.shape[1], err.shape[0])
         v["nees_mean"] = float(np.mean(nees))
         v["nees_bound_lo"], v["nees_bound_hi"] = lo, hi
     if "innovations" in est.extras and "innovation_cov" in est.extras:
-        nu = est.extras["innovations"][mask]
-        s = est.extras["innovation_cov"][mask]
+        nu = est.extras["innovations"][rows]
+        s = est.extras["innovation_cov"][rows]
         nis = np.einsum("ni,ni->n", nu, np.linalg.solve(s, nu[..., None])[..., 0])
         # Outputs a sample did not use (masked, gated) carry zero innovation: count only the
         # used ones as degrees of freedom.
         if "used" in est.extras:
-            dof = float(np.sum(est.extras["used"][mask]))
+            dof = float(np.sum(est.extras["used"][rows]))
         else:
             dof = float(nu.shape[0] * nu.shape[1])
         lo, hi = chi2_total_bounds(dof, nu.shape[0])

@@ -33,6 +33,17 @@ def _asammdf() -> Any:
     return asammdf
 
 
+def open_mdf(path: Path) -> Any:
+    """The file opened with asammdf (close it after use); a one-line error when it cannot be."""
+    asammdf = _asammdf()
+    if not path.is_file():
+        raise SideslipError(f"{path}: file not found")
+    try:
+        return asammdf.MDF(str(path))
+    except Exception as exc:  # asammdf raises MdfException and others on a bad file
+        raise SideslipError(f"{path}: not a readable MDF file ({_first_line(exc)})") from None
+
+
 def describe_mdf(mdf: Any) -> str:
     """``channels: a, b (groups 1, 3), ...`` (the first few) for messages."""
     names = [n for n in mdf.channels_db if n not in ("time", "t", "")]
@@ -55,13 +66,7 @@ def read_mdf(path: Path, cmap: ChannelMap | None, bar: Bar) -> tuple[list[Signal
     info : dict
         ``format``, ``units`` (the file's unit of each channel), ``start_time`` (ISO string).
     """
-    asammdf = _asammdf()
-    if not path.is_file():
-        raise SideslipError(f"{path}: file not found")
-    try:
-        mdf = asammdf.MDF(str(path))
-    except Exception as exc:  # asammdf raises MdfException and others on a bad file
-        raise SideslipError(f"{path}: not a readable MDF file ({_first_line(exc)})") from None
+    mdf = open_mdf(path)
     try:
         offers = describe_mdf(mdf)
         if cmap is None:

@@ -3,6 +3,15 @@
 CSV files are plain tables: one header row of channel names, one row per sample, SI units.
 Parquet files carry the same table plus the units and metadata as JSON in the schema metadata
 (key ``sideslip``), so a simulated run keeps its vehicle, maneuver and seed.
+
+An estimates CSV keeps its metadata (method, vehicle and its parameters, source, the
+estimator's settings) in a sidecar beside it, ``<name>.csv.json`` (:func:`sidecar_path`), not
+in comment lines inside it: a header on the first line is what every tool expects. PlotJuggler
+takes the first line as the header (a "skip lines" option only arrived in 2026, PlotJuggler
+pull request #1338), Excel would show a comment as a row of cut-up JSON, and ``pd.read_csv``
+would need ``comment="#"``. The sidecar names its CSV and the number of rows, so a CSV replaced
+by another one with a different length is caught on reading instead of getting the old
+metadata. A CSV without a sidecar reads with empty metadata.
 """
 
 from __future__ import annotations
@@ -373,12 +382,23 @@ def write_recording(recording: Recording, path: str | Path) -> None:
     write_atomic(path, lambda tmp: _write_columns(columns, tmp, kind, meta))
 
 
-def read_estimates(path: str | Path) -> Estimates:
-    """Read an estimates file written by :func:`write_estimates`."""
+def read_estimates_table(path: str | Path) -> Estimates:
+    """Read an estimates CSV or Parquet file written by :func:`write_estimates`, with its
+    metadata (Parquet schema metadata, or the CSV's sidecar :func:`sidecar_path` when there is
+    one). :func:`sideslip.io.read_estimates` reads every estimates format.
+
+    Raises
+    ------
+    SideslipError
+        Not an estimates table (a column missing), or a sidecar that is not this CSV's.
+    """
+    path = Path(path)
     cols, extra = _read_columns(path)
     missing = [c for c in ESTIMATE_COLUMNS if c not in cols]
     if missing:
         raise SideslipError(f"{path}: not an estimates file, missing column '{missing[0]}'")
+    if _kind(path) == "csv":
+        extra = read_sidecar(path, len(cols["t"]))
     return Estimates(columns=cols, metadata=dict(extra.get("metadata", {})))
 
 
@@ -387,14 +407,69 @@ def write_estimates(estimates: Estimates, path: str | Path) -> None:
 
     ``valid`` is written as an integer (0/1), every other column as float64; NaN as an empty
     CSV cell (a Parquet null). CSV floats carry the shortest text that reads back to the same
-    float64 (up to 17 significant digits). :class:`sideslip.io.writers.EstimatesWriter` writes
+    float64 (up to 17 significant digits). The metadata goes into the Parquet schema, or into
+    the CSV's sidecar (module docstring). :class:`sideslip.io.writers.EstimatesWriter` writes
     the same file piece by piece.
     """
     path = Path(path)
     kind = _kind(path)
     meta = estimates_table_meta(estimates)
-    write_atomic(path, lambda tmp: _write_columns(estimates_table_columns(estimates), tmp, kind,
-                                                  meta))
+
+    def write(tmp: Path) -> None:
+        _write_columns(estimates_table_columns(estimates), tmp, kind, meta)
+        if kind == "csv":  # the sidecar first: the CSV's rename is the last step
+            write_sidecar(path, meta, len(estimates))
+
+    write_atomic(path, write)
+
+
+def sidecar_path(path: str | Path) -> Path:
+    """The metadata sidecar of an estimates CSV: ``est.csv`` -> ``est.csv.json``."""
+    path = Path(path)
+    return path.with_name(path.name + ".json")
+
+
+#: What a sidecar says it is (its key ``sideslip``).
+_SIDECAR_KIND = "estimates metadata"
+
+
+def write_sidecar(path: Path, meta: Mapping[str, Any], rows: int) -> None:
+    """Write the sidecar of the estimates CSV ``path`` (``rows`` samples), atomically."""
+    text = json.dumps({"sideslip": _SIDECAR_KIND, "file": path.name, "rows": int(rows), **meta},
+                      indent=1)
+
+    def write(tmp: Path) -> None:
+        tmp.write_text(text + "\n", encoding="utf-8")
+
+    write_atomic(sidecar_path(path), write)
+
+
+def read_sidecar(path: Path, rows: int) -> dict[str, Any]:
+    """The sidecar of the estimates CSV ``path`` as written (``{"metadata": ...}``), ``{}``
+    when there is none.
+
+    Raises
+    ------
+    SideslipError
+        A sidecar that is not JSON, not a sideslip sidecar, or for another number of rows.
+    """
+    side = sidecar_path(path)
+    if not side.is_file():
+        return {}
+    try:
+        data = json.loads(side.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise SideslipError(f"{side}: not a readable metadata sidecar ({_first_line(exc)}); "
+                            f"delete it to read {path.name} without metadata") from None
+    if not isinstance(data, dict) or data.get("sideslip") != _SIDECAR_KIND \
+            or not isinstance(data.get("metadata", {}), dict):
+        raise SideslipError(f"{side}: not a sideslip metadata sidecar; delete or rename it to "
+                            f"read {path.name} without metadata")
+    if data.get("rows") != rows:
+        raise SideslipError(f"{side}: describes {data.get('rows')} rows, {path.name} has {rows}: "
+                            f"the sidecar is not this file's (delete it, or write the "
+                            "estimates again)")
+    return data
 
 
 def estimates_table_columns(estimates: Estimates) -> dict[str, NDArray[Any]]:

@@ -1,17 +1,26 @@
-"""Estimates out, in the forms users' tools open: CSV, Parquet, MCAP, MF4.
+"""Estimates out, in the forms users' tools open: CSV, Parquet, MCAP, MF4; and back in.
 
 =================  ===========================================================================
-``.csv``           :func:`sideslip.io.tables.write_estimates` (one row per sample, SI units)
-``.parquet``       the same, with metadata
+``.csv``           :func:`sideslip.io.tables.write_estimates` (one row per sample, SI units);
+                   the metadata in a sidecar ``<name>.csv.json`` (:mod:`sideslip.io.tables`)
+``.parquet``       the same, with the metadata in the schema
 ``.mcap``          one JSON message per row on ``/sideslip/estimates`` with a JSON Schema
                    (encoding ``jsonschema``): Foxglove and PlotJuggler open it. Log and publish
                    time are the input's time base (``time_offset + t``, Unix ns for ROS logs),
-                   so the estimates line up with the original bag. The estimator's metadata is
-                   an MCAP metadata record named ``sideslip``.
+                   so the estimates line up with the original bag. The metadata is an MCAP
+                   metadata record named ``sideslip``: each entry as text for viewers (strings
+                   as they are, the rest as JSON) and under ``json`` all of it as one JSON
+                   object, which :func:`read_estimates_mcap` reads back.
 ``.mf4``           ASAM MDF 4.10 through asammdf (optional extra), one channel per column with
-                   its unit, on one master time channel ``t`` [s]; the measurement start time
-                   is ``time_offset`` when it is a Unix time.
+                   its unit, on one master time channel [s] (``t``); the measurement start time
+                   is ``time_offset`` when it is a Unix time; the metadata as JSON in the file
+                   comment (the header block's ``<TX>``).
 =================  ===========================================================================
+
+Every format carries the same metadata: the estimates' own (``method``, ``vehicle``,
+``vehicle_params``, ``source``, the estimator's ``config``, ``warnings`` ...) plus
+``time_offset`` [s] when it is not 0, so that :func:`sideslip.evaluate` can put the rows on
+the recording's clock. :func:`read_estimates` reads any of the four back, metadata included.
 
 All writes are atomic (:mod:`sideslip.io.atomic`): an interrupted run leaves no half file.
 :class:`EstimatesWriter` writes the same files piece by piece (a long log in bounded memory);
@@ -24,6 +33,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -34,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from sideslip.errors import SideslipError
-from sideslip.estimates import ESTIMATE_UNITS, Estimates
+from sideslip.estimates import ESTIMATE_COLUMNS, ESTIMATE_UNITS, Estimates
 from sideslip.io.atomic import atomic_path, write_atomic
 
 #: Topic of the estimates in an MCAP file.
@@ -131,8 +141,8 @@ class EstimatesWriter:
         if self._tmp is None:
             raise SideslipError(f"{self.path}: EstimatesWriter used outside its 'with' block")
         if self._sink is None:
-            self._sink = self._open_sink(self._tmp, piece)
             self._metadata = piece.metadata
+            self._sink = self._open_sink(self._tmp, piece)
             self._names = list(piece.columns)
         elif list(piece.columns) != self._names:
             raise SideslipError(f"{self.path}: a piece with columns other than the first's")
@@ -164,11 +174,24 @@ class EstimatesWriter:
         return WrittenEstimates(self.path, self._rows, self._valid, self._metadata)
 
     def _open_sink(self, tmp: Path, first: Estimates) -> _Sink:
+        meta = file_metadata(first.metadata, self._time_offset)
         if self._suffix == ".mcap":
-            return _McapSink(tmp, first, self._time_offset)
+            return _McapSink(tmp, first, self._time_offset, meta)
         if self._suffix == ".mf4":
-            return _Mf4Sink(tmp, self._time_offset)
-        return _TableSink(tmp, first, "csv" if self._suffix == ".csv" else "parquet")
+            return _Mf4Sink(tmp, self._time_offset, meta)
+        return _TableSink(tmp, self.path, meta, "csv" if self._suffix == ".csv" else "parquet")
+
+
+def file_metadata(metadata: Mapping[str, Any], time_offset: float) -> dict[str, Any]:
+    """What every estimates file records: the estimates' metadata as JSON types, plus
+    ``time_offset`` [s] when it is not 0 (a file without it is on the recording's clock)."""
+    from sideslip.io.tables import _jsonable
+
+    meta: dict[str, Any] = _jsonable(dict(metadata))
+    meta.pop("time_offset", None)
+    if time_offset:
+        meta["time_offset"] = float(time_offset)
+    return meta
 
 
 class _Sink:
@@ -185,18 +208,27 @@ class _Sink:
 
 
 class _TableSink(_Sink):
-    def __init__(self, tmp: Path, first: Estimates, kind: str) -> None:
-        from sideslip.io.tables import TableSink, estimates_table_meta
+    """CSV or Parquet; a CSV's sidecar is written when it finishes, before the CSV's rename."""
 
-        self._table = TableSink(tmp, kind, estimates_table_meta(first))
+    def __init__(self, tmp: Path, path: Path, meta: dict[str, Any], kind: str) -> None:
+        from sideslip.io.tables import TableSink
+
+        self._path, self._kind, self._rows = path, kind, 0
+        self._meta = {"metadata": meta}
+        self._table = TableSink(tmp, kind, self._meta)
 
     def write(self, piece: Estimates) -> None:
         from sideslip.io.tables import estimates_table_columns
 
         self._table.write(estimates_table_columns(piece))
+        self._rows += len(piece)
 
     def finish(self) -> None:
+        from sideslip.io.tables import write_sidecar
+
         self._table.close()
+        if self._kind == "csv":
+            write_sidecar(self._path, self._meta, self._rows)
 
     def abort(self) -> None:
         self._table.close()
@@ -242,7 +274,8 @@ def write_estimates_mcap(estimates: Estimates, path: str | Path, *, time_offset:
                          topic: str = MCAP_TOPIC) -> None:
     """Write estimates as JSON messages with a JSON Schema to an MCAP file, atomically."""
     def write(tmp: Path) -> None:
-        sink = _McapSink(tmp, estimates, time_offset, topic=topic)
+        sink = _McapSink(tmp, estimates, time_offset, file_metadata(estimates.metadata,
+                                                                    time_offset), topic=topic)
         try:
             sink.write(estimates)
             sink.finish()
@@ -255,8 +288,8 @@ def write_estimates_mcap(estimates: Estimates, path: str | Path, *, time_offset:
 class _McapSink(_Sink):
     """Schema and channel from the first piece; messages as they come; metadata at the end."""
 
-    def __init__(self, tmp: Path, first: Estimates, time_offset: float, *,
-                 topic: str = MCAP_TOPIC) -> None:
+    def __init__(self, tmp: Path, first: Estimates, time_offset: float, meta: dict[str, Any],
+                 *, topic: str = MCAP_TOPIC) -> None:
         try:
             from mcap.writer import CompressionType, Writer
         except ImportError:  # pragma: no cover - depends on the environment
@@ -268,9 +301,9 @@ class _McapSink(_Sink):
         except ImportError:  # pragma: no cover
             compression = CompressionType.NONE
         self._time_offset = time_offset
-        self._meta = {k: v if isinstance(v, str) else json.dumps(v, default=str)
-                      for k, v in first.metadata.items() if k != "vehicle_params"}
+        self._meta = {k: v if isinstance(v, str) else json.dumps(v) for k, v in meta.items()}
         self._meta["time_offset"] = repr(float(time_offset))
+        self._meta[_MCAP_JSON_KEY] = json.dumps(meta)
         self._seq = 0
         self._stream: Any = open(tmp, "wb")  # noqa: SIM115 - closed by finish/abort
         self._writer = Writer(self._stream, compression=compression)
@@ -296,10 +329,15 @@ class _McapSink(_Sink):
         self._stream.close()
 
 
-def read_estimates_mcap(path: str | Path, topic: str = MCAP_TOPIC) -> tuple[Estimates, float]:
-    """Read back an MCAP file written by :func:`write_estimates_mcap`.
+#: Key of the metadata record ``sideslip`` that holds the whole metadata as one JSON object.
+_MCAP_JSON_KEY = "json"
 
-    Returns the estimates and the time offset [s] (the first log time minus the first ``t``).
+
+def read_estimates_mcap(path: str | Path, topic: str = MCAP_TOPIC) -> tuple[Estimates, float]:
+    """Read back an MCAP file written by :func:`write_estimates_mcap` (or ``estimate``).
+
+    Returns the estimates, with the metadata of the record ``sideslip`` (empty when the file
+    has none), and the time offset [s]: the first log time minus the first ``t``.
     """
     from mcap.reader import make_reader
 
@@ -308,6 +346,7 @@ def read_estimates_mcap(path: str | Path, topic: str = MCAP_TOPIC) -> tuple[Esti
         raise SideslipError(f"{path}: file not found")
     rows: list[dict[str, Any]] = []
     first_ns: int | None = None
+    record: dict[str, str] = {}
     with open(path, "rb") as stream:
         try:
             reader = make_reader(stream)
@@ -315,25 +354,90 @@ def read_estimates_mcap(path: str | Path, topic: str = MCAP_TOPIC) -> tuple[Esti
                 rows.append(json.loads(message.data))
                 if first_ns is None:
                     first_ns = message.log_time
+            for item in reader.iter_metadata():
+                if item.name == "sideslip":
+                    record = dict(item.metadata)
         except Exception as exc:
             raise SideslipError(f"{path}: not a readable MCAP file ({exc})") from None
     if not rows:
         raise SideslipError(f"{path}: no messages on '{topic}'")
     names = [k for k in rows[0] if k != "timestamp"]
-    cols = {n: np.array([np.nan if r[n] is None else r[n] for r in rows], dtype=float)
+    if "t" not in names:
+        raise SideslipError(f"{path}: not an estimates file, missing column 't' on '{topic}'")
+    cols = {n: np.array([np.nan if r.get(n) is None else r[n] for r in rows], dtype=float)
             for n in names}
-    est = Estimates(columns=cols, metadata={"source": str(path)})
+    est = _estimates(cols, _mcap_metadata(record, path), path)
     offset = (first_ns or 0) * 1e-9 - float(cols["t"][0])
     return est, offset
+
+
+def _mcap_metadata(record: Mapping[str, str], path: Path) -> dict[str, Any]:
+    """The metadata of a ``sideslip`` record: its ``json`` entry; a record without one (an
+    older file) entry by entry, each JSON where it parses and text where not."""
+    if _MCAP_JSON_KEY in record:
+        try:
+            whole = json.loads(record[_MCAP_JSON_KEY])
+        except ValueError:
+            raise SideslipError(f"{path}: the metadata record 'sideslip' is not valid "
+                                "JSON") from None
+        return dict(whole) if isinstance(whole, dict) else {}
+    meta: dict[str, Any] = {}
+    for key, text in record.items():
+        try:
+            meta[key] = json.loads(text)
+        except ValueError:
+            meta[key] = text
+    if not meta.get("time_offset"):
+        meta.pop("time_offset", None)
+    return meta
+
+
+def _estimates(cols: dict[str, np.ndarray], metadata: dict[str, Any], path: Path) -> Estimates:
+    missing = [c for c in ESTIMATE_COLUMNS if c not in cols]
+    if missing:
+        raise SideslipError(f"{path}: not an estimates file, missing column '{missing[0]}'")
+    return Estimates(columns=cols, metadata=metadata)
+
+
+def read_estimates(path: str | Path) -> Estimates:
+    """Read an estimates file of any output format, by suffix, with its metadata.
+
+    ``.csv`` (metadata from its sidecar), ``.parquet``/``.pq``, ``.mcap``, ``.mf4``: what
+    ``sideslip estimate`` and :class:`EstimatesWriter` write. A file without metadata (an
+    older CSV, a file another tool wrote) reads with empty metadata; its ``time_offset``, when
+    there is one, is in ``metadata["time_offset"]``.
+
+    Raises
+    ------
+    SideslipError
+        Missing file, another suffix, not an estimates file (a column missing), unreadable.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in OUTPUT_SUFFIXES:
+        raise SideslipError(f"{path}: not an estimates file type '{suffix or '(none)'}' (use "
+                            f"{', '.join(OUTPUT_SUFFIXES)})")
+    if suffix == ".mcap":
+        est, offset = read_estimates_mcap(path)
+        if "time_offset" not in est.metadata and abs(offset) > 1e-6:
+            est = Estimates(columns=est.columns, metadata={**est.metadata, "time_offset": offset})
+        return est
+    if suffix == ".mf4":
+        return read_estimates_mf4(path)
+    from sideslip.io.tables import read_estimates_table
+
+    return read_estimates_table(path)
 
 
 def write_estimates_mf4(estimates: Estimates, path: str | Path, *,
                         time_offset: float = 0.0) -> None:
     """Write estimates to an ASAM MDF 4.10 file, one channel per column, atomically."""
-    write_atomic(path, lambda tmp: _write_mf4(estimates, tmp, time_offset))
+    meta = file_metadata(estimates.metadata, time_offset)
+    write_atomic(path, lambda tmp: _write_mf4(estimates, tmp, time_offset, meta))
 
 
-def _write_mf4(estimates: Estimates, tmp: Path, time_offset: float) -> None:
+def _write_mf4(estimates: Estimates, tmp: Path, time_offset: float,
+               meta: Mapping[str, Any]) -> None:
     from sideslip.io.mdf import _asammdf
 
     asammdf = _asammdf()
@@ -347,8 +451,9 @@ def _write_mf4(estimates: Estimates, tmp: Path, time_offset: float) -> None:
     try:
         if time_offset > _UNIX_LIKE:
             mdf.header.start_time = datetime.fromtimestamp(time_offset, tz=timezone.utc)
-        method = estimates.metadata.get("method", "estimate")
-        vehicle = estimates.metadata.get("vehicle", "")
+        method = meta.get("method", "estimate")
+        vehicle = meta.get("vehicle", "")
+        mdf.header.comment = json.dumps(meta)  # asammdf puts it in <HDcomment><TX>
         mdf.append(signals, comment=f"sideslip {method} on {vehicle}".strip())
         saved = Path(mdf.save(side, overwrite=True))
         os.replace(saved, tmp)
@@ -360,8 +465,8 @@ def _write_mf4(estimates: Estimates, tmp: Path, time_offset: float) -> None:
 class _Mf4Sink(_Sink):
     """asammdf writes whole signals: the pieces are collected and written on success."""
 
-    def __init__(self, tmp: Path, time_offset: float) -> None:
-        self._tmp, self._time_offset = tmp, time_offset
+    def __init__(self, tmp: Path, time_offset: float, meta: dict[str, Any]) -> None:
+        self._tmp, self._time_offset, self._meta = tmp, time_offset, meta
         self._pieces: list[Estimates] = []
 
     def write(self, piece: Estimates) -> None:
@@ -371,7 +476,52 @@ class _Mf4Sink(_Sink):
 
     def finish(self) -> None:
         pieces, self._pieces = self._pieces, []
-        _write_mf4(Estimates.concatenate(pieces), self._tmp, self._time_offset)
+        _write_mf4(Estimates.concatenate(pieces), self._tmp, self._time_offset, self._meta)
 
     def abort(self) -> None:
         self._pieces = []
+
+
+def read_estimates_mf4(path: str | Path) -> Estimates:
+    """Read back an MF4 file written by :func:`write_estimates_mf4` (or ``estimate``).
+
+    Every channel of the file on the master time channel (``t``), with the metadata of the
+    file comment (empty when it is not sideslip's JSON).
+    """
+    from sideslip.io.mdf import open_mdf
+
+    path = Path(path)
+    mdf = open_mdf(path)
+    try:
+        cols: dict[str, np.ndarray] = {}
+        for index, group in enumerate(mdf.groups):
+            master = mdf.masters_db.get(index)
+            for number, channel in enumerate(group.channels):
+                if number == master or channel.name in cols:
+                    continue
+                sig = mdf.get(channel.name, group=index, index=number)
+                if "t" not in cols:
+                    cols["t"] = np.asarray(sig.timestamps, dtype=float)
+                if len(sig.samples) != len(cols["t"]):
+                    raise SideslipError(f"{path}: channel '{channel.name}' has "
+                                        f"{len(sig.samples)} samples, 't' has {len(cols['t'])}")
+                cols[channel.name] = np.asarray(sig.samples, dtype=float)
+        comment = str(mdf.header.comment or "")
+    finally:
+        mdf.close()
+    return _estimates(cols, _mf4_metadata(comment), path)
+
+
+def _mf4_metadata(comment: str) -> dict[str, Any]:
+    """The JSON of the MF4 file comment (the ``<TX>`` of ``<HDcomment>``), {} when it is none."""
+    text = comment.strip()
+    if text.startswith("<"):
+        try:
+            text = (ET.fromstring(text).findtext("TX") or "").strip()
+        except ET.ParseError:
+            return {}
+    try:
+        meta = json.loads(text)
+    except ValueError:
+        return {}
+    return dict(meta) if isinstance(meta, dict) else {}

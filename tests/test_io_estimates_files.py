@@ -1,0 +1,225 @@
+"""Estimates files carry what made them, in every output format, and ``evaluate`` reads them.
+
+``estimate --vehicle suv --method ekf`` to CSV, Parquet, MCAP and MF4; ``evaluate`` must report
+suv and ekf with the suv's baselines for each (a CSV used to read as the punto's, silently); a
+file without that metadata is refused; files over a part of the run, at half its rate or on
+another clock are matched by time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+import sideslip
+from sideslip.cli import app
+from sideslip.errors import SideslipError
+from sideslip.estimates import Estimates
+from sideslip.estimators.baselines import beta_linear_from_steer
+from sideslip.io import read_estimates, save_estimates
+from sideslip.io.tables import sidecar_path, write_recording
+from sideslip.metrics import measured_speed
+from sideslip.params import load_vehicle
+from sideslip.recording import Recording
+
+pytest.importorskip("mcap")
+pytest.importorskip("asammdf")
+
+runner = CliRunner()
+SUV = load_vehicle("suv")
+PUNTO = load_vehicle("punto")
+FORMATS = [".csv", ".parquet", ".mcap", ".mf4"]
+UNIX = 1_700_000_000.25  # a ROS log's time_offset
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Recording]:
+    root = tmp_path_factory.mktemp("suv")
+    rec = sideslip.simulate("paper-sine", vehicle="suv", seed=3, duration=4.0)
+    write_recording(rec, root / "run.parquet")
+    return root / "run.parquet", rec
+
+
+def _invoke(*args: str) -> str:
+    result = runner.invoke(app, list(args))
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
+def _linear_steer_rmse_deg(rec: Recording, est: Estimates, vehicle: object) -> float:
+    """The steer baseline of ``vehicle`` on the estimator's valid samples, by hand."""
+    beta = beta_linear_from_steer(rec["steer"], measured_speed(rec, vehicle), vehicle)
+    err = (beta - rec["true_beta"])[est.valid]
+    return float(np.degrees(np.sqrt(np.mean(err**2))))
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+def test_evaluate_reports_the_vehicle_and_method_of_every_format(
+        run: tuple[Path, Recording], tmp_path: Path, suffix: str) -> None:
+    log, rec = run
+    out = tmp_path / f"est{suffix}"
+    _invoke("estimate", str(log), "--vehicle", "suv", "--method", "ekf", "--out", str(out),
+            "--quiet")
+    report = json.loads(_invoke("evaluate", str(log), str(out), "--json"))
+    assert report["info"]["method"] == "ekf"
+    assert report["info"]["vehicle"] == SUV.name != PUNTO.name
+    est = read_estimates(out)
+    suv_rmse = _linear_steer_rmse_deg(rec, est, SUV)
+    assert suv_rmse != pytest.approx(_linear_steer_rmse_deg(rec, est, PUNTO), rel=1e-3)
+    assert report["baselines"]["linear_steer"]["beta_rmse_deg"] == pytest.approx(suv_rmse,
+                                                                                  rel=1e-9)
+    table = _invoke("evaluate", str(log), str(out))
+    assert "ekf on Mid-size SUV" in " ".join(table.split())
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+def test_metadata_round_trips(run: tuple[Path, Recording], tmp_path: Path, suffix: str) -> None:
+    _, rec = run
+    est = sideslip.estimate(rec, vehicle="suv", method="ekf")
+    path = tmp_path / f"est{suffix}"
+    save_estimates(est, path, time_offset=UNIX)
+    back = read_estimates(path)
+    meta = back.metadata
+    assert meta["method"] == "ekf" and meta["vehicle"] == SUV.name
+    assert meta["vehicle_params"] == json.loads(json.dumps(dataclasses.asdict(SUV)))
+    assert meta["source"] == rec.source and meta["config"] == est.metadata["config"]
+    assert meta["time_offset"] == UNIX
+    assert list(back.columns) == list(est.columns)
+    np.testing.assert_allclose(back["beta"], est["beta"], rtol=1e-12, equal_nan=True)
+    np.testing.assert_allclose(back.t, est.t, rtol=0, atol=1e-12)
+
+
+def test_the_csv_stays_a_plain_table(run: tuple[Path, Recording], tmp_path: Path) -> None:
+    """The metadata is in the sidecar: the header is the first line (PlotJuggler, Excel) and
+    pandas needs no options."""
+    _, rec = run
+    est = sideslip.estimate(rec, vehicle="suv", method="ekf")
+    save_estimates(est, tmp_path / "est.csv")
+    assert (tmp_path / "est.csv").read_text().splitlines()[0].startswith("t,beta,beta_std,")
+    frame = pd.read_csv(tmp_path / "est.csv")
+    assert len(frame) == len(est) and list(frame.columns) == list(est.columns)
+    side = json.loads(sidecar_path(tmp_path / "est.csv").read_text())
+    assert side["file"] == "est.csv" and side["rows"] == len(est)
+    assert side["metadata"]["vehicle"] == SUV.name
+    assert "time_offset" not in side["metadata"]  # 0: on the recording's clock
+
+
+def test_a_file_without_metadata_is_refused(run: tuple[Path, Recording],
+                                            tmp_path: Path) -> None:
+    log, rec = run
+    est = sideslip.estimate(rec, vehicle="suv", method="ekf")
+    plain = tmp_path / "other.csv"
+    est.to_pandas().to_csv(plain, index=False)  # another tool's CSV: no sidecar
+    result = runner.invoke(app, ["evaluate", str(log), str(plain)])
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    line = result.output.strip()
+    assert "\n" not in line
+    assert line.startswith(f"error: {plain}: the estimates do not say which vehicle made them")
+    assert "--vehicle" in line
+    report = json.loads(_invoke("evaluate", str(log), str(plain), "--vehicle", "suv", "--json"))
+    assert report["info"]["method"] == "unknown method"
+    assert report["info"]["vehicle"] == SUV.name
+    with pytest.raises(SideslipError, match="pass the vehicle they were made with"):
+        sideslip.evaluate(plain, log)
+
+
+def test_a_stale_sidecar_is_an_error(run: tuple[Path, Recording], tmp_path: Path) -> None:
+    _, rec = run
+    est = sideslip.estimate(rec, vehicle="suv", method="ekf")
+    path = tmp_path / "est.csv"
+    save_estimates(est, path)
+    est.to_pandas().iloc[:100].to_csv(path, index=False)  # replaced by another, shorter table
+    with pytest.raises(SideslipError, match=rf"est.csv.json: describes {len(est)} rows, est.csv "
+                                            r"has 100: the sidecar is not this file's"):
+        read_estimates(path)
+
+
+def test_sub_range_and_half_rate_files_are_scored_on_their_samples(
+        run: tuple[Path, Recording], tmp_path: Path) -> None:
+    log, rec = run
+    est = sideslip.estimate(rec, vehicle="suv", method="ekf")
+    deg = np.degrees
+    for name, rows in (("cut.csv", slice(100, 300)), ("half.mcap", slice(None, None, 2))):
+        part = Estimates(columns={k: v[rows] for k, v in est.columns.items()},
+                         metadata=est.metadata)
+        save_estimates(part, tmp_path / name)
+        m = sideslip.evaluate(tmp_path / name, log)
+        valid = part.valid
+        err = (part["beta"] - rec["true_beta"][rows])[valid]
+        assert m.info["samples"] == len(part) and m.info["valid"] == int(valid.sum())
+        assert m["beta_rmse_deg"] == pytest.approx(deg(np.sqrt(np.mean(err**2))), rel=1e-9)
+        zero = deg(np.sqrt(np.mean(rec["true_beta"][rows][valid] ** 2)))
+        assert m.baselines["zero"]["beta_rmse_deg"] == pytest.approx(zero, rel=1e-9)
+
+
+@pytest.mark.parametrize("suffix", [".mcap", ".mf4"])
+def test_files_with_a_time_offset_match_the_recording(run: tuple[Path, Recording],
+                                                      tmp_path: Path, suffix: str) -> None:
+    """Estimates of a ROS log (t from 0, time_offset = Unix time of t = 0) against the truth
+    on the Unix clock, and against the truth on the log's own clock (the same offset)."""
+    _, rec = run
+    est = sideslip.estimate(rec, vehicle="suv", method="ekf")
+    whole = sideslip.evaluate(est, rec)
+    path = tmp_path / f"est{suffix}"
+    save_estimates(est, path, time_offset=UNIX)
+    unix = Recording(t=rec.t + UNIX, channels=rec.channels, source="unix")
+    write_recording(unix, tmp_path / "unix.csv")
+    own = Recording(t=rec.t, channels=rec.channels, source="own",
+                    metadata={"time_offset": UNIX})
+    write_recording(own, tmp_path / "own.parquet")
+    for truth in ("unix.csv", "own.parquet"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            m = sideslip.evaluate(path, tmp_path / truth)
+        assert m.info["samples"] == len(rec) and m.info["unmatched_rows"] == 0
+        assert m["beta_rmse_deg"] == pytest.approx(whole["beta_rmse_deg"], rel=1e-6)
+
+
+def test_no_time_overlap_names_both_files(run: tuple[Path, Recording], tmp_path: Path) -> None:
+    log, rec = run
+    est = sideslip.estimate(rec, vehicle="suv", method="ekf")
+    path = tmp_path / "est.mcap"
+    save_estimates(est, path, time_offset=UNIX)  # a ROS log's estimates, truth from 0
+    result = runner.invoke(app, ["evaluate", str(log), str(path)])
+    assert result.exit_code == 2
+    line = result.output.strip()
+    assert "\n" not in line
+    assert line.startswith(f"error: {path} and {log} do not overlap in time")
+    assert "not the same clock" in line
+
+
+def test_read_estimates_by_suffix(tmp_path: Path) -> None:
+    with pytest.raises(SideslipError, match=r"not an estimates file type '.txt' \(use .csv"):
+        read_estimates(tmp_path / "e.txt")
+    pd.DataFrame({"t": [0.0, 0.01], "beta": [0.0, 0.0]}).to_parquet(tmp_path / "x.parquet")
+    with pytest.raises(SideslipError, match="not an estimates file, missing column 'beta_std'"):
+        read_estimates(tmp_path / "x.parquet")
+
+
+def test_an_older_mcap_record_reads_entry_by_entry(run: tuple[Path, Recording],
+                                                   tmp_path: Path) -> None:
+    """MCAP files of earlier versions have the record without ``json`` and without
+    ``vehicle_params``: method and vehicle name read back, and evaluate asks for the vehicle."""
+    from sideslip.io import writers
+
+    log, rec = run
+    est = sideslip.estimate(rec, vehicle="suv", method="ekf")
+    path = tmp_path / "old.mcap"
+    sink = writers._McapSink(path, est, 0.0, writers.file_metadata(est.metadata, 0.0))
+    for key in ("json", "vehicle_params"):
+        del sink._meta[key]
+    sink.write(est)
+    sink.finish()
+    meta = read_estimates(path).metadata
+    assert meta["method"] == "ekf" and meta["vehicle"] == SUV.name
+    assert meta["config"] == est.metadata["config"] and "time_offset" not in meta
+    with pytest.raises(SideslipError, match=r"old.mcap: the estimates name the vehicle "
+                                            r"'Mid-size SUV \(generic\)' but not its parameters"):
+        sideslip.evaluate(path, log)
