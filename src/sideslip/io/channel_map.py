@@ -29,6 +29,7 @@ from types import MappingProxyType
 from typing import Any
 
 from sideslip.errors import SideslipError
+from sideslip.io.dialect import DECIMALS, SEPARATORS
 from sideslip.io.units import factor
 from sideslip.recording import CHANNEL_UNITS
 
@@ -58,10 +59,14 @@ TIME_SOURCES = ("header", "log")
 FRAMES = ("iso8855", "sae_j670")
 INTERPOLATIONS = ("linear", "previous")
 _INPUT_KEYS = ("time", "frame", "rate", "max_gap", "msg_paths", "msg_types", "time_column",
-               "time_unit")
+               "time_unit", "separator", "decimal")
 _CHANNEL_KEYS = ("source", "unit", "scale", "group", "time", "max_gap", "interpolation")
 #: Channels a map may not give because the reader makes them.
 _DERIVED = ("gap",)
+#: ``[channels.t]``: the time column of a CSV/Parquet log, the same as ``[input] time_column``
+#: (``source``) and ``time_unit`` (``unit``).
+TIME_CHANNEL = "t"
+_TIME_KEYS = ("source", "unit")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -131,6 +136,12 @@ class ChannelMap:
         CSV/Parquet: the column holding time.
     time_unit : str
         CSV/Parquet: unit of ``time_column`` (s, ms, us, ns).
+    separator, decimal : str or None
+        CSV: the field separator (',', ';', tab) and the decimal mark ('.', ','); None sniffs
+        them (:mod:`sideslip.io.dialect`).
+    time_entry : str
+        Where the map gives the time column (``[input] time_column`` or ``[channels.t]
+        source``), for messages.
     path : str
         The map's file, named in every error message.
     """
@@ -144,6 +155,9 @@ class ChannelMap:
     msg_types: Mapping[str, str] = field(default_factory=dict)
     time_column: str = "t"
     time_unit: str = "s"
+    separator: str | None = None
+    decimal: str | None = None
+    time_entry: str = "[input] time_column"
     path: str = "channel map"
 
     def require_estimator_inputs(self, offers: str) -> None:
@@ -224,18 +238,57 @@ def parse_channel_map(data: Mapping[str, Any], *, where: str = "channel map",
     if not isinstance(time_unit, str):
         raise SideslipError(f"{where}: [input] time_unit must be a string such as \"ms\"")
     factor(time_unit, "s", f"{where}: [input] time_unit")
+    separator = inp.get("separator")
+    separator = "\t" if separator == "tab" else separator
+    if separator is not None and separator not in SEPARATORS:
+        raise SideslipError(f"{where}: [input] separator must be one of ',', ';', \"\\t\" (or "
+                            f"\"tab\"), got {separator!r}")
+    decimal = inp.get("decimal")
+    if decimal is not None and decimal not in DECIMALS:
+        raise SideslipError(f"{where}: [input] decimal must be '.' or ',', got {decimal!r}")
 
     chans_raw = data.get("channels", {})
     _table(chans_raw, where, "[channels]")
     if not chans_raw:
         raise SideslipError(f"{where}: no [channels.<name>] tables (e.g. [channels.yaw_rate] "
                             "with source and unit)")
+    time_entry = "[input] time_column"
+    if TIME_CHANNEL in chans_raw:
+        time_column, time_unit = _time_channel(chans_raw[TIME_CHANNEL], inp, where)
+        time_entry = "[channels.t] source"
     channels: dict[str, ChannelSpec] = {}
     for name, entry in chans_raw.items():
-        channels[name] = _channel(name, entry, where)
+        if name != TIME_CHANNEL:
+            channels[name] = _channel(name, entry, where)
     return ChannelMap(channels=MappingProxyType(channels), time=time, frame=frame, rate=rate,
                       max_gap=max_gap, msg_paths=msg_paths, msg_types=MappingProxyType(msg_types),
-                      time_column=time_column, time_unit=time_unit, path=where)
+                      time_column=time_column, time_unit=time_unit, separator=separator,
+                      decimal=decimal, time_entry=time_entry, path=where)
+
+
+def _time_channel(entry: Any, inp: Mapping[str, Any], where: str) -> tuple[str, str]:
+    """``[channels.t]``: (time column, time unit); it must agree with ``[input]`` where both
+    give one."""
+    label = f"[channels.{TIME_CHANNEL}]"
+    if not isinstance(entry, Mapping):
+        raise SideslipError(f"{where}: {label} must be a table with 'source' (the time column)")
+    _no_unknown(entry, _TIME_KEYS, where, f"{label} ")
+    column = entry.get("source")
+    if not isinstance(column, str) or not column.strip():
+        raise SideslipError(f"{where}: {label}: missing 'source' (the time column)")
+    column = column.strip()
+    if "time_column" in inp and inp["time_column"] != column:
+        raise SideslipError(f"{where}: {label} source '{column}' and [input] time_column "
+                            f"'{inp['time_column']}' disagree: give the time column once")
+    unit = entry.get("unit", inp.get("time_unit", "s"))
+    if not isinstance(unit, str):
+        raise SideslipError(f"{where}: {label} unit must be a string such as \"ms\"")
+    to_s = factor(unit, "s", f"{where}: {label} unit")
+    if "unit" in entry and "time_unit" in inp and \
+            factor(inp["time_unit"], "s", f"{where}: [input] time_unit") != to_s:
+        raise SideslipError(f"{where}: {label} unit '{unit}' and [input] time_unit "
+                            f"'{inp['time_unit']}' disagree: give the time unit once")
+    return column, unit
 
 
 def _channel(name: str, entry: Any, where: str) -> ChannelSpec:

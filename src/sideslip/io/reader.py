@@ -134,15 +134,15 @@ def _checked(rec: Recording, extra: list[str] | None = None) -> Recording:
 def _read_table(path: Path, cmap: ChannelMap) -> tuple[list[Signal], dict[str, Any]]:
     from sideslip.io.tables import _read_frame
 
-    frame, extra = _read_frame(path)
+    frame, extra = _read_frame(path, cmap.separator, cmap.decimal)
     columns = [str(c) for c in frame.columns]
     offers = "columns: " + ", ".join(columns)
     cmap.require_estimator_inputs(offers)
     if cmap.time_column not in frame.columns:
-        raise SideslipError(f"{cmap.path}: [input] time_column '{cmap.time_column}' is not a "
+        raise SideslipError(f"{cmap.path}: {cmap.time_entry} '{cmap.time_column}' is not a "
                             f"column of {path.name} ({offers})")
     t = frame[cmap.time_column].to_numpy(dtype=float) * factor(cmap.time_unit, "s",
-                                                                f"{cmap.path}: [input] time_unit")
+                                                                f"{cmap.path}: time unit")
     stored_units = dict(extra.get("units", {}))
     signals = []
     for spec in cmap.channels.values():
@@ -154,7 +154,8 @@ def _read_table(path: Path, cmap: ChannelMap) -> tuple[list[Signal], dict[str, A
                               interpolation=spec.interpolation))
     units = {spec.name: stored_units[spec.source] for spec in cmap.channels.values()
              if spec.source in stored_units}
-    return signals, {"format": path.suffix.lower().lstrip("."), "units": units}
+    return signals, {"format": path.suffix.lower().lstrip("."), "units": units,
+                     "notes": list(extra.get("notes", []))}
 
 
 def _assemble(path: Path, cmap: ChannelMap, signals: list[Signal],

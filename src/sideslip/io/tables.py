@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimates import ESTIMATE_COLUMNS, Estimates
 from sideslip.io.atomic import write_atomic
+from sideslip.io.dialect import PLAIN, Dialect, decimal_comma, sniff
 from sideslip.recording import CHANNEL_UNITS, Recording
 
 if TYPE_CHECKING:
@@ -55,9 +56,13 @@ def _check_file(path: Path) -> str:
     return kind
 
 
-def _read_columns(path: str | Path) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+def _read_columns(path: str | Path, separator: str | None = None, decimal: str | None = None
+                  ) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
     """The columns of a CSV or Parquet file as float64 arrays (owned, writeable), and the
-    Parquet metadata.
+    Parquet metadata (with ``notes``: the CSV dialect when it is not the plain one).
+
+    A CSV's separator and decimal mark are sniffed (:func:`sideslip.io.dialect.sniff`) unless
+    ``separator`` / ``decimal`` say them.
 
     The fast path reads with pyarrow (multi-threaded CSV parser; Parquet column by column, no
     pandas); any table it cannot take as plainly numeric (non-numeric cells, duplicated or
@@ -67,12 +72,16 @@ def _read_columns(path: str | Path) -> tuple[dict[str, NDArray[np.float64]], dic
     """
     path = Path(path)
     kind = _check_file(path)
+    dialect = PLAIN
     if kind == "csv":
-        cols, table, extra = _csv_columns(path)
+        dialect = sniff(path, separator, decimal)
+        cols, table, extra = _csv_columns(path, dialect)
     else:
         cols, table, extra = _parquet_columns(path)
+    if dialect.note:
+        extra = {**extra, "notes": [dialect.note]}
     if cols is None:
-        frame = _frame_checks(_pandas_frame(path, kind, table), path)
+        frame = _frame_checks(_pandas_frame(path, kind, table, dialect), path)
         del table
         cols = {str(c): np.array(frame[c].to_numpy(dtype=float), dtype=np.float64)
                 for c in frame.columns}
@@ -81,11 +90,12 @@ def _read_columns(path: str | Path) -> tuple[dict[str, NDArray[np.float64]], dic
     return cols, extra
 
 
-def _read_frame(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+def _read_frame(path: str | Path, separator: str | None = None, decimal: str | None = None
+                ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """The table as a numeric DataFrame (for the channel-map reader), and the metadata."""
     import pandas as pd
 
-    cols, extra = _read_columns(path)
+    cols, extra = _read_columns(path, separator, decimal)
     return pd.DataFrame(cols, copy=False), extra
 
 
@@ -103,12 +113,12 @@ _NULL_VALUES = ["", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-
                 "1.#QNAN", "<NA>", "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null"]
 
 
-def _arrow_csv(path: Path) -> Any:
+def _arrow_csv(path: Path, dialect: Dialect) -> Any:
     """The CSV as an Arrow table of float64 columns, or None where pandas must decide."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
 
-    head = _csv_head(path)
+    head = _csv_head(path, dialect.separator)
     if head is None:
         return None
     start, names = head
@@ -119,9 +129,10 @@ def _arrow_csv(path: Path) -> Any:
         try:
             table = pcsv.read_csv(
                 pa.BufferReader(data.slice(start)),
+                parse_options=pcsv.ParseOptions(delimiter=dialect.separator),
                 convert_options=pcsv.ConvertOptions(
                     column_types={n: pa.float64() for n in names}, null_values=_NULL_VALUES,
-                    strings_can_be_null=True))
+                    strings_can_be_null=True, decimal_point=dialect.decimal))
         except (pa.ArrowException, ValueError, TypeError):
             table = None
         del data
@@ -130,7 +141,7 @@ def _arrow_csv(path: Path) -> Any:
     return table
 
 
-def _csv_head(path: Path) -> tuple[int, list[str]] | None:
+def _csv_head(path: Path, separator: str = ",") -> tuple[int, list[str]] | None:
     """Byte offset of the header row (after a BOM and leading comment/blank lines) and the
     column names, or None where pandas must decide (comments further down, bad names)."""
     import csv
@@ -147,7 +158,7 @@ def _csv_head(path: Path) -> tuple[int, list[str]] | None:
         nl = mm.find(b"\n", start)
         head = mm[start:len(mm) if nl < 0 else nl]
     try:
-        names = next(csv.reader(io.StringIO(head.decode("utf-8"))), [])
+        names = next(csv.reader(io.StringIO(head.decode("utf-8")), delimiter=separator), [])
     except (UnicodeDecodeError, csv.Error):
         return None
     stripped = [n.strip() for n in names]
@@ -157,10 +168,10 @@ def _csv_head(path: Path) -> tuple[int, list[str]] | None:
     return start, names
 
 
-def _csv_columns(path: Path) -> tuple[dict[str, NDArray[np.float64]] | None, None,
-                                      dict[str, Any]]:
+def _csv_columns(path: Path, dialect: Dialect
+                 ) -> tuple[dict[str, NDArray[np.float64]] | None, None, dict[str, Any]]:
     """(columns, None, {}) read by Arrow, or (None, None, {}) for the pandas reader."""
-    holder = [_arrow_csv(path)]
+    holder = [_arrow_csv(path, dialect)]
     if holder[0] is None or not _plain_numeric(holder[0].schema, holder[0].num_rows):
         return None, None, {}
     return _consume(holder), None, {}
@@ -256,13 +267,14 @@ def _fill_from_arrow(out: NDArray[np.float64], chunk: Any) -> None:
         out[bits == 0] = np.nan
 
 
-def _pandas_frame(path: Path, kind: str, table: Any) -> pd.DataFrame:
+def _pandas_frame(path: Path, kind: str, table: Any, dialect: Dialect = PLAIN) -> pd.DataFrame:
     """The pandas reader: the CSV read by pandas, or the Arrow table converted."""
     import pandas as pd
 
     if kind == "csv":
         try:
-            return pd.read_csv(path, comment="#", skipinitialspace=True)
+            return pd.read_csv(path, comment="#", skipinitialspace=True,
+                               sep=dialect.separator, decimal=dialect.decimal)
         except UnicodeDecodeError:
             raise SideslipError(f"{path}: not a text CSV file (binary content)") from None
         except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
@@ -278,6 +290,7 @@ def _read_frame_pandas(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     kind = _check_file(path)
     table: Any = None
     extra: dict[str, Any] = {}
+    dialect = sniff(path) if kind == "csv" else PLAIN
     if kind == "parquet":
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -290,7 +303,7 @@ def _read_frame_pandas(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
                 from None
         raw = (table.schema.metadata or {}).get(_META_KEY)
         extra = json.loads(raw) if raw else {}
-    return _frame_checks(_pandas_frame(path, kind, table), path), extra
+    return _frame_checks(_pandas_frame(path, kind, table, dialect), path), extra
 
 
 def _frame_checks(frame: pd.DataFrame, path: Path) -> pd.DataFrame:
@@ -310,8 +323,11 @@ def _frame_checks(frame: pd.DataFrame, path: Path) -> pd.DataFrame:
             bad = pd.to_numeric(frame[col], errors="coerce").isna() & frame[col].notna()
             if bad.any():
                 k = int(np.argmax(bad.to_numpy()))
+                value = frame[col].iloc[k]
+                hint = (" (a decimal comma: set [input] decimal = \",\" in a channel map)"
+                        if isinstance(value, str) and decimal_comma(value) else "")
                 raise SideslipError(f"{path}: channel '{col}' has a non-numeric value "
-                                    f"{frame[col].iloc[k]!r} at row {k + 1}")
+                                    f"{value!r} at row {k + 1}{hint}")
             frame[col] = pd.to_numeric(frame[col], errors="coerce")
     return frame
 
@@ -325,7 +341,9 @@ def read_recording(path: str | Path) -> Recording:
     """Read a recording in canonical channels from CSV or Parquet.
 
     Columns whose names are not canonical (:data:`sideslip.recording.CHANNEL_UNITS`) are kept
-    with the unit recorded in the Parquet metadata, or ``"unknown"`` for CSV.
+    with the unit recorded in the Parquet metadata, or ``"unknown"`` for CSV. A CSV with ';'
+    between the fields or decimal commas (a European Excel export) is sniffed
+    (:mod:`sideslip.io.dialect`) and said so in ``metadata["notes"]``.
 
     Dirty tables are repaired and flagged, never silently (:func:`sideslip.io.validate.
     repair_table`): identical duplicate rows dropped, NaN/inf runs filled and flagged through
@@ -357,6 +375,8 @@ def read_recording(path: str | Path) -> Recording:
     del cols
     warn_all(found, str(path), RepairWarning)
     metadata = {**extra.get("metadata", {}), "warnings": found}
+    if extra.get("notes"):  # the CSV dialect, when sniffed
+        metadata["notes"] = [*metadata.get("notes", []), *extra["notes"]]
     if resampled:
         metadata["resampled"] = resampled
     # The arrays are this reader's own: read-only, the Recording takes them without a copy.
