@@ -223,3 +223,26 @@ def test_an_older_mcap_record_reads_entry_by_entry(run: tuple[Path, Recording],
     with pytest.raises(SideslipError, match=r"old.mcap: the estimates name the vehicle "
                                             r"'Mid-size SUV \(generic\)' but not its parameters"):
         sideslip.evaluate(path, log)
+
+
+def test_estimates_of_a_50_hz_channel_map_read_match_the_100_hz_truth(
+        run: tuple[Path, Recording], tmp_path: Path) -> None:
+    """The truth at 100 Hz; the log read through a channel map at 50 Hz: every estimate row
+    falls on every other truth sample and is scored there."""
+    _, rec = run
+    names = ("steer", "yaw_rate", "ax", "ay", "omega_rl", "omega_rr")
+    pd.DataFrame({"t": rec.t, **{n: rec[n] for n in names}}).to_csv(tmp_path / "log.csv",
+                                                                     index=False)
+    cmap = "[input]\nrate = 50.0\n" + "".join(f'[channels.{n}]\nsource = "{n}"\n'
+                                              for n in names)
+    (tmp_path / "map.toml").write_text(cmap)
+    log = sideslip.read(tmp_path / "log.csv", channels=tmp_path / "map.toml")
+    assert log.rate == pytest.approx(50.0)
+    est = sideslip.estimate(log, vehicle="suv", method="ekf")
+    save_estimates(est, tmp_path / "est.parquet")
+    m = sideslip.evaluate(tmp_path / "est.parquet", rec)
+    truth = rec["true_beta"][::2][: len(est)]
+    np.testing.assert_allclose(rec.t[::2][: len(est)], est.t, atol=1e-9)
+    err = (est["beta"] - truth)[est.valid]
+    assert m.info["samples"] == len(est) and m.info["unmatched_rows"] == 0
+    assert m["beta_rmse_deg"] == pytest.approx(np.degrees(np.sqrt(np.mean(err**2))), rel=1e-9)
