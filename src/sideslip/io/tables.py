@@ -3,6 +3,15 @@
 CSV files are plain tables: one header row of channel names, one row per sample, SI units.
 Parquet files carry the same table plus the units and metadata as JSON in the schema metadata
 (key ``sideslip``), so a simulated run keeps its vehicle, maneuver and seed.
+
+An estimates CSV keeps its metadata (method, vehicle and its parameters, source, the
+estimator's settings) in a sidecar beside it, ``<name>.csv.json`` (:func:`sidecar_path`), not
+in comment lines inside it: a header on the first line is what every tool expects. PlotJuggler
+takes the first line as the header (a "skip lines" option only arrived in 2026, PlotJuggler
+pull request #1338), Excel would show a comment as a row of cut-up JSON, and ``pd.read_csv``
+would need ``comment="#"``. The sidecar names its CSV and the number of rows, so a CSV replaced
+by another one with a different length is caught on reading instead of getting the old
+metadata. A CSV without a sidecar reads with empty metadata.
 """
 
 from __future__ import annotations
@@ -18,6 +27,7 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimates import ESTIMATE_COLUMNS, Estimates
 from sideslip.io.atomic import write_atomic
+from sideslip.io.dialect import PLAIN, Dialect, decimal_comma, sniff
 from sideslip.recording import CHANNEL_UNITS, Recording
 
 if TYPE_CHECKING:
@@ -46,9 +56,13 @@ def _check_file(path: Path) -> str:
     return kind
 
 
-def _read_columns(path: str | Path) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
+def _read_columns(path: str | Path, separator: str | None = None, decimal: str | None = None
+                  ) -> tuple[dict[str, NDArray[np.float64]], dict[str, Any]]:
     """The columns of a CSV or Parquet file as float64 arrays (owned, writeable), and the
-    Parquet metadata.
+    Parquet metadata (with ``notes``: the CSV dialect when it is not the plain one).
+
+    A CSV's separator and decimal mark are sniffed (:func:`sideslip.io.dialect.sniff`) unless
+    ``separator`` / ``decimal`` say them.
 
     The fast path reads with pyarrow (multi-threaded CSV parser; Parquet column by column, no
     pandas); any table it cannot take as plainly numeric (non-numeric cells, duplicated or
@@ -58,12 +72,16 @@ def _read_columns(path: str | Path) -> tuple[dict[str, NDArray[np.float64]], dic
     """
     path = Path(path)
     kind = _check_file(path)
+    dialect = PLAIN
     if kind == "csv":
-        cols, table, extra = _csv_columns(path)
+        dialect = sniff(path, separator, decimal)
+        cols, table, extra = _csv_columns(path, dialect)
     else:
         cols, table, extra = _parquet_columns(path)
+    if dialect.note:
+        extra = {**extra, "notes": [dialect.note]}
     if cols is None:
-        frame = _frame_checks(_pandas_frame(path, kind, table), path)
+        frame = _frame_checks(_pandas_frame(path, kind, table, dialect), path)
         del table
         cols = {str(c): np.array(frame[c].to_numpy(dtype=float), dtype=np.float64)
                 for c in frame.columns}
@@ -72,11 +90,12 @@ def _read_columns(path: str | Path) -> tuple[dict[str, NDArray[np.float64]], dic
     return cols, extra
 
 
-def _read_frame(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+def _read_frame(path: str | Path, separator: str | None = None, decimal: str | None = None
+                ) -> tuple[pd.DataFrame, dict[str, Any]]:
     """The table as a numeric DataFrame (for the channel-map reader), and the metadata."""
     import pandas as pd
 
-    cols, extra = _read_columns(path)
+    cols, extra = _read_columns(path, separator, decimal)
     return pd.DataFrame(cols, copy=False), extra
 
 
@@ -94,12 +113,12 @@ _NULL_VALUES = ["", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-
                 "1.#QNAN", "<NA>", "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null"]
 
 
-def _arrow_csv(path: Path) -> Any:
+def _arrow_csv(path: Path, dialect: Dialect) -> Any:
     """The CSV as an Arrow table of float64 columns, or None where pandas must decide."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
 
-    head = _csv_head(path)
+    head = _csv_head(path, dialect.separator)
     if head is None:
         return None
     start, names = head
@@ -110,9 +129,10 @@ def _arrow_csv(path: Path) -> Any:
         try:
             table = pcsv.read_csv(
                 pa.BufferReader(data.slice(start)),
+                parse_options=pcsv.ParseOptions(delimiter=dialect.separator),
                 convert_options=pcsv.ConvertOptions(
                     column_types={n: pa.float64() for n in names}, null_values=_NULL_VALUES,
-                    strings_can_be_null=True))
+                    strings_can_be_null=True, decimal_point=dialect.decimal))
         except (pa.ArrowException, ValueError, TypeError):
             table = None
         del data
@@ -121,7 +141,7 @@ def _arrow_csv(path: Path) -> Any:
     return table
 
 
-def _csv_head(path: Path) -> tuple[int, list[str]] | None:
+def _csv_head(path: Path, separator: str = ",") -> tuple[int, list[str]] | None:
     """Byte offset of the header row (after a BOM and leading comment/blank lines) and the
     column names, or None where pandas must decide (comments further down, bad names)."""
     import csv
@@ -138,7 +158,7 @@ def _csv_head(path: Path) -> tuple[int, list[str]] | None:
         nl = mm.find(b"\n", start)
         head = mm[start:len(mm) if nl < 0 else nl]
     try:
-        names = next(csv.reader(io.StringIO(head.decode("utf-8"))), [])
+        names = next(csv.reader(io.StringIO(head.decode("utf-8")), delimiter=separator), [])
     except (UnicodeDecodeError, csv.Error):
         return None
     stripped = [n.strip() for n in names]
@@ -148,10 +168,10 @@ def _csv_head(path: Path) -> tuple[int, list[str]] | None:
     return start, names
 
 
-def _csv_columns(path: Path) -> tuple[dict[str, NDArray[np.float64]] | None, None,
-                                      dict[str, Any]]:
+def _csv_columns(path: Path, dialect: Dialect
+                 ) -> tuple[dict[str, NDArray[np.float64]] | None, None, dict[str, Any]]:
     """(columns, None, {}) read by Arrow, or (None, None, {}) for the pandas reader."""
-    holder = [_arrow_csv(path)]
+    holder = [_arrow_csv(path, dialect)]
     if holder[0] is None or not _plain_numeric(holder[0].schema, holder[0].num_rows):
         return None, None, {}
     return _consume(holder), None, {}
@@ -247,13 +267,14 @@ def _fill_from_arrow(out: NDArray[np.float64], chunk: Any) -> None:
         out[bits == 0] = np.nan
 
 
-def _pandas_frame(path: Path, kind: str, table: Any) -> pd.DataFrame:
+def _pandas_frame(path: Path, kind: str, table: Any, dialect: Dialect = PLAIN) -> pd.DataFrame:
     """The pandas reader: the CSV read by pandas, or the Arrow table converted."""
     import pandas as pd
 
     if kind == "csv":
         try:
-            return pd.read_csv(path, comment="#", skipinitialspace=True)
+            return pd.read_csv(path, comment="#", skipinitialspace=True,
+                               sep=dialect.separator, decimal=dialect.decimal)
         except UnicodeDecodeError:
             raise SideslipError(f"{path}: not a text CSV file (binary content)") from None
         except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
@@ -269,6 +290,7 @@ def _read_frame_pandas(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
     kind = _check_file(path)
     table: Any = None
     extra: dict[str, Any] = {}
+    dialect = sniff(path) if kind == "csv" else PLAIN
     if kind == "parquet":
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -281,7 +303,7 @@ def _read_frame_pandas(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
                 from None
         raw = (table.schema.metadata or {}).get(_META_KEY)
         extra = json.loads(raw) if raw else {}
-    return _frame_checks(_pandas_frame(path, kind, table), path), extra
+    return _frame_checks(_pandas_frame(path, kind, table, dialect), path), extra
 
 
 def _frame_checks(frame: pd.DataFrame, path: Path) -> pd.DataFrame:
@@ -301,8 +323,11 @@ def _frame_checks(frame: pd.DataFrame, path: Path) -> pd.DataFrame:
             bad = pd.to_numeric(frame[col], errors="coerce").isna() & frame[col].notna()
             if bad.any():
                 k = int(np.argmax(bad.to_numpy()))
+                value = frame[col].iloc[k]
+                hint = (" (a decimal comma: set [input] decimal = \",\" in a channel map)"
+                        if isinstance(value, str) and decimal_comma(value) else "")
                 raise SideslipError(f"{path}: channel '{col}' has a non-numeric value "
-                                    f"{frame[col].iloc[k]!r} at row {k + 1}")
+                                    f"{value!r} at row {k + 1}{hint}")
             frame[col] = pd.to_numeric(frame[col], errors="coerce")
     return frame
 
@@ -316,7 +341,9 @@ def read_recording(path: str | Path) -> Recording:
     """Read a recording in canonical channels from CSV or Parquet.
 
     Columns whose names are not canonical (:data:`sideslip.recording.CHANNEL_UNITS`) are kept
-    with the unit recorded in the Parquet metadata, or ``"unknown"`` for CSV.
+    with the unit recorded in the Parquet metadata, or ``"unknown"`` for CSV. A CSV with ';'
+    between the fields or decimal commas (a European Excel export) is sniffed
+    (:mod:`sideslip.io.dialect`) and said so in ``metadata["notes"]``.
 
     Dirty tables are repaired and flagged, never silently (:func:`sideslip.io.validate.
     repair_table`): identical duplicate rows dropped, NaN/inf runs filled and flagged through
@@ -347,6 +374,8 @@ def read_recording(path: str | Path) -> Recording:
     del cols
     warn_all(found, str(path), RepairWarning)
     metadata = {**extra.get("metadata", {}), "warnings": found}
+    if extra.get("notes"):  # the CSV dialect, when sniffed
+        metadata["notes"] = [*metadata.get("notes", []), *extra["notes"]]
     # The arrays are this reader's own: read-only, the Recording takes them without a copy.
     t = _frozen(t)
     channels = {k: _frozen(v) for k, v in channels.items()}
@@ -370,12 +399,23 @@ def write_recording(recording: Recording, path: str | Path) -> None:
     write_atomic(path, lambda tmp: _write_columns(columns, tmp, kind, meta))
 
 
-def read_estimates(path: str | Path) -> Estimates:
-    """Read an estimates file written by :func:`write_estimates`."""
+def read_estimates_table(path: str | Path) -> Estimates:
+    """Read an estimates CSV or Parquet file written by :func:`write_estimates`, with its
+    metadata (Parquet schema metadata, or the CSV's sidecar :func:`sidecar_path` when there is
+    one). :func:`sideslip.io.read_estimates` reads every estimates format.
+
+    Raises
+    ------
+    SideslipError
+        Not an estimates table (a column missing), or a sidecar that is not this CSV's.
+    """
+    path = Path(path)
     cols, extra = _read_columns(path)
     missing = [c for c in ESTIMATE_COLUMNS if c not in cols]
     if missing:
         raise SideslipError(f"{path}: not an estimates file, missing column '{missing[0]}'")
+    if _kind(path) == "csv":
+        extra = read_sidecar(path, len(cols["t"]))
     return Estimates(columns=cols, metadata=dict(extra.get("metadata", {})))
 
 
@@ -384,14 +424,69 @@ def write_estimates(estimates: Estimates, path: str | Path) -> None:
 
     ``valid`` is written as an integer (0/1), every other column as float64; NaN as an empty
     CSV cell (a Parquet null). CSV floats carry the shortest text that reads back to the same
-    float64 (up to 17 significant digits). :class:`sideslip.io.writers.EstimatesWriter` writes
+    float64 (up to 17 significant digits). The metadata goes into the Parquet schema, or into
+    the CSV's sidecar (module docstring). :class:`sideslip.io.writers.EstimatesWriter` writes
     the same file piece by piece.
     """
     path = Path(path)
     kind = _kind(path)
     meta = estimates_table_meta(estimates)
-    write_atomic(path, lambda tmp: _write_columns(estimates_table_columns(estimates), tmp, kind,
-                                                  meta))
+
+    def write(tmp: Path) -> None:
+        _write_columns(estimates_table_columns(estimates), tmp, kind, meta)
+        if kind == "csv":  # the sidecar first: the CSV's rename is the last step
+            write_sidecar(path, meta, len(estimates))
+
+    write_atomic(path, write)
+
+
+def sidecar_path(path: str | Path) -> Path:
+    """The metadata sidecar of an estimates CSV: ``est.csv`` -> ``est.csv.json``."""
+    path = Path(path)
+    return path.with_name(path.name + ".json")
+
+
+#: What a sidecar says it is (its key ``sideslip``).
+_SIDECAR_KIND = "estimates metadata"
+
+
+def write_sidecar(path: Path, meta: Mapping[str, Any], rows: int) -> None:
+    """Write the sidecar of the estimates CSV ``path`` (``rows`` samples), atomically."""
+    text = json.dumps({"sideslip": _SIDECAR_KIND, "file": path.name, "rows": int(rows), **meta},
+                      indent=1)
+
+    def write(tmp: Path) -> None:
+        tmp.write_text(text + "\n", encoding="utf-8")
+
+    write_atomic(sidecar_path(path), write)
+
+
+def read_sidecar(path: Path, rows: int) -> dict[str, Any]:
+    """The sidecar of the estimates CSV ``path`` as written (``{"metadata": ...}``), ``{}``
+    when there is none.
+
+    Raises
+    ------
+    SideslipError
+        A sidecar that is not JSON, not a sideslip sidecar, or for another number of rows.
+    """
+    side = sidecar_path(path)
+    if not side.is_file():
+        return {}
+    try:
+        data = json.loads(side.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise SideslipError(f"{side}: not a readable metadata sidecar ({_first_line(exc)}); "
+                            f"delete it to read {path.name} without metadata") from None
+    if not isinstance(data, dict) or data.get("sideslip") != _SIDECAR_KIND \
+            or not isinstance(data.get("metadata", {}), dict):
+        raise SideslipError(f"{side}: not a sideslip metadata sidecar; delete or rename it to "
+                            f"read {path.name} without metadata")
+    if data.get("rows") != rows:
+        raise SideslipError(f"{side}: describes {data.get('rows')} rows, {path.name} has {rows}: "
+                            f"the sidecar is not this file's (delete it, or write the "
+                            "estimates again)")
+    return data
 
 
 def estimates_table_columns(estimates: Estimates) -> dict[str, NDArray[Any]]:
