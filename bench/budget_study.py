@@ -95,7 +95,7 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
     jac = beta_gradient(xs[:, State.VX], xs[:, State.VY])
     body = slice(State.VX, State.VY + 1)
     beta, w = np.asarray(est["beta"]), np.asarray(est["adaptive_probability"])
-    raw = flt._beta_rate(xs, flt._inputs_of(rec).u[:, Input.STEER])
+    raw = flt._beta_rate(xs, flt._inputs_of(rec).u_point[:, Input.STEER])
     corr = correction_rate(beta, raw, t, math.nan, math.nan)
     s_diag = np.einsum("nii->ni", x["innovation_cov"])
     rb._save(path, err=beta - np.asarray(rec["true_beta"]), std=np.asarray(est["beta_std"]),

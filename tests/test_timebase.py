@@ -86,6 +86,7 @@ def holey() -> Recording:
     return Recording.from_pandas(frame, source="holey")
 
 
+@pytest.mark.filterwarnings("ignore:.*irregular time base")
 @pytest.mark.parametrize("method", ["ekf", "robust"])
 def test_every_input_sample_gets_one_row_at_its_own_time(holey: Recording, method: str,
                                                          tmp_path: Path) -> None:

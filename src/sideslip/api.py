@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -14,14 +15,14 @@ from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.guard import Measured, guard_start, implausible, measured_for_guard
 from sideslip.estimators.paper_ekf import Reason
-from sideslip.methods import DEFAULT_METHOD, ESTIMATORS
+from sideslip.methods import DEFAULT_METHOD, ESTIMATORS, MIN_VALIDATED_RATE
 from sideslip.methods import METHODS as METHODS  # re-exported: sideslip.api.METHODS
 from sideslip.metrics import Metrics
 from sideslip.params.loader import load_vehicle, vehicle_from_dict
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
 from sideslip.recording import REQUIRED_CHANNELS, Recording
-from sideslip.timebase import TimeMap, describe, irregular, to_grid
+from sideslip.timebase import TimeMap, describe, irregular, nominal_rate, to_grid
 
 if TYPE_CHECKING:
     from sideslip.io.writers import WrittenEstimates
@@ -198,6 +199,11 @@ class _Job:
             times = recording.t
             recording, info = to_grid(recording)
             found.append(describe(times, info))
+        rate = nominal_rate(recording.t) if len(recording) > 2 else math.inf
+        if rate < MIN_VALIDATED_RATE:
+            found.append(f"t: the log's rate, {rate:g} Hz, is below the {MIN_VALIDATED_RATE:g} Hz "
+                         "the estimators are validated at: expect larger beta errors (2-5x at "
+                         "5 Hz on the simulated sine maneuvers; docs/accuracy.md, \"Log rate\")")
         recording, stuck = prepare(recording)
         found += stuck
         warn_all(found, recording.source, RepairWarning)

@@ -19,9 +19,14 @@ METHODS: tuple[str, ...] = tuple(ESTIMATORS)
 #: mean beta RMSE against the paper EKF's 0.181 deg; docs/robust.md). ``"ekf"``, the paper's
 #: filter, is ~5x faster end to end (docs/performance.md).
 DEFAULT_METHOD = "robust"
+#: The lowest log rate [Hz] the methods are validated at: on the simulated maneuvers every
+#: method keeps its 100 Hz accuracy down to 10 Hz and beats the steady-state baselines there;
+#: at 5 Hz beta errors grow 2-5x on the sine and slalom maneuvers (docs/accuracy.md, "Log
+#: rate"). ``sideslip.estimate`` warns below it.
+MIN_VALIDATED_RATE = 10.0
 #: Samples per second of each method without numba (the numpy reference loops; measured by
 #: ``python bench/throughput.py`` on a 2-core EPYC VM, docs/performance.md): what the CLI
 #: quotes when it suggests the ``fast`` extra.
 NUMPY_SAMPLES_PER_S: dict[str, float] = {"ekf": 2_000.0, "ukf": 1_550.0, "robust": 560.0}
 
-__all__ = ["DEFAULT_METHOD", "ESTIMATORS", "METHODS", "NUMPY_SAMPLES_PER_S"]
+__all__ = ["DEFAULT_METHOD", "ESTIMATORS", "METHODS", "MIN_VALIDATED_RATE", "NUMPY_SAMPLES_PER_S"]

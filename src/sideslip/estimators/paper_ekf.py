@@ -729,7 +729,7 @@ class PaperEKF:
                                 vx_source=source).run_pieces(recording, rows=rows,
                                                              backend=backend)
             return
-        t, u_all, z_all, avail = self._filter_inputs(recording)
+        t, u_all, u_point, z_all, avail = self._filter_inputs(recording)
         n = t.size
         full = n <= rows and n <= self._config.full_covariance_max_samples
         carry: Any = None
@@ -747,10 +747,13 @@ class PaperEKF:
                 t_prev = float(t[start - 1]) if start else None
                 state = self._run_numpy(t[sl], u_all[sl], z_all[sl], avail[sl], out,
                                         state, t_prev)
-            yield self._estimates(t[sl], u_all[sl], out, source, backend)
+            yield self._estimates(t[sl], u_point[sl], out, source, backend)
 
-    def _filter_inputs(self, recording: Recording) -> tuple[Array, Array, Array, BoolArray]:
-        """Time, inputs (n, 5), measurements (n, 4) and availability (n, 4) of a recording."""
+    def _filter_inputs(self, recording: Recording
+                       ) -> tuple[Array, Array, Array, Array, BoolArray]:
+        """Time, the inputs over each sample interval (n, 5; :func:`interval_mean`), the inputs
+        at each sample (n, 5; for the reported loads and slip angles), measurements (n, 4)
+        and availability (n, 4) of a recording."""
         if self._vx_source == "wheels":
             vx = speed_from_rear_wheels(recording["omega_rl"], recording["omega_rr"],
                                         self._vehicle.tires.wheel_radius)
@@ -760,9 +763,11 @@ class PaperEKF:
         steer, ax, ay = recording["steer"], recording["ax"], recording["ay"]
         z_all = self.measurements(recording["yaw_rate"], vx, ax, ay)
         gap: BoolArray = np.logical_not(avail.any(axis=1))
-        u_all = self.inputs(hold_last(steer, ~gap), hold_last(ax, avail[:, Output.AX]),
-                            hold_last(ay, avail[:, Output.AY]))
-        return recording.t, u_all, z_all, avail
+        held = (hold_last(steer, ~gap), hold_last(ax, avail[:, Output.AX]),
+                hold_last(ay, avail[:, Output.AY]))
+        u_point = self.inputs(*held)
+        return (recording.t, self.inputs(*(interval_mean(v) for v in held)), u_point, z_all,
+                avail)
 
     def start(self, u: Array, z: Array, available: BoolArray) -> tuple[EkfState, Reason, bool]:
         """State, reason and validity of the first sample of a run.
@@ -908,6 +913,23 @@ def availability(recording: Recording) -> BoolArray:
     if "gap" in recording:
         avail &= ~(recording["gap"] > 0.5)[:, None]
     return avail
+
+
+def interval_mean(values: Array) -> Array:
+    """The input over each sample interval (t_(k-1), t_k]: (v_(k-1) + v_k) / 2, the first
+    sample's own value for the first (n,).
+
+    The time update integrates the model over the interval with the input held; a
+    point-sampled input held from the interval's end leads the car by half a sample, which an
+    adaptive filter explains with wrong stiffness scales (at 10 Hz the robust default's beta
+    error quadrupled). The interval's mean (the trapezoid of a first-order hold, Franklin,
+    Powell and Workman, *Digital Control of Dynamic Systems*, 3rd ed., 1998, sec. 6.3.2)
+    has no lead.
+    """
+    out = np.array(values, dtype=float)
+    if out.size > 1:
+        out[1:] = 0.5 * (out[1:] + out[:-1])
+    return out
 
 
 def hold_last(values: Array, ok: BoolArray) -> Array:

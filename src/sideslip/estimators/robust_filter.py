@@ -155,6 +155,7 @@ from sideslip.estimators.paper_ekf import (
     EkfConfig,
     availability,
     hold_last,
+    interval_mean,
     piece_backend,
     sample_reason,
 )
@@ -466,10 +467,13 @@ POSE_ADAPTATION = AdaptationConfig(yaw_inertia=True, max_yaw_accel=math.inf)
 
 
 class _Inputs(NamedTuple):
-    """What one pass of a filter over a recording reads (:meth:`RobustFilter._inputs_of`)."""
+    """What one pass of a filter over a recording reads (:meth:`RobustFilter._inputs_of`): u
+    over each sample interval (:func:`.paper_ekf.interval_mean`), u at each sample (for the
+    reported loads and slip angles)."""
 
     t: Array
     u: Array
+    u_point: Array
     z: Array
     track: PoseTrack | None
     avail: NDArray[np.bool_]
@@ -1273,13 +1277,15 @@ class RobustFilter:
             steer = hold_last(steer, ~(recording["gap"] > 0.5))
         r, vx = hold_last(recording["yaw_rate"], avail[:, 0]), hold_last(vx, avail[:, 1])
         ax, ay = hold_last(recording["ax"], avail[:, 2]), hold_last(recording["ay"], avail[:, 3])
-        return _Inputs(recording.t, self.inputs(steer, ax, ay),
-                       self.measurements(r, vx, ax, ay), track, avail)
+        return _Inputs(recording.t,
+                       self.inputs(interval_mean(steer), interval_mean(ax), interval_mean(ay)),
+                       self.inputs(steer, ax, ay), self.measurements(r, vx, ax, ay), track,
+                       avail)
 
     def _passes(self, inputs: _Inputs, rows: int, backend: str) -> Iterator[_Run]:
         """One pass of this filter over ``inputs`` (:meth:`_inputs_of`), as the per-sample
         arrays of ``rows`` samples at a time."""
-        t, u_all, z_all, track, avail = inputs
+        t, u_all, u_point, z_all, track, avail = inputs
         if t.size > 1:
             self.set_rate(1.0 / float(np.median(np.diff(t))))
         carry: Any = None
@@ -1294,7 +1300,7 @@ class RobustFilter:
             piece = None if track is None else PoseTrack(
                 heading=track.heading[sl], pos_x=track.pos_x[sl], pos_y=track.pos_y[sl],
                 position_fresh=track.position_fresh[sl], heading_fresh=track.heading_fresh[sl])
-            run = _Run.empty(t[sl], u_all[sl], self._layout.n, self._vx_source)
+            run = _Run.empty(t[sl], u_point[sl], self._layout.n, self._vx_source)
             if backend == "numba":
                 run_compiled(self, t[sl], u_all[sl], z_all[sl], piece, run.outputs(), carry,
                              available=avail[sl])

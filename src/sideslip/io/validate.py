@@ -304,7 +304,7 @@ def check_time_base(recording: Recording) -> None:
     if t.size < 2:
         return
     med = float(np.median(np.diff(t)))
-    if med > MAX_MEDIAN_INTERVAL:
+    if med > MAX_MEDIAN_INTERVAL * (1.0 + 1e-9):  # 5 Hz time stamps are 0.2 s to round-off
         raise SideslipError(f"{recording.source}: channel 't': median sample interval {med:g} s "
                             f"is too coarse for the estimator (needs <= "
                             f"{MAX_MEDIAN_INTERVAL:g} s); time in milliseconds? (canonical "
