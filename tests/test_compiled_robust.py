@@ -268,7 +268,10 @@ def _concatenated(pieces) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]
 def test_pieces_are_exactly_one_run(case: str, backend: str) -> None:
     """Piece boundaries every 97 samples (inside parking, settling, resets and NIS windows;
     with the faults inside the ay dropout and the restarting steer gap): the concatenated
-    pieces are bit for bit the run over the whole log."""
+    pieces are the run over the whole log, bit for bit for the compiled loop (scalar code).
+    The numpy reference's small matrix products go through BLAS, whose kernels may round
+    differently for arrays at other memory offsets (seen with numpy 1.24's OpenBLAS: 1e-15
+    relative from the 20th sample of the first piece on), so it is held to round-off."""
     rec, f, ref, fast = _runs(case)
     whole = fast if backend == "numba" else ref
     with np.errstate(all="ignore"):
@@ -277,10 +280,17 @@ def test_pieces_are_exactly_one_run(case: str, backend: str) -> None:
     assert sum(len(p) for p in pieces) == len(rec)
     cols, extras = _concatenated(pieces)
     assert set(cols) == set(whole.columns) and set(extras) == set(whole.extras)
+    if backend == "numba":
+        same = np.testing.assert_array_equal
+    else:
+        def same(a, b, err_msg=""):  # type: ignore[no-untyped-def]
+            # round-off of the array's own scale (a covariance's near-cancelling entries)
+            scale = float(np.max(np.abs(b), initial=0.0))
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-11 * scale, err_msg=err_msg)
     for name, col in cols.items():
-        np.testing.assert_array_equal(col, whole[name], err_msg=name)
+        same(col, whole[name], err_msg=name)
     for name, arr in extras.items():
-        np.testing.assert_array_equal(arr, whole.extras[name], err_msg=name)
+        same(arr, whole.extras[name], err_msg=name)
 
 
 def _counting_pool(submitted: list[int]) -> type[ThreadPoolExecutor]:

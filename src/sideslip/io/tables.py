@@ -273,8 +273,11 @@ def _pandas_frame(path: Path, kind: str, table: Any, dialect: Dialect = PLAIN) -
 
     if kind == "csv":
         try:
+            # round_trip: the correctly rounded float parser (pandas' default is 1 ulp off
+            # on some values in pandas 2.0; Arrow's fast path is correctly rounded)
             return pd.read_csv(path, comment="#", skipinitialspace=True,
-                               sep=dialect.separator, decimal=dialect.decimal)
+                               sep=dialect.separator, decimal=dialect.decimal,
+                               float_precision="round_trip")
         except UnicodeDecodeError:
             raise SideslipError(f"{path}: not a text CSV file (binary content)") from None
         except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
