@@ -70,3 +70,8 @@ def __getattr__(name: str) -> Any:
     value = getattr(import_module(module), name)
     globals()[name] = value
     return value
+
+
+def __dir__() -> list[str]:
+    # the lazy exports are not in globals() until first used: list them too (tab completion)
+    return sorted({*globals(), *__all__})

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+import os
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +23,8 @@ from sideslip.params.vehicle import VehicleParams
 from sideslip.recording import REQUIRED_CHANNELS, Recording
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from sideslip.io.writers import WrittenEstimates
 
 #: Default samples per piece of :func:`estimate_to_file` (the sigma-point filters carry
@@ -61,15 +65,19 @@ def read(path: str | Path, channels: str | Path | None = None, *,
     return _read(path, channels, progress=progress)
 
 
-def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto",
+def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
+             vehicle: str | Path | VehicleParams = "punto",
              method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None) -> Estimates:
     """Estimate sideslip, tire forces and friction use from a recording.
 
     Parameters
     ----------
-    recording : Recording
+    recording : Recording, str, Path or pandas.DataFrame
         Needs ``steer``, ``yaw_rate``, ``ax``, ``ay`` and a speed (``omega_rl``/``omega_rr`` or
-        ``vx``); ``beta_kinematic`` is added when it also has position and heading.
+        ``vx``); ``beta_kinematic`` is added when it also has position and heading. A path is
+        read with :func:`read` (canonical CSV/Parquet; other logs need ``read`` with a channel
+        map), a DataFrame with :meth:`Recording.from_pandas` (a ``t`` column [s], one column
+        a channel).
     vehicle : str, Path or VehicleParams
         Preset name or TOML file of the car the estimator assumes.
     method : str
@@ -90,19 +98,23 @@ def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto"
     SideslipError
         Unknown method or vehicle, a missing channel, a time base the estimator cannot use
         (:func:`sideslip.io.validate.check_time_base`).
+    TypeError
+        ``recording`` is none of the above.
 
     See Also
     --------
     estimate_to_file : the same estimates written to a file piece by piece (bounded memory).
     """
-    job = _Job.start(recording, vehicle, method)
+    job = _Job.start(as_recording(recording), vehicle, method)
     return job.finish(job.run_whole(noise), 0)
 
 
-def estimate_to_file(recording: Recording, out: str | Path,
+def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
+                     out: str | Path,
                      vehicle: str | Path | VehicleParams = "punto", method: str = DEFAULT_METHOD,
                      noise: NoiseSpec | None = None, *, rows: int | None = None,
-                     time_offset: float = 0.0) -> WrittenEstimates:
+                     time_offset: float = 0.0,
+                     progress: Callable[[int], None] | None = None) -> WrittenEstimates:
     """Estimate as :func:`estimate` does and write the estimates to ``out``, piece by piece.
 
     The file is the one ``save_estimates(estimate(recording, ...), out)`` writes (same
@@ -115,7 +127,7 @@ def estimate_to_file(recording: Recording, out: str | Path,
 
     Parameters
     ----------
-    recording : Recording
+    recording : Recording, str, Path or pandas.DataFrame
         As for :func:`estimate`.
     out : str or Path
         ``.csv``, ``.parquet``/``.pq``, ``.mcap`` or ``.mf4`` (MF4: collected, written at the
@@ -134,6 +146,9 @@ def estimate_to_file(recording: Recording, out: str | Path,
         1.33 kB with 8 192), at no measurable cost in time. Parquet: one row group per piece.
     time_offset : float
         [s] added to ``t`` for MCAP and MF4 time stamps (``recording.metadata["time_offset"]``).
+    progress : callable, optional
+        Called as ``progress(n)`` after each piece is written, ``n`` the samples of that piece
+        (they add up to ``len(recording)``), e.g. to drive a progress bar.
 
     Returns
     -------
@@ -144,8 +159,15 @@ def estimate_to_file(recording: Recording, out: str | Path,
     ------
     SideslipError
         As for :func:`estimate`; an unsupported output suffix (before estimating).
+    TypeError
+        As for :func:`estimate`; ``progress`` not callable.
     """
     from sideslip.io.writers import EstimatesWriter
+
+    if progress is not None and not callable(progress):
+        raise TypeError(f"progress must be a callable taking a sample count, got "
+                        f"{type(progress).__name__}")
+    recording = as_recording(recording)
 
     if rows is None:
         rows = PIECE_ROWS.get(method, PIECE_ROWS["ekf"])
@@ -158,8 +180,25 @@ def estimate_to_file(recording: Recording, out: str | Path,
         for piece in job.run_pieces(noise, rows):
             writer.write(job.finish(piece, start))
             start += len(piece)
+            if progress is not None:
+                progress(len(piece))
             del piece  # the next piece's arrays are allocated while this one's are freed
     return writer.summary
+
+
+def as_recording(recording: Recording | str | os.PathLike[str] | pd.DataFrame) -> Recording:
+    """``recording`` as a :class:`Recording`: a path read with :func:`read`, a DataFrame through
+    :meth:`Recording.from_pandas`; anything else a TypeError saying what to pass."""
+    if isinstance(recording, Recording):
+        return recording
+    if isinstance(recording, (str, os.PathLike)):
+        return read(os.fspath(recording))
+    pandas = sys.modules.get("pandas")  # a DataFrame means pandas is loaded already
+    if pandas is not None and isinstance(recording, pandas.DataFrame):
+        return Recording.from_pandas(recording)
+    raise TypeError("recording must be a sideslip.Recording, a path to a log (str or Path, "
+                    "read with sideslip.read) or a pandas DataFrame with a 't' column [s] and "
+                    f"one column per channel, got {type(recording).__name__}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -223,13 +262,21 @@ class _Job:
         return Estimates(columns=est.columns, metadata=meta, extras=est.extras)
 
 
-def evaluate(estimates: Estimates, recording: Recording,
+def evaluate(estimates: Estimates, recording: Recording | str | os.PathLike[str] | pd.DataFrame,
              vehicle: str | Path | VehicleParams | None = None) -> Metrics:
     """Score estimates against the recording's ``true_*`` channels (see :mod:`sideslip.metrics`).
 
-    ``vehicle`` defaults to the one recorded in the estimates' metadata.
+    ``recording`` may be a path or a DataFrame, as for :func:`estimate`. ``vehicle`` defaults
+    to the one recorded in the estimates' metadata.
     """
     from sideslip.metrics import evaluate as _evaluate
+
+    if not isinstance(estimates, Estimates):
+        hint = (" (the arguments are evaluate(estimates, recording))"
+                if isinstance(estimates, Recording) else "")
+        raise TypeError(f"estimates must be sideslip.Estimates (from sideslip.estimate or "
+                        f"sideslip.io.read_estimates), got {type(estimates).__name__}{hint}")
+    recording = as_recording(recording)
 
     if vehicle is None:
         stored = estimates.metadata.get("vehicle_params")
