@@ -26,6 +26,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from sideslip.io.writers import WrittenEstimates
+    from sideslip.sim.maneuvers import Maneuver
 
 #: Default samples per piece of :func:`estimate_to_file` (the sigma-point filters carry
 #: 14 x 14 covariances per sample, the EKF 8 x 8).
@@ -39,7 +40,8 @@ _PIECES: dict[str, tuple[str, str]] = {
 }
 
 
-def simulate(maneuver: str = "paper-sine", vehicle: str | Path | VehicleParams = "punto",
+def simulate(maneuver: str | Maneuver = "paper-sine",
+             vehicle: str | Path | VehicleParams = "punto",
              seed: int = 0, rate: float = 100.0, noise: NoiseSpec | None = None,
              **kwargs: Any) -> Recording:
     """Simulate a maneuver with the truth simulator: sensor channels plus ``true_*`` truth.

@@ -7,6 +7,7 @@ Thin by design: parse, call the library, write. Heavy imports live inside the su
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -59,16 +60,25 @@ def simulate(
     seed: int = typer.Option(0, help="Seed of the sensor noise."),
     rate: float = typer.Option(100.0, help="Recording rate [Hz]."),
     out: Path = typer.Option(Path("run.csv"), help="Output file, .csv or .parquet."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary."),
 ) -> None:
     """Simulate a maneuver; write sensor and true_* channels."""
     from sideslip.api import simulate as run_sim
+    from sideslip.io._progress import sample_progress, status
     from sideslip.io.tables import write_recording
+    from sideslip.sim.maneuvers import get_maneuver
+    from sideslip.sim.simulate import sample_count
 
     _out_kind(out)
-    rec = run_sim(maneuver, vehicle=vehicle, seed=seed, rate=rate)
-    write_recording(rec, out)
-    typer.echo(f"wrote {out}: {len(rec)} samples, {rec.duration:.2f} s, "
-               f"{len(rec.names)} channels")
+    man = get_maneuver(maneuver)
+    total = sample_count(man.duration, rate) if rate > 0 and math.isfinite(rate) else 1
+    with sample_progress(total, f"simulating {man.name}", enabled=not quiet) as progress:
+        rec = run_sim(man, vehicle=vehicle, seed=seed, rate=rate, progress=progress)
+    with status(f"writing {out}", enabled=not quiet):
+        write_recording(rec, out)
+    if not quiet:
+        typer.echo(f"wrote {out}: {len(rec)} samples, {rec.duration:.2f} s, "
+                   f"{len(rec.names)} channels")
 
 
 @app.command()
@@ -110,7 +120,7 @@ def estimate(
     run = partial(estimate_to_file, out=out,
                   time_offset=float(rec.metadata.get("time_offset", 0.0)))
     with _numba_without_blas():
-        written = _run_estimate(run, rec, vehicle, method, quiet)
+        written = _run_estimate(run, rec, vehicle, method, quiet, streamed=True)
     if not quiet:
         typer.echo(f"wrote {out}: {written.rows} rows, {written.valid} valid "
                    f"(method {written.metadata.get('method', method)})")
@@ -178,10 +188,17 @@ def _read_log(log: Path, channels: Path | None, quiet: bool) -> Any:
     return rec
 
 
-def _run_estimate(run: Any, rec: Any, vehicle: str, method: str, quiet: bool) -> Any:
+def _run_estimate(run: Any, rec: Any, vehicle: str, method: str, quiet: bool,
+                  streamed: bool = False) -> Any:
     """Estimate (``run`` returns estimates or a written-file summary, either with ``metadata``);
-    the estimator's warnings (stuck sensors ...) as ``warning:`` lines on stderr."""
+    the estimator's warnings (stuck sensors ...) as ``warning:`` lines on stderr.
+
+    ``streamed``: ``run`` takes ``progress=`` (called with the samples of each piece done), and
+    a progress bar shows samples, rate and time left; otherwise a spinner.
+    """
     import warnings
+
+    from sideslip.io._progress import sample_progress, status
 
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("ignore")
@@ -190,10 +207,12 @@ def _run_estimate(run: Any, rec: Any, vehicle: str, method: str, quiet: bool) ->
         hint = _slow_backend_hint(method, len(rec))
         if hint:
             typer.echo(hint, err=True)
-        from rich.console import Console
-
-        with Console(stderr=True).status(f"estimating ({len(rec)} samples)"):
-            est = run(rec, vehicle=vehicle, method=method)
+        if streamed:
+            with sample_progress(len(rec), f"estimating ({method})") as progress:
+                est = run(rec, vehicle=vehicle, method=method, progress=progress)
+        else:
+            with status(f"estimating ({len(rec)} samples)"):
+                est = run(rec, vehicle=vehicle, method=method)
     for text in est.metadata.get("warnings", []):
         typer.echo(f"warning: {text}", err=True)
     return est

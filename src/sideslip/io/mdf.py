@@ -68,7 +68,7 @@ def read_mdf(path: Path, cmap: ChannelMap | None, bar: Bar) -> tuple[list[Signal
             raise SideslipError(f"{path}: an MDF file needs a channel map (--channels map.toml, "
                                 f"see docs/logs.md); {offers}")
         cmap.require_estimator_inputs(offers)
-        bar.start(len(cmap.channels), f"reading {path.name}")
+        bar.start(len(cmap.channels), f"reading {path.name}", unit="channels")
         signals: list[Signal] = []
         file_units: dict[str, str] = {}
         for spec in cmap.channels.values():

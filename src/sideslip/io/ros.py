@@ -127,7 +127,7 @@ def _read_open(path: Path, reader: Any, is1: bool, cmap: ChannelMap | None,
         plans.setdefault(topic, []).append((spec, steps))
     conns = [c for t in plans for c in by_topic[t]]
     total = sum(c.msgcount for c in conns)
-    bar.start(total, f"reading {path.name}")
+    bar.start(total, f"reading {path.name}", unit="messages")
     origin = int(reader.start_time) if reader.message_count else 0
     deser = store.deserialize_ros1 if is1 else store.deserialize_cdr
     stamps: dict[str, tuple[list[int], list[int]]] = {t: ([], []) for t in plans}

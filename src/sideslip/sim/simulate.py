@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,9 @@ from sideslip.sim.truth_model import (
 )
 from sideslip.sim.truth_params import TruthParams
 
+#: Integration steps per piece when ``simulate`` reports progress (~0.2 s of compiled RK4).
+PIECE_STEPS = 20_000
+
 
 def simulate(
     maneuver: str | Maneuver = "paper-sine",
@@ -39,6 +43,7 @@ def simulate(
     noise: NoiseSpec | None = None,
     truth: TruthParams | None = None,
     duration: float | None = None,
+    progress: Callable[[int], None] | None = None,
     **maneuver_params: Any,
 ) -> Recording:
     """Simulate a maneuver on the truth model; return the sensor and truth channels.
@@ -61,6 +66,10 @@ def simulate(
         Truth-only parameters; default ``TruthParams.for_vehicle(vehicle)``.
     duration : float, optional
         Length of the run [s]; default the maneuver's own duration.
+    progress : callable, optional
+        Called as ``progress(n)`` with the samples just simulated: the integration then runs in
+        pieces of :data:`PIECE_STEPS` steps, each continuing the last exactly (the recording is
+        the same to the bit as one whole run's).
     **maneuver_params
         Parameters of the maneuver (see its generator), e.g. ``speed=20.0``.
 
@@ -103,7 +112,7 @@ def simulate(
             or not math.isfinite(duration) or duration <= 0):
         raise SideslipError(f"duration must be > 0 s, got {duration!r}")
 
-    n_out = int(math.floor(duration * rate + 1e-9)) + 1
+    n_out = sample_count(duration, rate)
     n_steps = (n_out - 1) * stride
     dt = 1.0 / truth.integration_rate
     t_grid: NDArray[np.float64] = np.arange(n_steps + 1, dtype=np.float64) * dt
@@ -124,8 +133,24 @@ def simulate(
     out_state = np.zeros((n_out, N_STATE))
     out_aux = np.zeros((n_out, N_AUX))
     out_steer = np.zeros(n_out)
-    done = integrate(y0, p, steer, v_target, a_target, man.path is not None, path_x, path_y,
-                     dp, dt, stride, out_state, out_aux, out_steer)
+    driver = np.zeros(2, dtype=np.int64)
+    # pieces overlap by one sample: each starts from the state the last one recorded
+    piece = n_out - 1 if progress is None else max(1, PIECE_STEPS // stride)
+    start, done = 0, 1
+    while True:
+        stop = min(start + piece, n_out - 1)
+        a, b = start * stride, stop * stride + 1
+        y_start = y0 if start == 0 else out_state[start].copy()
+        got = integrate(y_start, p, steer[a:b], v_target[a:b], a_target[a:b],
+                        man.path is not None, path_x, path_y, dp, dt, stride,
+                        out_state[start:stop + 1], out_aux[start:stop + 1],
+                        out_steer[start:stop + 1], driver)
+        done = start + got
+        if progress is not None:
+            progress(got if start == 0 else got - 1)
+        if got < stop - start + 1 or stop == n_out - 1:
+            break
+        start = stop
     t: NDArray[np.float64] = np.arange(n_out, dtype=np.float64) * (stride * dt)
     if done < n_out:
         raise SideslipError(f"simulation of '{man.name}' with '{veh.name}' diverged at "
@@ -148,6 +173,11 @@ def simulate(
     }
     return Recording(t=t, channels={**sensors, **true}, metadata=metadata,
                      source=f"sim:{man.name}")
+
+
+def sample_count(duration: float, rate: float) -> int:
+    """Samples of a run of ``duration`` [s] at ``rate`` [Hz]: t = 0, 1/rate, ... <= duration."""
+    return int(math.floor(duration * rate + 1e-9)) + 1
 
 
 def _stride(rate: Any, integration_rate: float) -> int:

@@ -543,8 +543,9 @@ def integrate(y0: NDArray[np.float64], p: NDArray[np.float64], steer: NDArray[np
               v_target: NDArray[np.float64], a_target: NDArray[np.float64], use_driver: bool,
               path_x: NDArray[np.float64], path_y: NDArray[np.float64],
               dp: NDArray[np.float64], dt: float, stride: int, out_state: NDArray[np.float64],
-              out_aux: NDArray[np.float64], out_steer: NDArray[np.float64]) -> int:
-    """Fixed-step RK4 over the whole run; every ``stride``-th step is recorded.
+              out_aux: NDArray[np.float64], out_steer: NDArray[np.float64],
+              driver: NDArray[np.int64]) -> int:
+    """Fixed-step RK4 over the run (or a piece of it); every ``stride``-th step is recorded.
 
     Parameters
     ----------
@@ -572,6 +573,11 @@ def integrate(y0: NDArray[np.float64], p: NDArray[np.float64], steer: NDArray[np
         Output: :func:`truth_rhs` outputs at each recorded sample.
     out_steer : ndarray, shape (n_out,)
         Output: road-wheel angle applied at each recorded sample [rad].
+    driver : ndarray of int64, shape (2,)
+        The driver's path indices (nearest, look-ahead point; :func:`pure_pursuit`): read at
+        the first step, and set to their values at the last step before its steer is computed.
+        A piece started from the last recorded state with these (and the inputs from that step
+        on) repeats that sample and goes on exactly as one whole run would.
 
     Returns
     -------
@@ -593,11 +599,14 @@ def integrate(y0: NDArray[np.float64], p: NDArray[np.float64], steer: NDArray[np
     k4 = np.empty(n)
     tmp = np.empty(n)
     aux = np.empty(out_aux.shape[1])
-    idx = 0
-    look = 0
+    idx = driver[0]
+    look = driver[1]
     j = 0
     half = 0.5 * dt
     for k in range(n_steps + 1):
+        if k == n_steps:
+            driver[0] = idx
+            driver[1] = look
         if use_driver:
             delta, idx, look = pure_pursuit(y, path_x, path_y, dp, idx, look)
         else:
