@@ -286,28 +286,51 @@ def demo(
         typer.echo(f"wrote {path}")
 
 
-def _print_metrics(metrics: Any) -> None:
+def _print_metrics(metrics: Any, console: Any = None) -> None:
+    """The metrics and baselines tables, then one line interpreting each consistency figure.
+
+    Headers go in as ``Text`` (rich would read ``[deg]`` as markup and drop it); each table is
+    at least as wide as its title, so an 80-column terminal shows titles whole.
+    """
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
-    console = Console()
-    table = Table(title=f"{metrics.info.get('method', '')} on {metrics.info.get('vehicle', '')}: "
-                        f"{metrics.info.get('valid')} of {metrics.info.get('samples')} "
-                        "samples valid")
-    table.add_column("metric")
-    table.add_column("value", justify="right")
+    from sideslip.metrics import consistency_notes
+
+    console = console or Console()
+    info = metrics.info
+
+    def table(title: str, caption: str, *headers: str) -> Any:
+        t = Table(title=title, caption=caption, min_width=min(max(len(title), len(caption)) + 4,
+                                                              console.width))
+        for k, header in enumerate(headers):
+            t.add_column(Text(header), justify="left" if k == 0 else "right")
+        return t
+
+    values = table(f"{info.get('method', '')} on {info.get('vehicle', '')}",
+                   f"{info.get('valid')} of {info.get('samples')} samples valid",
+                   "metric", "value")
     for key, value in metrics.values.items():
-        table.add_row(key, f"{value:.4g}")
-    console.print(table)
-    base = Table(title="beta: estimator vs baselines (same samples)")
-    base.add_column("beta from")
-    base.add_column("RMSE [deg]", justify="right")
-    base.add_column("max |error| [deg]", justify="right")
-    base.add_row(str(metrics.info.get("method", "estimate")),
+        values.add_row(Text(key), f"{value:.4g}")
+    console.print(values)
+    base = table("beta: estimator vs baselines", "same samples", "beta from", "RMSE [deg]",
+                 "max |error| [deg]")
+    base.add_row(Text(str(info.get("method", "estimate"))),
                  f"{metrics['beta_rmse_deg']:.3f}", f"{metrics['beta_max_deg']:.3f}")
     for name, b in metrics.baselines.items():
-        base.add_row(name, f"{b['beta_rmse_deg']:.3f}", f"{b['beta_max_deg']:.3f}")
+        base.add_row(Text(name), f"{b['beta_rmse_deg']:.3f}", f"{b['beta_max_deg']:.3f}")
     console.print(base)
+    notes = consistency_notes(metrics)
+    if notes:
+        grid = Table(title="consistency", caption="95 % intervals for independent samples; "
+                     "filter errors are correlated, so the honest ones are wider",
+                     box=None, show_header=False, min_width=min(80, console.width))
+        grid.add_column(no_wrap=True)
+        grid.add_column()
+        for figure, meaning in notes:
+            grid.add_row(Text(figure), Text(meaning))
+        console.print(grid)
 
 
 def main() -> None:

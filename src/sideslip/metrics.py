@@ -14,6 +14,7 @@ The same holds for the NIS of the innovations with n = 4.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -254,3 +255,52 @@ def _consistency(v: dict[str, float], est: Estimates, rec: Recording,
         lo, hi = chi2_total_bounds(dof, nu.shape[0])
         v["nis_mean"] = float(np.mean(nis))
         v["nis_bound_lo"], v["nis_bound_hi"] = lo, hi
+
+
+def consistency_notes(metrics: Metrics) -> list[tuple[str, str]]:
+    """What each consistency figure of ``metrics`` says, from its numbers: (figure, meaning).
+
+    The mean NEES of the full state (8 states, ``nees_mean``), of beta alone
+    (``beta_nees_mean``, 1 dof, beside ``beta_coverage_2sigma``) and the mean NIS are each
+    compared with their 95 % interval: inside, the covariance is consistent with the errors;
+    above, it is too small (the filter is overconfident); below, too large (conservative).
+    For the NEES, scaling the covariance by ``NEES / dof`` would bring the mean to the dof
+    (NEES is linear in P^-1), i.e. sigmas ``sqrt(NEES / dof)`` times larger. The intervals
+    treat samples as independent; filter errors are correlated, so the honest ones are wider.
+    Figures the metrics lack (estimates read from a file carry no covariance) are left out.
+    """
+    v = metrics.values
+    n = int(metrics.info.get("valid", 0) or 0)
+    notes: list[tuple[str, str]] = []
+
+    def verdict(value: float, lo: float, hi: float) -> str:
+        return "above" if value > hi else ("below" if value < lo else "inside")
+
+    if "nees_mean" in v and "nees_bound_lo" in v:
+        nees, lo, hi = v["nees_mean"], v["nees_bound_lo"], v["nees_bound_hi"]
+        dof = len(_TRUTH_STATE) + 1
+        where = verdict(nees, lo, hi)
+        far = "far " if nees > 10 * hi else ""
+        text = {"inside": "consistent: the errors are as large as the covariance claims",
+                "above": f"covariance {far}too small (overconfident)",
+                "below": "covariance too large (conservative)"}[where]
+        fit = "" if where == "inside" else f"; sigmas x{math.sqrt(nees / dof):.2g} would fit"
+        notes.append((f"NEES {nees:.3g} vs {lo:.3g}-{hi:.3g}", f"full state ({dof}): {text}{fit}"))
+    if "beta_nees_mean" in v and n > 0:
+        nees = v["beta_nees_mean"]
+        lo, hi = chi2_mean_bounds(1, n)
+        text = {"inside": "beta's own sigma is consistent",
+                "above": "beta's own sigma is too small (overconfident)",
+                "below": "beta's own sigma is too large (conservative)"}[verdict(nees, lo, hi)]
+        cover = v.get("beta_coverage_2sigma")
+        if cover is not None:
+            text += f": {100 * cover:.1f} % of errors within 2 sigma (95.4 % expected)"
+        notes.append((f"beta NEES {nees:.3g} vs {lo:.3g}-{hi:.3g}", text))
+    if "nis_mean" in v and "nis_bound_lo" in v:
+        nis, lo, hi = v["nis_mean"], v["nis_bound_lo"], v["nis_bound_hi"]
+        text = {"inside": "the innovations are as large as the filter predicts",
+                "above": "innovations larger than predicted: R or Q too small (overconfident)",
+                "below": "innovations smaller than predicted: R or Q too large (conservative)",
+                }[verdict(nis, lo, hi)]
+        notes.append((f"NIS {nis:.3g} vs {lo:.3g}-{hi:.3g}", text))
+    return notes
