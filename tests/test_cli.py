@@ -54,10 +54,17 @@ def test_vehicle_file_with_typo(tmp_path: Path) -> None:
     _fails_cleanly(["estimate", str(log), "--vehicle", str(neg)], "body.mass must be > 0")
 
 
-def test_unknown_method(tmp_path: Path) -> None:
+def test_unknown_method(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--method is a choice: checked before the log is read, one line through the script."""
+    from sideslip.cli import main
+
     log = tmp_path / "run.csv"
     log.write_text("t,steer,yaw_rate,ax,ay,vx\n0,0,0,0,0,10\n0.01,0,0,0,0,10\n")
-    _fails_cleanly(["estimate", str(log), "--method", "magic"], "unknown method 'magic'")
+    with pytest.raises(SystemExit) as stop:
+        main(["estimate", str(log), "--method", "magic"])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1 and err.startswith("error: ")
+    assert "'magic' is not one of 'ekf', 'ukf', 'robust'" in err
 
 
 def test_missing_required_channel(tmp_path: Path) -> None:

@@ -1,14 +1,18 @@
-"""Command line: ``sideslip simulate | maneuvers | estimate | report | evaluate | demo``.
+"""Command line: ``sideslip simulate | maneuvers | vehicles | info | estimate | report |
+evaluate | demo``.
 
 Thin by design: parse, call the library, write. Heavy imports live inside the subcommands so that
-``sideslip --help`` starts fast. Bad input ends in one line on stderr and exit status 2.
+``sideslip --help`` starts fast. Bad input ends in one line on stderr and exit status 2 (usage
+errors too, through :func:`main`); SIGTERM unwinds like Ctrl-C, so no partial output is left.
 """
 
 from __future__ import annotations
 
+import enum
 import json
 import math
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -19,15 +23,36 @@ from typing import Any, TypeVar
 import typer
 
 from sideslip.errors import SideslipError
-from sideslip.methods import DEFAULT_METHOD
+from sideslip.methods import DEFAULT_METHOD, ESTIMATORS
+
+#: The ``--method`` choices, from :data:`sideslip.methods.ESTIMATORS`.
+Method = enum.Enum("Method", {name: name for name in ESTIMATORS}, type=str)  # type: ignore[misc]
 
 _METHOD_HELP = ("Estimator: robust (adaptive UKF bank + GNSS, the most accurate; docs/robust.md), "
-                "ekf (the paper's EKF, ~5x faster), ukf.")
+                "ekf (the paper's EKF, ~5x faster), ukf (unscented KF on the paper's model).")
+_JSON_HELP = "Print the result as JSON on stdout instead of text."
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=True, no_args_is_help=True,
                   help="Estimate vehicle sideslip, tire forces and friction use; simulate runs.")
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _version(value: bool) -> None:
+    if value:
+        from sideslip import __version__
+
+        typer.echo(f"sideslip {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """Estimate vehicle sideslip, tire forces and friction use; simulate runs.
+
+    A log or output of `-` is stdin/stdout (CSV). `sideslip COMMAND --help` for each command.
+    """
 
 
 def _one_line_errors(func: F) -> F:
@@ -48,82 +73,245 @@ def _one_line_errors(func: F) -> F:
 
 
 def _out_kind(path: Path) -> None:
-    if path.suffix.lower() not in (".csv", ".parquet", ".pq"):
-        raise SideslipError(f"{path}: output must end in .csv or .parquet")
+    if str(path) != "-" and path.suffix.lower() not in (".csv", ".parquet", ".pq"):
+        raise SideslipError(f"{path}: output must end in .csv or .parquet (or be - for stdout)")
+
+
+def _print_json(value: Any) -> None:
+    typer.echo(json.dumps(value, indent=2, default=str))
+
+
+def _stdout_and_json(out: Path, as_json: bool) -> None:
+    if as_json and str(out) == "-":
+        raise SideslipError("--json and --out - both print to stdout: pick one")
 
 
 @app.command()
 @_one_line_errors
 def simulate(
     maneuver: str = typer.Option("paper-sine", help="Maneuver name (see `sideslip maneuvers`)."),
-    vehicle: str = typer.Option("punto", help="Preset name or vehicle TOML file."),
+    vehicle: str = typer.Option("punto", help="Preset name (see `sideslip vehicles`) or "
+                                "vehicle TOML file."),
     seed: int = typer.Option(0, help="Seed of the sensor noise."),
-    rate: float = typer.Option(100.0, help="Recording rate [Hz]."),
-    out: Path = typer.Option(Path("run.csv"), help="Output file, .csv or .parquet."),
+    rate: float = typer.Option(100.0, help="Recording rate [Hz]; must divide 1000."),
+    duration: float | None = typer.Option(None, help="Length of the run [s] (default: the "
+                                          "maneuver's own)."),
+    speed: float | None = typer.Option(None, help="Target speed [m/s] of the maneuvers that "
+                                       "have one (all but circle)."),
+    out: Path = typer.Option(Path("run.csv"), help="Output file, .csv or .parquet; - for CSV "
+                             "on stdout."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar or summary."),
+    as_json: bool = typer.Option(False, "--json", help=_JSON_HELP),
 ) -> None:
     """Simulate a maneuver; write sensor and true_* channels."""
     from sideslip.api import simulate as run_sim
     from sideslip.io._progress import sample_progress, status
+    from sideslip.io.stdio import stdout_output
     from sideslip.io.tables import write_recording
     from sideslip.sim.maneuvers import get_maneuver
     from sideslip.sim.simulate import sample_count
 
     _out_kind(out)
-    man = get_maneuver(maneuver)
-    total = sample_count(man.duration, rate) if rate > 0 and math.isfinite(rate) else 1
+    _stdout_and_json(out, as_json)
+    man = get_maneuver(maneuver, **({} if speed is None else {"speed": speed}))
+    length = man.duration if duration is None else duration
+    total = sample_count(length, rate) if min(length, rate) > 0 and \
+        math.isfinite(length * rate) else 1
     with sample_progress(total, f"simulating {man.name}", enabled=not quiet) as progress:
-        rec = run_sim(man, vehicle=vehicle, seed=seed, rate=rate, progress=progress)
-    with status(f"writing {out}", enabled=not quiet):
-        write_recording(rec, out)
-    if not quiet:
-        typer.echo(f"wrote {out}: {len(rec)} samples, {rec.duration:.2f} s, "
-                   f"{len(rec.names)} channels")
+        rec = run_sim(man, vehicle=vehicle, seed=seed, rate=rate, duration=duration,
+                      progress=progress)
+    with stdout_output(out) as target, status(f"writing {out}", enabled=not quiet):
+        write_recording(rec, target)
+    if as_json:
+        _print_json({"out": str(out), "samples": len(rec), "duration": rec.duration,
+                     "channels": list(rec.names), "maneuver": man.name,
+                     "maneuver_params": dict(man.params),
+                     "vehicle": rec.metadata["vehicle"], "seed": seed, "rate": rate})
+    elif not quiet:
+        typer.echo(f"wrote {'<stdout>' if str(out) == '-' else out}: {len(rec)} samples, "
+                   f"{rec.duration:.2f} s, {len(rec.names)} channels", err=str(out) == "-")
 
 
 @app.command()
 @_one_line_errors
-def maneuvers() -> None:
+def maneuvers(as_json: bool = typer.Option(False, "--json", help=_JSON_HELP)) -> None:
     """List the built-in maneuvers."""
     from sideslip.sim import list_maneuvers
+    from sideslip.sim.maneuvers import maneuver_parameters
 
+    if as_json:
+        _print_json([{"name": n, "description": d, "parameters": maneuver_parameters(n)}
+                     for n, d in list_maneuvers()])
+        return
     for name, description in list_maneuvers():
         typer.echo(f"{name:<12} {description}")
 
 
 @app.command()
 @_one_line_errors
+def vehicles(as_json: bool = typer.Option(False, "--json", help=_JSON_HELP)) -> None:
+    """List the vehicle presets (for --vehicle), one line each."""
+    import dataclasses
+
+    from sideslip.params.loader import available_presets, load_vehicle
+
+    cars = {name: load_vehicle(name) for name in available_presets()}
+    if as_json:
+        _print_json([{"preset": name, "wheelbase": car.wheelbase, **dataclasses.asdict(car)}
+                     for name, car in cars.items()])
+        return
+    for name, car in cars.items():
+        typer.echo(f"{name:<8} {car.name}: {car.body.mass:.0f} kg, wheelbase "
+                   f"{car.wheelbase:.2f} m, CG height {car.body.cg_height:.2f} m, "
+                   f"mu {car.tires.friction:g}")
+
+
+@app.command()
+@_one_line_errors
+def info(
+    log: Path = typer.Argument(..., help="Log: .csv, .parquet, .bag, rosbag2 folder, .db3, "
+                               ".mcap, .mf4."),
+    write_map: Path | None = typer.Option(None, "--write-map", help="Also write a starter "
+                                          "channel map (TOML) guessed from the log; check its "
+                                          "TODO lines."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    as_json: bool = typer.Option(False, "--json", help=_JSON_HELP),
+) -> None:
+    """List a log's columns, topics or channels with types, counts and rates."""
+    from sideslip.io.atomic import write_atomic
+    from sideslip.io.log_info import log_info
+    from sideslip.io.starter_map import starter_map
+
+    found = log_info(log, progress=not quiet)
+    if write_map is not None:
+        text = starter_map(found)
+
+        def write(tmp: Path) -> None:
+            tmp.write_text(text, encoding="utf-8")
+
+        write_atomic(write_map, write)
+    if as_json:
+        _print_json({**found.to_dict(), "map": None if write_map is None else str(write_map)})
+        return
+    _print_info(found)
+    if write_map is not None:
+        typer.echo(f"wrote {write_map}: a starter channel map; check its TODO lines, then "
+                   f"sideslip estimate {log} --channels {write_map}")
+
+
+def _compact(fields: list[str]) -> str:
+    """``a.x, a.y, w[0], w[1]`` as ``a.{x,y}, w[0..1]`` (field paths of a message)."""
+    groups: dict[tuple[str, str], list[str]] = {}
+    for f in fields:
+        if f.endswith("]"):
+            key, leaf = (f[:f.rindex("[")], "[]"), f[f.rindex("[") + 1:-1]
+        else:
+            head, _, leaf = f.rpartition(".")
+            key = (head, ".")
+        groups.setdefault(key, []).append(leaf)
+    parts = []
+    for (head, kind), leaves in groups.items():
+        if kind == "[]":
+            parts.append(f"{head}[{leaves[0]}..{leaves[-1]}]" if len(leaves) > 1
+                         else f"{head}[{leaves[0]}]")
+        elif not head:
+            parts += leaves
+        else:
+            parts.append(f"{head}.{leaves[0]}" if len(leaves) == 1
+                         else f"{head}.{{{','.join(leaves)}}}")
+    return ", ".join(parts)
+
+
+def _print_info(found: Any) -> None:
+    from rich.console import Console
+    from rich.table import Table
+    from rich.text import Text
+
+    console = Console()
+    length = "" if found.duration is None else f", {found.duration:.1f} s"
+    what = {"table": "columns", "ros": "topics", "mdf": "channels"}[found.kind]
+    title = f"{found.path.name}: {found.format}, {len(found.entries)} {what}{length}"
+    table = Table(title=title, min_width=min(len(title) + 4, console.width))
+    heads = {"table": ("column", "dtype", "rows", "finite", "min", "max", "rate [Hz]"),
+             "ros": ("topic", "type", "messages", "rate [Hz]"),
+             "mdf": ("channel", "group", "unit", "samples", "rate [Hz]", "group comment")}
+    for head in heads[found.kind]:
+        table.add_column(Text(head), justify="right" if head in (
+            "rows", "finite", "min", "max", "rate [Hz]", "messages", "samples", "group")
+            else "left", overflow="fold")
+
+    def num(x: float | None, spec: str = ".4g") -> str:
+        return "-" if x is None else format(x, spec)
+
+    for e in found.entries:
+        rate = num(e.rate, ".1f")
+        cells: tuple[str, ...]
+        if found.kind == "table":
+            cells = (e.name, e.type, str(e.count), num(e.finite, "d"), num(e.minimum),
+                     num(e.maximum), rate)
+        elif found.kind == "ros":
+            cells = (e.name, e.type, str(e.count), rate)
+        else:
+            cells = (e.name, str(e.group), e.unit or "", str(e.count), rate, e.comment)
+        table.add_row(*(Text(c) for c in cells))
+    console.print(table)
+    if found.kind == "ros":  # below the table: fields lists are long, topics narrow
+        console.print(Text("numeric fields (for [channels.<name>] source = "
+                           "\"<topic>.<field>\"):"))
+        for e in found.entries:
+            console.print(Text(f"  {e.name}: {_compact([f for f, _ in e.fields]) or '-'}"))
+    for note in found.notes:
+        typer.echo(f"note: {note}", err=True)
+
+
+@app.command()
+@_one_line_errors
 def estimate(
     log: Path = typer.Argument(..., help="Input log: .csv, .parquet, .bag, rosbag2 folder, "
-                               ".db3, .mcap, .mf4 (ROS/MDF need --channels)."),
-    vehicle: str = typer.Option("punto", help="Preset name or vehicle TOML file."),
-    method: str = typer.Option(DEFAULT_METHOD, help=_METHOD_HELP),
+                               ".db3, .mcap, .mf4 (ROS/MDF need --channels); - reads a CSV "
+                               "(or Parquet) from stdin."),
+    vehicle: str = typer.Option("punto", help="Preset name (see `sideslip vehicles`) or "
+                                "vehicle TOML file."),
+    method: Method = typer.Option(DEFAULT_METHOD, help=_METHOD_HELP),
     out: Path = typer.Option(Path("estimates.csv"), help="Output file: .csv, .parquet, .mcap "
-                             "(Foxglove/PlotJuggler) or .mf4."),
+                             "(Foxglove/PlotJuggler) or .mf4; - writes CSV to stdout."),
     channels: Path | None = typer.Option(None, "--channels",
-                                         help="Channel map TOML (docs/logs.md)."),
+                                         help="Channel map TOML (docs/logs.md; `sideslip info "
+                                         "LOG --write-map` writes a starter)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar, warnings or summary."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary (rows, valid rows, "
+                                 "method, vehicle, warnings) as JSON on stdout."),
 ) -> None:
     """Estimate sideslip, tire forces and friction use from a log."""
     from functools import partial
 
     from sideslip.api import estimate_to_file
+    from sideslip.io.stdio import stdin_log, stdout_output
     from sideslip.io.writers import OUTPUT_SUFFIXES
 
-    if out.suffix.lower() not in OUTPUT_SUFFIXES:
-        raise SideslipError(f"{out}: output must end in {', '.join(OUTPUT_SUFFIXES)}")
+    if str(out) != "-" and out.suffix.lower() not in OUTPUT_SUFFIXES:
+        raise SideslipError(f"{out}: output must end in {', '.join(OUTPUT_SUFFIXES)} "
+                            "(or be - for CSV on stdout)")
+    _stdout_and_json(out, as_json)
     # Arrow's default pool (mimalloc) keeps freed pages mapped after release_unused: the
     # system allocator gives them back (~15 MB less peak RSS for 1 hour of 100 Hz, same speed)
     os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
-    rec = _read_log(log, channels, quiet)
-    # streamed: the estimates are written piece by piece, never held for the whole log
-    run = partial(estimate_to_file, out=out,
-                  time_offset=float(rec.metadata.get("time_offset", 0.0)))
-    with _numba_without_blas():
-        written = _run_estimate(run, rec, vehicle, method, quiet, streamed=True)
-    if not quiet:
-        typer.echo(f"wrote {out}: {written.rows} rows, {written.valid} valid "
-                   f"(method {written.metadata.get('method', method)})")
+    with stdin_log(log) as source, stdout_output(out) as target:
+        rec = _read_log(source, channels, quiet)
+        # streamed: the estimates are written piece by piece, never held for the whole log
+        run = partial(estimate_to_file, out=target,
+                      time_offset=float(rec.metadata.get("time_offset", 0.0)))
+        with _numba_without_blas():
+            written = _run_estimate(run, rec, vehicle, method.value, quiet, streamed=True)
+    meta = written.metadata
+    if as_json:
+        _print_json({"out": str(out), "rows": written.rows, "valid": written.valid,
+                     "method": meta.get("method", method.value), "vehicle": meta.get("vehicle"),
+                     "warnings": list(meta.get("warnings", []))})
+    elif not quiet:
+        typer.echo(f"wrote {'<stdout>' if str(out) == '-' else out}: {written.rows} rows, "
+                   f"{written.valid} valid (method {meta.get('method', method.value)})",
+                   err=str(out) == "-")
 
 
 @contextmanager
@@ -154,7 +342,7 @@ def _numba_without_blas() -> Iterator[None]:
 def report(
     log: Path = typer.Argument(..., help="Input log (as for `estimate`)."),
     vehicle: str = typer.Option("punto", help="Preset name or vehicle TOML file."),
-    method: str = typer.Option(DEFAULT_METHOD, help=_METHOD_HELP),
+    method: Method = typer.Option(DEFAULT_METHOD, help=_METHOD_HELP),
     out: Path = typer.Option(Path("report.html"), help="Output HTML page."),
     channels: Path | None = typer.Option(None, "--channels",
                                          help="Channel map TOML (docs/logs.md)."),
@@ -167,7 +355,7 @@ def report(
     if out.suffix.lower() not in (".html", ".htm"):
         raise SideslipError(f"{out}: report must end in .html")
     rec = _read_log(log, channels, quiet)
-    est = _run_estimate(run_estimate, rec, vehicle, method, quiet)
+    est = _run_estimate(run_estimate, rec, vehicle, method.value, quiet)
     write_report(rec, est, out)
     if not quiet:
         typer.echo(f"wrote {out}")
@@ -260,8 +448,15 @@ def evaluate(
 def demo(
     out: Path = typer.Option(Path("sideslip-demo"), help="Folder for the figures and files."),
     seed: int = typer.Option(0, help="Seed of the sensor noise."),
+    method: Method = typer.Option("ekf", help="Estimator (default the paper's EKF). "
+                                  + _METHOD_HELP),
+    vehicle: str = typer.Option("punto", help="Preset name (see `sideslip vehicles`) or "
+                                "vehicle TOML file, simulated and assumed."),
+    as_json: bool = typer.Option(False, "--json", help="Print the metrics and the files "
+                                 "written as JSON instead of tables."),
 ) -> None:
-    """The paper's test: paper-sine on the punto, EKF + kinematic beta, metrics and figures."""
+    """The paper's test: paper-sine, estimate + kinematic beta, metrics and figures
+    (default: the EKF on the punto, as in the paper)."""
     from sideslip.api import estimate as run_estimate
     from sideslip.api import evaluate as run_evaluate
     from sideslip.api import simulate as run_sim
@@ -269,8 +464,8 @@ def demo(
     from sideslip.io.tables import write_estimates, write_recording
     from sideslip.plots import paper_figures
 
-    rec = run_sim("paper-sine", vehicle="punto", seed=seed, rate=100.0)
-    est = run_estimate(rec, vehicle="punto", method="ekf")
+    rec = run_sim("paper-sine", vehicle=vehicle, seed=seed, rate=100.0)
+    est = run_estimate(rec, vehicle=vehicle, method=method.value)
     metrics = run_evaluate(est, rec)
     out.mkdir(parents=True, exist_ok=True)
     write_recording(rec, out / "run.csv")
@@ -281,9 +476,15 @@ def demo(
         tmp.write_text(text)
 
     write_atomic(out / "metrics.json", write_metrics)
-    _print_metrics(metrics)
+    if not as_json:
+        _print_metrics(metrics)
+    files = [out / "run.csv", out / "estimates.csv", out / "metrics.json"]
     for path in paper_figures(rec, est, out):
-        typer.echo(f"wrote {path}")
+        files.append(path)
+        if not as_json:
+            typer.echo(f"wrote {path}")
+    if as_json:
+        _print_json({**metrics.to_dict(), "files": [str(f) for f in files]})
 
 
 def _print_metrics(metrics: Any, console: Any = None) -> None:
@@ -333,13 +534,58 @@ def _print_metrics(metrics: Any, console: Any = None) -> None:
         console.print(grid)
 
 
-def main() -> None:
-    """Entry point of the ``sideslip`` script."""
+class _Terminated(SystemExit):
+    """Raised by the SIGTERM handler: it unwinds like Ctrl-C, so every ``atomic_path`` removes
+    its ``.part`` file and no partial output is left."""
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the ``sideslip`` script (and ``python -m sideslip``).
+
+    Usage errors (a bad option value, a missing argument) are one ``error:`` line too, exit
+    status 2. SIGTERM raises inside the command, so outputs in progress are removed; exit
+    status 143 (128 + 15), as a process killed by SIGTERM reports. Ctrl-C: 130.
+    """
+    import threading
+    from importlib import import_module
+
+    import typer.core
+
+    # the click typer runs on: vendored by recent typer (typer.core._click), else click itself
+    click: Any = getattr(typer.core, "_click", None) or import_module("click")
+    previous: Any = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.getsignal(signal.SIGTERM)
+
+        def on_sigterm(signum: int, frame: Any) -> None:
+            # a second SIGTERM during the clean-up ends the process at once
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+            raise _Terminated(128 + signum)
+
+        signal.signal(signal.SIGTERM, on_sigterm)
+    no_args = getattr(click.exceptions, "NoArgsIsHelpError", ())
     try:
-        app()
-    except KeyboardInterrupt:  # pragma: no cover
+        code = app(args=argv, prog_name="sideslip", standalone_mode=False)
+    except _Terminated as exc:
+        typer.echo("terminated", err=True)
+        code = exc.code
+    except no_args as exc:  # `sideslip` alone: the help
+        exc.show()
+        code = exc.exit_code
+    except click.exceptions.UsageError as exc:
+        hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+        typer.echo(f"error: {' '.join(exc.format_message().split())}{hint}", err=True)
+        code = 2
+    except click.exceptions.ClickException as exc:  # pragma: no cover - no other kind raised
+        exc.show()
+        code = exc.exit_code
+    except typer.Abort:  # Ctrl-C (older typer), EOF on a prompt
         typer.echo("interrupted", err=True)
-        sys.exit(130)
+        code = 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

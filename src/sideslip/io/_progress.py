@@ -40,8 +40,10 @@ def _console() -> Any:
 
 @contextmanager
 def progress_bar(enabled: bool) -> Iterator[Bar]:
-    """A :class:`Bar`; with ``enabled`` a rich bar on stderr that vanishes when done."""
-    if not enabled:
+    """A :class:`Bar`; with ``enabled`` a rich bar on stderr that vanishes when done (drawn
+    only on a terminal: a log file or a pipe gets nothing, not even a blank line)."""
+    console = _console() if enabled else None
+    if console is None or not console.is_terminal:
         yield Bar(None)
         return
     from rich.progress import BarColumn, Progress, ProgressColumn, TextColumn
@@ -81,7 +83,7 @@ def progress_bar(enabled: bool) -> Iterator[Bar]:
                TextColumn("{task.percentage:>3.0f}%"), Rate(table_column=nowrap),
                TimeLeft(table_column=nowrap))
     # expand: the bar takes what the other columns leave, so all fits on one line at 80
-    with Progress(*columns, console=_console(), transient=True, expand=True) as prog:
+    with Progress(*columns, console=console, transient=True, expand=True) as prog:
         yield Bar(prog)
 
 
@@ -101,8 +103,9 @@ def sample_progress(total: int, label: str,
 def status(text: str, enabled: bool = True) -> Iterator[None]:
     """A spinner with ``text`` on stderr while a step of unknown length runs (a whole-file
     write); nothing when disabled."""
-    if not enabled:
+    console = _console() if enabled else None
+    if console is None or not console.is_terminal:
         yield
         return
-    with _console().status(text):
+    with console.status(text):
         yield

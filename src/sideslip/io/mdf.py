@@ -10,6 +10,8 @@ applied); when the map gives no unit, the unit stored in the file is used.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +24,8 @@ from sideslip.io.resample import Signal
 
 MDF_SUFFIXES = (".mf4", ".mdf", ".dat")
 _LIST_MAX = 40
+#: ``channel_type`` of master (time) channels: 2 master, 3 virtual master (ASAM MDF 4.1).
+_MASTER_TYPES = (2, 3)
 
 
 def _asammdf() -> Any:
@@ -33,16 +37,42 @@ def _asammdf() -> Any:
     return asammdf
 
 
+def mdf_channels(mdf: Any) -> dict[str, list[tuple[int, int]]]:
+    """Channel name -> its (data group, index) places, master (time) channels left out."""
+    out: dict[str, list[tuple[int, int]]] = {}
+    for name, where in mdf.channels_db.items():
+        places = [(g, i) for g, i in where
+                  if mdf.groups[g].channels[i].channel_type not in _MASTER_TYPES]
+        if places and name:
+            out[str(name)] = places
+    return out
+
+
 def describe_mdf(mdf: Any) -> str:
     """``channels: a, b (groups 1, 3), ...`` (the first few) for messages."""
-    names = [n for n in mdf.channels_db if n not in ("time", "t", "")]
+    names = mdf_channels(mdf)
     shown = []
-    for n in names[:_LIST_MAX]:
-        where = mdf.channels_db[n]
+    for n, where in list(names.items())[:_LIST_MAX]:
         groups = sorted({g for g, _ in where})
         shown.append(n if len(groups) == 1 else f"{n} (groups {', '.join(map(str, groups))})")
     more = f", ... ({len(names)} in all)" if len(names) > _LIST_MAX else ""
     return "channels: " + (", ".join(shown) or "none") + more
+
+
+@contextmanager
+def open_mdf(path: Path) -> Iterator[Any]:
+    """The open ``asammdf.MDF`` of a file; one-line errors."""
+    asammdf = _asammdf()
+    if not path.is_file():
+        raise SideslipError(f"{path}: file not found")
+    try:
+        mdf = asammdf.MDF(str(path))
+    except Exception as exc:  # asammdf raises MdfException and others on a bad file
+        raise SideslipError(f"{path}: not a readable MDF file ({_first_line(exc)})") from None
+    try:
+        yield mdf
+    finally:
+        mdf.close()
 
 
 def read_mdf(path: Path, cmap: ChannelMap | None, bar: Bar) -> tuple[list[Signal], dict[str, Any]]:
@@ -55,18 +85,12 @@ def read_mdf(path: Path, cmap: ChannelMap | None, bar: Bar) -> tuple[list[Signal
     info : dict
         ``format``, ``units`` (the file's unit of each channel), ``start_time`` (ISO string).
     """
-    asammdf = _asammdf()
-    if not path.is_file():
-        raise SideslipError(f"{path}: file not found")
-    try:
-        mdf = asammdf.MDF(str(path))
-    except Exception as exc:  # asammdf raises MdfException and others on a bad file
-        raise SideslipError(f"{path}: not a readable MDF file ({_first_line(exc)})") from None
-    try:
+    with open_mdf(path) as mdf:
         offers = describe_mdf(mdf)
         if cmap is None:
             raise SideslipError(f"{path}: an MDF file needs a channel map (--channels map.toml, "
-                                f"see docs/logs.md); {offers}")
+                                f"see docs/logs.md; `sideslip info {path} --write-map map.toml` "
+                                f"writes a starter); {offers}")
         cmap.require_estimator_inputs(offers)
         bar.start(len(cmap.channels), f"reading {path.name}", unit="channels")
         signals: list[Signal] = []
@@ -102,8 +126,6 @@ def read_mdf(path: Path, cmap: ChannelMap | None, bar: Bar) -> tuple[list[Signal
         start = getattr(mdf.header, "start_time", None)
         info = {"format": "mdf", "units": file_units,
                 "start_time": start.isoformat() if start is not None else None}
-    finally:
-        mdf.close()
     return signals, info
 
 

@@ -27,7 +27,8 @@ all zero, with a note in the input summary) or ``log`` (the time the recorder re
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -69,6 +70,13 @@ def read_ros(path: Path, cmap: ChannelMap | None, bar: Bar) -> tuple[list[Signal
     info : dict
         ``format``, ``time_origin_ns``, ``notes`` (list of str).
     """
+    with open_bag(path) as (reader, is1):
+        return _read_open(path, reader, is1, cmap, bar)
+
+
+@contextmanager
+def open_bag(path: Path) -> Iterator[tuple[Any, bool]]:
+    """The open rosbags reader of a bag, and whether it is ROS 1; one-line errors."""
     try:
         from rosbags.rosbag1 import Reader as Reader1
         from rosbags.rosbag2 import Reader as Reader2
@@ -83,20 +91,67 @@ def read_ros(path: Path, cmap: ChannelMap | None, bar: Bar) -> tuple[list[Signal
         raise SideslipError(f"{path}: not a readable ROS {'1' if is1 else '2'} bag "
                             f"({_first_line(exc)})") from None
     try:
-        return _read_open(path, reader, is1, cmap, bar)
+        yield reader, is1
     finally:
         reader.close()
 
 
-def describe_bag(reader: Any) -> str:
-    """``topics: /a [pkg/msg/T] (n msgs), ...`` for messages."""
+def bag_topics(reader: Any) -> dict[str, tuple[str, int]]:
+    """Topic -> (message type, message count), sorted by topic."""
     seen: dict[str, tuple[str, int]] = {}
     for c in reader.connections:
         old = seen.get(c.topic, (c.msgtype, 0))
         seen[c.topic] = (c.msgtype, old[1] + c.msgcount)
+    return dict(sorted(seen.items()))
+
+
+def describe_bag(reader: Any) -> str:
+    """``topics: /a [pkg/msg/T] (n msgs), ...`` for messages."""
+    seen = bag_topics(reader)
     if not seen:
         return "no topics"
-    return "topics: " + ", ".join(f"{t} [{m}] ({n} msgs)" for t, (m, n) in sorted(seen.items()))
+    return "topics: " + ", ".join(f"{t} [{m}] ({n} msgs)" for t, (m, n) in seen.items())
+
+
+def bag_typestore(reader: Any, is1: bool, cmap: ChannelMap | None = None) -> Any:
+    """The message definitions of a bag: its own, the map's ``msg_paths``/``msg_types``, then
+    the standard ROS 1 Noetic / ROS 2 Humble types."""
+    return _typestore(reader, is1, cmap or ChannelMap(channels={}))
+
+
+def numeric_fields(msgtype: str, defs: Mapping[str, Any],
+                   max_items: int = 8) -> list[tuple[str, str]]:
+    """(field path, type) of the numbers in a message type, as a map's source names them.
+
+    Nested messages are walked; fixed arrays of up to ``max_items`` numbers are listed element
+    by element (``wheel_speeds[2]``; covariance matrices are longer and left out), and so is
+    ``header``. The derived fields are added: ``yaw`` of a quaternion, ``east``/``north`` of a
+    NavSatFix.
+    """
+    from rosbags.interfaces import Nodetype
+
+    out: list[tuple[str, str]] = []
+
+    def walk(typ: str, prefix: str, depth: int) -> None:
+        if typ not in defs or depth > 6:
+            return
+        for name in _DERIVED:
+            if _derived_ok(name, typ, defs):
+                out.append((f"{prefix}{name}", "float64 (derived)"))
+        for name, node in defs[typ][1]:
+            if name == "header":
+                continue
+            path = f"{prefix}{name}"
+            if node[0] == Nodetype.NAME:
+                walk(node[1], f"{path}.", depth + 1)
+            elif node[0] == Nodetype.BASE and node[1][0] not in ("string", "wstring"):
+                out.append((path, str(node[1][0])))
+            elif node[0] == Nodetype.ARRAY and node[1][1] <= max_items and \
+                    node[1][0][0] == Nodetype.BASE and node[1][0][1][0] not in ("string",):
+                out.extend((f"{path}[{i}]", str(node[1][0][1][0])) for i in range(node[1][1]))
+
+    walk(msgtype, "", 0)
+    return out
 
 
 def _read_open(path: Path, reader: Any, is1: bool, cmap: ChannelMap | None,
@@ -104,12 +159,13 @@ def _read_open(path: Path, reader: Any, is1: bool, cmap: ChannelMap | None,
     offers = describe_bag(reader)
     if cmap is None:
         raise SideslipError(f"{path}: a ROS bag needs a channel map (--channels map.toml, see "
-                            f"docs/logs.md); {offers}")
+                            f"docs/logs.md; `sideslip info {path} --write-map map.toml` "
+                            f"writes a starter); {offers}")
     cmap.require_estimator_inputs(offers)
     by_topic: dict[str, list[Any]] = {}
     for c in reader.connections:
         by_topic.setdefault(c.topic, []).append(c)
-    store = _typestore(reader, is1, cmap, by_topic)
+    store = _typestore(reader, is1, cmap)
     notes: list[str] = []
     # parse and check every source against the message definitions before reading
     plans: dict[str, list[tuple[ChannelSpec, list[_Step]]]] = {}
@@ -193,7 +249,7 @@ def _note(notes: list[str], text: str) -> None:
         notes.append(text)
 
 
-def _typestore(reader: Any, is1: bool, cmap: ChannelMap, by_topic: dict[str, list[Any]]) -> Any:
+def _typestore(reader: Any, is1: bool, cmap: ChannelMap) -> Any:
     from rosbags.interfaces import MessageDefinitionFormat
     from rosbags.typesys import (
         Stores,
@@ -338,7 +394,7 @@ def _split_index(part: str, fail: Callable[[str], SideslipError]) -> tuple[str, 
     return part, None
 
 
-def _derived_ok(name: str, typ: str, defs: dict[str, Any]) -> bool:
+def _derived_ok(name: str, typ: str, defs: Mapping[str, Any]) -> bool:
     fields = {n for n, _ in defs[typ][1]}
     if name == "yaw":
         return {"x", "y", "z", "w"} <= fields

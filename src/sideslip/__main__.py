@@ -1,0 +1,5 @@
+"""``python -m sideslip``: the ``sideslip`` command."""
+
+from sideslip.cli import main
+
+main()
