@@ -10,17 +10,13 @@ import pytest
 asammdf = pytest.importorskip("asammdf")
 
 import sideslip  # noqa: E402
+from sample_logs import write_mf4 as _write_mf4  # noqa: E402
 from sideslip.errors import SideslipError  # noqa: E402
 from test_io_synth import (  # noqa: E402
-    DURATION,
     assert_matches_truth,
     assert_same_estimates,
     canonical_recording,
-    jittered_times,
-    smooth_truth,
 )
-
-RPM = 60.0 / (2.0 * np.pi)
 
 MAP = """
 [input]
@@ -51,28 +47,6 @@ group = 1
 source = "WheelSpeedRR"
 unit = "rpm"
 """
-
-
-def _write_mf4(path: Path) -> None:
-    rng = np.random.default_rng(5)
-    t_imu = jittered_times(200.0, rng, duration=DURATION + 0.1)
-    t_ch = jittered_times(50.0, rng, t0=0.005, duration=DURATION + 0.1)
-    s, c = smooth_truth(t_imu), smooth_truth(t_ch)
-    Sig = asammdf.Signal
-    mdf = asammdf.MDF(version="4.10")
-    mdf.append([Sig(np.degrees(s["yaw_rate"]), t_imu, name="YawRate", unit="deg/s"),
-                Sig(s["ax"] / 9.80665, t_imu, name="AccX", unit="g"),
-                Sig(s["ay"], t_imu, name="AccY", unit="m/s^2")], comment="IMU 200 Hz")
-    mdf.append([Sig(np.degrees(c["steer"]) * 16.0, t_ch, name="SteeringWheelAngle", unit="deg"),
-                Sig(c["omega_rl"] * RPM, t_ch, name="WheelSpeedRL", unit="rpm"),
-                Sig(c["omega_rr"] * RPM, t_ch, name="WheelSpeedRR", unit="rpm")],
-               comment="chassis CAN 50 Hz")
-    # a second bus repeats one name, in km/h: picking it would be wrong
-    t2 = np.arange(0.0, DURATION, 0.1)
-    mdf.append([Sig(smooth_truth(t2)["vx"] * 3.6, t2, name="WheelSpeedRL", unit="km/h")],
-               comment="ABS bus 10 Hz")
-    mdf.save(path, overwrite=True)
-    mdf.close()
 
 
 @pytest.fixture(scope="module")

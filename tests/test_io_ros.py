@@ -9,16 +9,24 @@ from __future__ import annotations
 
 import sqlite3
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
 pytest.importorskip("rosbags")
 
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 import sideslip  # noqa: E402
+from sample_logs import (  # noqa: E402
+    LON0,
+    STEER_RATIO,
+    T0_NS,
+    VEHICLE_MSG,
+    VEHICLE_TYPE,
+)
+from sample_logs import ros_header as _header  # noqa: E402
+from sample_logs import write_bag as _write_bag  # noqa: E402
 from sideslip.errors import SideslipError  # noqa: E402
 from test_io_synth import (  # noqa: E402
     DURATION,
@@ -28,117 +36,6 @@ from test_io_synth import (  # noqa: E402
     jittered_times,
     smooth_truth,
 )
-
-T0_NS = 1_700_000_000 * 1_000_000_000  # a Unix time, as real bags have
-STEER_RATIO = 16.0
-VEHICLE_MSG = """\
-std_msgs/Header header
-float64 steering_wheel_angle
-float32[4] wheel_speeds
-uint8 GEAR_DRIVE=1
-uint8 gear
-"""
-VEHICLE_TYPE = "my_car/msg/VehicleState"
-LAT0, LON0 = 48.1, 11.5
-
-
-def _store(ros1: bool) -> Any:
-    store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    store.register(get_types_from_msg(VEHICLE_MSG, VEHICLE_TYPE))
-    return store
-
-
-def _header(store: Any, ros1: bool, t_ns: int) -> Any:
-    T = store.types
-    stamp = T["builtin_interfaces/msg/Time"](sec=t_ns // 1_000_000_000,
-                                             nanosec=t_ns % 1_000_000_000)
-    if ros1:
-        return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id="base_link")
-    return T["std_msgs/msg/Header"](stamp=stamp, frame_id="base_link")
-
-
-def _messages(store: Any, ros1: bool, rng: np.random.Generator,
-              gap: tuple[float, float] | None = None) -> list[tuple[str, str, int, Any]]:
-    """(topic, type, log time ns, message) for every message; header stamps are exact."""
-    T = store.types
-    out: list[tuple[str, str, int, Any]] = []
-    zeros9 = np.zeros(9)
-
-    def ns(t: float) -> int:
-        return T0_NS + int(round(t * 1e9))
-
-    times = jittered_times(200.0, rng, t0=0.0, duration=DURATION + 0.2)
-    if gap:
-        times = times[(times < gap[0]) | (times >= gap[1])]
-    truth = smooth_truth(times)
-    for k, t in enumerate(times):
-        s = {n: v[k:k + 1] for n, v in truth.items()}
-        v3 = T["geometry_msgs/msg/Vector3"]
-        msg = T["sensor_msgs/msg/Imu"](
-            header=_header(store, ros1, ns(t)),
-            orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
-            orientation_covariance=zeros9,
-            angular_velocity=v3(x=0.0, y=0.0, z=float(s["yaw_rate"][0])),
-            angular_velocity_covariance=zeros9,
-            linear_acceleration=v3(x=float(s["ax"][0]), y=float(s["ay"][0]), z=9.81),
-            linear_acceleration_covariance=zeros9)
-        out.append(("/imu/data", "sensor_msgs/msg/Imu", ns(t) + 3_000_000, msg))
-    times = jittered_times(50.0, rng, t0=0.01, duration=DURATION + 0.1)
-    truth = smooth_truth(times)
-    for k, t in enumerate(times):
-        s = {n: v[k:k + 1] for n, v in truth.items()}
-        rpm = 60.0 / (2.0 * np.pi)
-        wheels = np.array([s[f"omega_{w}"][0] * rpm for w in ("fl", "fr", "rl", "rr")],
-                          dtype=np.float32)
-        msg = T[VEHICLE_TYPE](header=_header(store, ros1, ns(t)),
-                              steering_wheel_angle=float(np.degrees(s["steer"][0]) * STEER_RATIO),
-                              wheel_speeds=wheels, gear=1)
-        out.append(("/vehicle/state", VEHICLE_TYPE, ns(t) + 5_000_000, msg))
-    status = T["sensor_msgs/msg/NavSatStatus"](status=0, service=1)
-    from sideslip.io.ros import WGS84_A, WGS84_E2
-
-    phi0 = np.radians(LAT0)
-    s2 = np.sin(phi0) ** 2
-    n_r = WGS84_A / np.sqrt(1 - WGS84_E2 * s2)
-    m_r = WGS84_A * (1 - WGS84_E2) / (1 - WGS84_E2 * s2) ** 1.5
-    p0 = smooth_truth(np.array([0.0]))
-    times = np.arange(0.0, DURATION + 0.3, 0.1)
-    truth = smooth_truth(times)
-    for k, t in enumerate(times):
-        s = {n: v[k:k + 1] for n, v in truth.items()}
-        lat = LAT0 + np.degrees((s["pos_y"][0] - p0["pos_y"][0]) / m_r)
-        lon = LON0 + np.degrees((s["pos_x"][0] - p0["pos_x"][0]) / (n_r * np.cos(phi0)))
-        msg = T["sensor_msgs/msg/NavSatFix"](header=_header(store, ros1, ns(t)), status=status,
-                                             latitude=float(lat), longitude=float(lon),
-                                             altitude=500.0, position_covariance=zeros9,
-                                             position_covariance_type=0)
-        out.append(("/gps/fix", "sensor_msgs/msg/NavSatFix", ns(t) + 20_000_000, msg))
-    out.sort(key=lambda x: x[2])
-    return out
-
-
-def _write_bag(path: Path, kind: str, rng: np.random.Generator, **kw: Any) -> None:
-    ros1 = kind == "ros1"
-    store = _store(ros1)
-    msgs = _messages(store, ros1, rng, **kw)
-    if ros1:
-        from rosbags.rosbag1 import Writer as W1
-
-        writer: Any = W1(path)
-    else:
-        from rosbags.rosbag2 import StoragePlugin
-        from rosbags.rosbag2 import Writer as W2
-
-        plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
-        writer = W2(path, version=8, storage_plugin=plugin)
-    conns: dict[str, Any] = {}
-    with writer:
-        for topic, typ, log_ns, msg in msgs:
-            if topic not in conns:
-                conns[topic] = writer.add_connection(topic, typ, typestore=store)
-            data = store.serialize_ros1(msg, typ) if ros1 else store.serialize_cdr(msg, typ)
-            writer.write(conns[topic], log_ns, data)
-
 
 MAP = f"""
 [input]

@@ -6,17 +6,16 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 import sideslip
+from sample_logs import logger_frame as _sae_frame
 from sideslip.errors import SideslipError
 from sideslip.io.tables import write_recording
 from test_io_synth import (
     assert_matches_truth,
     assert_same_estimates,
     canonical_recording,
-    smooth_truth,
 )
 
 MAP = """
@@ -47,20 +46,6 @@ unit = "g"
 source = "Speed_kph"
 unit = "km/h"
 """
-
-
-def _sae_frame(rate: float = 50.0) -> pd.DataFrame:
-    """A logger's CSV: ms, SAE axes (y right), degrees, g, km/h, steering-wheel angle."""
-    t = np.arange(0.0, 8.0, 1.0 / rate) + 0.013
-    s = smooth_truth(t)
-    return pd.DataFrame({
-        "time_ms": t * 1000.0,
-        "SWA_deg": -np.degrees(s["steer"]) * 16.0,
-        "YawRate_dps": -np.degrees(s["yaw_rate"]),
-        "AccX_g": s["ax"] / 9.80665,
-        "AccY_g": -s["ay"] / 9.80665,
-        "Speed_kph": s["vx"] * 3.6,
-    })
 
 
 NAMES = ("steer", "yaw_rate", "ax", "ay", "vx")
