@@ -1,0 +1,78 @@
+"""SIGTERM (a scheduler's kill, `timeout`, systemd) cleans up as Ctrl-C does: no hidden
+``.<name>.part`` file and no output are left, and the exit status is 143 (128 + SIGTERM)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sideslip
+from sideslip.io.tables import write_recording
+
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
+
+
+@pytest.fixture(scope="module")
+def long_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """~17 min of 100 Hz (20 s of the paper's sine, repeated): `robust` takes seconds."""
+    part = sideslip.simulate("paper-sine", duration=20.0, seed=1).without_truth()
+    n, reps = len(part), 50
+    t = np.arange(n * reps) / 100.0
+    channels = {name: np.tile(part[name], reps) for name in part.names}
+    path = tmp_path_factory.mktemp("sigterm") / "long.parquet"
+    write_recording(sideslip.Recording(t=t, channels=channels), path)
+    return path
+
+
+def _wait_for(predicate, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_sigterm_leaves_no_part_file_and_no_output(long_log: Path, tmp_path: Path,
+                                                   suffix: str) -> None:
+    out = tmp_path / f"est{suffix}"
+    proc = subprocess.Popen([sys.executable, "-m", "sideslip", "estimate", str(long_log),
+                             "--out", str(out), "--quiet"], stderr=subprocess.PIPE, text=True)
+    try:
+        started = _wait_for(lambda: any(tmp_path.glob(".*.part")) or proc.poll() is not None,
+                            timeout=120)
+        assert started and proc.poll() is None, "the estimate ended before it could be stopped"
+        time.sleep(0.3)  # well into the pieces
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:  # pragma: no cover - only if the handler failed
+            proc.kill()
+    assert proc.returncode == 128 + signal.SIGTERM == 143
+    assert err.strip().splitlines()[-1] == "terminated"
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []  # no .part, no half output
+
+
+def test_main_restores_the_previous_sigterm_handler(capsys: pytest.CaptureFixture[str]) -> None:
+    from sideslip.cli import main
+
+    def mine(signum: int, frame: object) -> None:  # pragma: no cover - never called
+        pass
+
+    before = signal.signal(signal.SIGTERM, mine)
+    try:
+        with pytest.raises(SystemExit):
+            main(["--version"])
+        assert signal.getsignal(signal.SIGTERM) is mine
+    finally:
+        signal.signal(signal.SIGTERM, before)
+    capsys.readouterr()
