@@ -193,75 +193,12 @@ def info(
     if as_json:
         _print_json({**found.to_dict(), "map": None if write_map is None else str(write_map)})
         return
-    _print_info(found)
+    from sideslip._console import print_info
+
+    print_info(found)
     if write_map is not None:
         typer.echo(f"wrote {write_map}: a starter channel map; check its TODO lines, then "
                    f"sideslip estimate {log} --channels {write_map}")
-
-
-def _compact(fields: list[str]) -> str:
-    """``a.x, a.y, w[0], w[1]`` as ``a.{x,y}, w[0..1]`` (field paths of a message)."""
-    groups: dict[tuple[str, str], list[str]] = {}
-    for f in fields:
-        if f.endswith("]"):
-            key, leaf = (f[:f.rindex("[")], "[]"), f[f.rindex("[") + 1:-1]
-        else:
-            head, _, leaf = f.rpartition(".")
-            key = (head, ".")
-        groups.setdefault(key, []).append(leaf)
-    parts = []
-    for (head, kind), leaves in groups.items():
-        if kind == "[]":
-            parts.append(f"{head}[{leaves[0]}..{leaves[-1]}]" if len(leaves) > 1
-                         else f"{head}[{leaves[0]}]")
-        elif not head:
-            parts += leaves
-        else:
-            parts.append(f"{head}.{leaves[0]}" if len(leaves) == 1
-                         else f"{head}.{{{','.join(leaves)}}}")
-    return ", ".join(parts)
-
-
-def _print_info(found: Any) -> None:
-    from rich.console import Console
-    from rich.table import Table
-    from rich.text import Text
-
-    console = Console()
-    length = "" if found.duration is None else f", {found.duration:.1f} s"
-    what = {"table": "columns", "ros": "topics", "mdf": "channels"}[found.kind]
-    title = f"{found.path.name}: {found.format}, {len(found.entries)} {what}{length}"
-    table = Table(title=title, min_width=min(len(title) + 4, console.width))
-    heads = {"table": ("column", "dtype", "rows", "finite", "min", "max", "rate [Hz]"),
-             "ros": ("topic", "type", "messages", "rate [Hz]"),
-             "mdf": ("channel", "group", "unit", "samples", "rate [Hz]", "group comment")}
-    for head in heads[found.kind]:
-        table.add_column(Text(head), justify="right" if head in (
-            "rows", "finite", "min", "max", "rate [Hz]", "messages", "samples", "group")
-            else "left", overflow="fold")
-
-    def num(x: float | None, spec: str = ".4g") -> str:
-        return "-" if x is None else format(x, spec)
-
-    for e in found.entries:
-        rate = num(e.rate, ".1f")
-        cells: tuple[str, ...]
-        if found.kind == "table":
-            cells = (e.name, e.type, str(e.count), num(e.finite, "d"), num(e.minimum),
-                     num(e.maximum), rate)
-        elif found.kind == "ros":
-            cells = (e.name, e.type, str(e.count), rate)
-        else:
-            cells = (e.name, str(e.group), e.unit or "", str(e.count), rate, e.comment)
-        table.add_row(*(Text(c) for c in cells))
-    console.print(table)
-    if found.kind == "ros":  # below the table: fields lists are long, topics narrow
-        console.print(Text("numeric fields (for [channels.<name>] source = "
-                           "\"<topic>.<field>\"):"))
-        for e in found.entries:
-            console.print(Text(f"  {e.name}: {_compact([f for f, _ in e.fields]) or '-'}"))
-    for note in found.notes:
-        typer.echo(f"note: {note}", err=True)
 
 
 @app.command()
