@@ -19,7 +19,8 @@ Printed, per hour of log: beta RMSE and max |error| over valid samples [deg], th
 fraction, resets, the smallest eigenvalue of P and the largest relative asymmetry; then the
 totals, the throughput, and whether the two runs agree bit for bit. The exit status is 1 when
 any output is non-finite, a row is missing, P loses symmetry or definiteness, or the last hour's
-RMSE exceeds the first hour's by more than 20 %.
+RMSE exceeds the second hour's by more than 20 % (the first holds the robust filter's
+convergence from the file's parameters).
 
 ``--method robust`` runs the robust filter instead (its bank of two unscented filters; the log
 has no pose, so without the pose block) through ``RobustFilter.run_pieces`` once: the
@@ -90,7 +91,10 @@ def error_figures(err: np.ndarray, valid: np.ndarray, resets: np.ndarray, window
                   asym: np.ndarray | None = None) -> dict[str, Any]:
     """``per_hour`` (a row per ``window`` samples; a last partial window under half is
     dropped), ``rmse_deg`` and ``drift_ratio`` of the beta error ``err`` [deg] over the
-    ``valid`` samples; ``resets`` marks the reset samples."""
+    ``valid`` samples; ``resets`` marks the reset samples. ``drift_ratio`` is the last
+    window's RMSE over the second's: the first holds the robust filter's convergence from the
+    file's parameters, which is a change of level once, not a drift (the EKF has none, and
+    the short soak's test holds every window to 1.05 times its first)."""
     n = err.size
     per_hour = []
     for a in range(0, n - window // 2, window):
@@ -105,7 +109,8 @@ def error_figures(err: np.ndarray, valid: np.ndarray, resets: np.ndarray, window
             row["asym"] = float(asym[sl].max())
         per_hour.append(row)
     return {"per_hour": per_hour, "rmse_deg": float(np.sqrt(np.mean(err[valid] ** 2))),
-            "drift_ratio": per_hour[-1]["rmse_deg"] / per_hour[0]["rmse_deg"]}
+            "drift_ratio": per_hour[-1]["rmse_deg"] / per_hour[min(1, len(per_hour) - 1)]
+            ["rmse_deg"]}
 
 
 def soak(rec: Any, *, covariance: bool = True, window_s: float = 3600.0) -> dict[str, Any]:
@@ -204,7 +209,7 @@ def failures(fig: dict[str, Any]) -> list[str]:
     if fig.get("max_asymmetry", 0.0) > 1e-9:
         out.append(f"covariance asymmetric ({fig['max_asymmetry']:.2e})")
     if fig["drift_ratio"] > 1.2:
-        out.append(f"beta RMSE grows: last/first hour = {fig['drift_ratio']:.2f}")
+        out.append(f"beta RMSE grows: last/second hour = {fig['drift_ratio']:.2f}")
     return out
 
 

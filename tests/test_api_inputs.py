@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import sideslip
-from sideslip.io.tables import read_estimates, write_recording
+from sideslip.io import read_estimates
+from sideslip.io.tables import write_recording
 
 
 @pytest.fixture(scope="module")

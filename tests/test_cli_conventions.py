@@ -186,7 +186,8 @@ def test_estimate_reads_stdin_and_writes_stdout(run_csv: Path, tmp_path: Path) -
                           input=run_csv.read_bytes())
     assert piped.exit_code == 0, piped.output
     assert piped.stdout_bytes == (tmp_path / "e.csv").read_bytes()
-    assert list(tmp_path.iterdir()) == [tmp_path / "e.csv"]  # nothing else left behind
+    # nothing else left behind: the CSV and its metadata sidecar
+    assert sorted(tmp_path.iterdir()) == [tmp_path / "e.csv", tmp_path / "e.csv.json"]
 
 
 def test_stdin_parquet_and_stdout_summary_on_stderr(run_csv: Path, tmp_path: Path) -> None:

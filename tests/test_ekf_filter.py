@@ -10,6 +10,7 @@ import pytest
 
 from sideslip.estimates import ESTIMATE_COLUMNS
 from sideslip.estimators import EkfConfig, EkfState, PaperEKF, Reason, State, run_ekf
+from sideslip.estimators.paper_ekf import interval_mean
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.physics.wheels import WHEELS
 from sideslip.recording import Recording
@@ -70,7 +71,8 @@ def test_step_and_run_give_identical_numbers() -> None:
     rec = _sine(duration=3.0)
     ekf = PaperEKF(VEHICLE)
     est = ekf.run(rec, backend="numpy")  # the reference loop (the compiled one: to round-off)
-    u = ekf.inputs(rec["steer"], rec["ax"], rec["ay"])
+    # run() steps with the inputs over each sample interval (paper_ekf.interval_mean)
+    u = ekf.inputs(*(interval_mean(rec[name]) for name in ("steer", "ax", "ay")))
     vx = 0.5 * VEHICLE.tires.wheel_radius * (rec["omega_rl"] + rec["omega_rr"])
     z = ekf.measurements(rec["yaw_rate"], vx, rec["ax"], rec["ay"])
     state = ekf.initial_state(u[0], z[0])

@@ -154,7 +154,8 @@ def test_an_abrupt_step_of_any_channel_never_gives_a_valid_beta_far_off(method: 
                                                                          step: str) -> None:
     """15 -> 22 m/s in one sample, a heading that jumps 40 deg, offsets that appear at once:
     whatever the filter makes of it, beta more than 5 deg from the truth (whose |beta| stays
-    under 1.5 deg here) is not valid; and the estimate does not give up on the rest."""
+    under 1.5 deg here) is not valid; and the estimate does not give up on the rest (with ay
+    3 m/s^2 off, half the log: the kinematics then disagree with any beta)."""
     rec = _clean()
     channels, magnitude = STEPS[step]
     for name in channels:
@@ -164,5 +165,5 @@ def test_an_abrupt_step_of_any_channel_never_gives_a_valid_beta_far_off(method: 
     assert np.max(np.abs(truth)) < math.radians(1.5)
     err = np.degrees(np.abs(est["beta"] - truth))
     assert err[est.valid].max() < 5.0, (err[est.valid].max(), step)
-    assert est.valid.mean() > 0.5
+    assert est.valid.mean() > 0.4
     assert est.metadata["reason_codes"][str(int(Reason.IMPLAUSIBLE))] == "implausible"

@@ -600,8 +600,9 @@ class PaperEKF:
         state : EkfState
             State after the previous sample.
         u : ndarray, shape (5,)
-            Input of this sample (:meth:`inputs`), held over the interval (paper Eq 12). Build
-            it from the last *available* accelerations when ax or ay is masked.
+            Input over the interval ending at this sample (:meth:`inputs`), held (paper Eq 12):
+            :meth:`run` passes the mean of the interval's two samples (:func:`interval_mean`).
+            Build it from the last *available* accelerations when ax or ay is masked.
         z : ndarray, shape (4,)
             Measurement of this sample (:meth:`measurements`); masked entries are ignored (they
             may be NaN).

@@ -979,7 +979,8 @@ class RobustFilter:
         ----------
         state : RobustState
         u : ndarray, shape (5,)
-            Input (:meth:`inputs`), held over the interval.
+            Input (:meth:`inputs`) over the interval, held: :meth:`run` passes the mean of
+            the interval's two samples (:func:`.paper_ekf.interval_mean`).
         z : ndarray, shape (4,)
             [r, Vx, ax, ay] (:meth:`measurements`).
         dt : float

@@ -273,11 +273,12 @@ def _pandas_frame(path: Path, kind: str, table: Any, dialect: Dialect = PLAIN) -
 
     if kind == "csv":
         try:
-            # round_trip: the correctly rounded float parser (pandas' default is 1 ulp off
-            # on some values in pandas 2.0; Arrow's fast path is correctly rounded)
+            # pandas < 3: its default float parser is 1 ulp off on some values (2.0),
+            # "round_trip" is correctly rounded, as Arrow's fast path and pandas 3's default
+            exact = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 \
+                else {}
             return pd.read_csv(path, comment="#", skipinitialspace=True,
-                               sep=dialect.separator, decimal=dialect.decimal,
-                               float_precision="round_trip")
+                               sep=dialect.separator, decimal=dialect.decimal, **exact)
         except UnicodeDecodeError:
             raise SideslipError(f"{path}: not a text CSV file (binary content)") from None
         except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
