@@ -102,3 +102,41 @@ def test_reason_names_of_the_robust_estimates() -> None:
     assert {"ok", "settling", "dropout", "outlier", "gap"} <= set(names)
     assert est.metadata["reason_codes"]["10"] == "nis_alarm"
     np.testing.assert_array_equal(names == "dropout", est["reason"] == RobustReason.DROPOUT)
+
+
+def _joined(first: Recording, second: Recording) -> Recording:
+    """Two runs end to end as bench/throughput.py joins them: time and position continue, the
+    heading starts again from the second run's own (a jump of the pose's reference)."""
+    t0 = first.t[-1] + 0.01
+    x0, y0 = first["pos_x"][-1], first["pos_y"][-1]
+    names = [n for n in first.names if n in second.names]
+    channels = {}
+    for n in names:
+        b = second[n]
+        if n == "pos_x":
+            b = b - b[0] + x0
+        elif n == "pos_y":
+            b = b - b[0] + y0
+        channels[n] = np.concatenate([first[n], b])
+    return Recording(t=np.concatenate([first.t, second.t - second.t[0] + t0]), channels=channels)
+
+
+def test_a_jump_of_the_pose_reference_is_re_anchored_not_fused() -> None:
+    """At the join the heading steps by the first run's final heading (41 deg here) while the
+    gyro saw no turn: the step gate rejects the fix, then re-anchors the pose block on it;
+    without it the heading was fused and beta reached 89 deg with valid = 1."""
+    first = sideslip.simulate("step", vehicle="punto", seed=0)  # ends in a steady turn
+    second = sideslip.simulate("sine-dwell", vehicle="punto", seed=0)
+    rec = _joined(first, second)
+    jump = np.degrees(abs(float(first["heading"][-1]) - float(second["heading"][0])))
+    assert jump > 20.0
+    est = run_robust(rec, "punto")
+    truth = np.concatenate([first["true_beta"], second["true_beta"]])
+    err = np.degrees(np.abs(est["beta"] - truth))
+    join = first.t.size
+    window = slice(join, join + 50)
+    assert np.all(est["reason"][window][:20] == RobustReason.OUTLIER)  # the run's 0.2 s
+    # measured 0.95 deg, right after the join, where the truth itself steps by 0.9 deg (the
+    # car leaves a steady turn for a straight in one sample); 89 deg before the gate
+    assert err[est.valid].max() < 1.5
+    assert est.valid[join:].mean() > 0.97
