@@ -7,18 +7,18 @@ import sys
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
+from cli_runner import cli_runner
 from sideslip.cli import app
 
-runner = CliRunner()
+runner = cli_runner()
 
 
 def _fails_cleanly(args: list[str], message: str) -> None:
     result = runner.invoke(app, args)
     assert result.exit_code == 2, result.output
     assert result.exception is None or isinstance(result.exception, SystemExit)
-    err = result.stderr if hasattr(result, "stderr") else result.output
+    err = result.stderr
     assert "Traceback" not in err
     assert message in err
 

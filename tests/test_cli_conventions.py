@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
 import sideslip
+from cli_runner import cli_runner
 from sideslip.cli import app, main
 
-runner = CliRunner()
+runner = cli_runner()
 
 if sys.version_info >= (3, 11):
     import tomllib

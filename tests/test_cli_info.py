@@ -11,16 +11,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 import sideslip
+from cli_runner import cli_runner
 from sample_logs import T0_NS, logger_frame, ros_messages, ros_store, write_bag, write_mf4
 from sideslip.cli import app
 from sideslip.errors import SideslipError
 from sideslip.io.channel_map import load_channel_map
 from synthetic import assert_matches_truth
 
-runner = CliRunner()
+runner = cli_runner()
 BAGS = ["ros1", "sqlite3", "mcap"]
 
 

@@ -12,13 +12,13 @@ from typing import Any
 import numpy as np
 import pytest
 from rich.console import Console
-from typer.testing import CliRunner
 
 import sideslip
+from cli_runner import cli_runner
 from sideslip.cli import app
 from sideslip.io import _progress
 
-runner = CliRunner()
+runner = cli_runner()
 
 
 @pytest.fixture()

@@ -19,7 +19,8 @@ import shlex
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
+
+from cli_runner import cli_runner
 
 DOC = Path(__file__).parents[1] / "docs" / "logs.md"
 FENCE = re.compile(r"^```(?P<info>[^\n`]*)\n(?P<body>.*?)^```[ \t]*$", re.M | re.S)
@@ -61,7 +62,7 @@ def test_the_examples_in_docs_logs_md_run(tmp_path: Path,
     assert kinds.count("python") >= 3 and kinds.count("file") >= 2 and "console" in kinds
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {"__name__": "__docs__"}
-    runner = CliRunner()
+    runner = cli_runner()
     commands = 0
     for line, kind, arg, body in blocks:
         where = f"docs/logs.md:{line}"

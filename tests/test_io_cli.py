@@ -6,12 +6,12 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
+from cli_runner import cli_runner
 from sideslip.cli import app
 from test_io_tables import MAP, _sae_frame
 
-runner = CliRunner()
+runner = cli_runner()
 
 
 @pytest.fixture()

@@ -6,15 +6,15 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
 import test_io_mdf
 import test_io_ros
+from cli_runner import cli_runner
 from sideslip.cli import app
 from test_io_tables import MAP as CSV_MAP
 from test_io_tables import _sae_frame
 
-runner = CliRunner()
+runner = cli_runner()
 
 
 @pytest.fixture(scope="module")

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
 import sideslip
+from cli_runner import cli_runner
 from sideslip.cli import app
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
@@ -32,7 +32,7 @@ from sideslip.recording import Recording
 pytest.importorskip("mcap")
 pytest.importorskip("asammdf")
 
-runner = CliRunner()
+runner = cli_runner()
 SUV = load_vehicle("suv")
 PUNTO = load_vehicle("punto")
 FORMATS = [".csv", ".parquet", ".mcap", ".mf4"]

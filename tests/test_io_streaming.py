@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 import sideslip
+from cli_runner import cli_runner
 from sideslip.api import estimate_to_file
 from sideslip.cli import app
 from sideslip.errors import SideslipError
@@ -235,7 +235,7 @@ def test_cli_estimate_streams_the_same_file(rec: Recording, whole: Estimates,
                                             tmp_path: Path) -> None:
     log = tmp_path / "log.parquet"
     write_recording(rec, log)
-    result = CliRunner().invoke(app, ["estimate", str(log), "--vehicle", "punto",
+    result = cli_runner().invoke(app, ["estimate", str(log), "--vehicle", "punto",
                                                    "--out", str(tmp_path / "cli.csv")])
     assert result.exit_code == 0, result.output
     assert f"{len(whole)} rows, {int(whole.valid.sum())} valid (method robust)" in result.output

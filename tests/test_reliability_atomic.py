@@ -147,8 +147,7 @@ def test_demo_writes_every_file_atomically(tmp_path: Path,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
     """The demo's figures and metrics.json: written through atomic_path, so a Ctrl-C during the
     demo never leaves a truncated one."""
-    from typer.testing import CliRunner
-
+    from cli_runner import cli_runner
     from sideslip.cli import app
 
     written: list[str] = []
@@ -159,7 +158,7 @@ def test_demo_writes_every_file_atomically(tmp_path: Path,
         return real(path)
 
     monkeypatch.setattr(atomic, "atomic_path", spy)
-    result = CliRunner().invoke(app, ["demo", "--out", str(tmp_path / "demo")])
+    result = cli_runner().invoke(app, ["demo", "--out", str(tmp_path / "demo")])
     assert result.exit_code == 0, result.output
     files = sorted(p.name for p in (tmp_path / "demo").iterdir())
     assert sorted(written) == files

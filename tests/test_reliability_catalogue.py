@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
 import sideslip
+from cli_runner import cli_runner
 from sideslip.cli import app
 from sideslip.estimators.paper_ekf import Reason
 
-runner = CliRunner()
+runner = cli_runner()
 SENSORS = ["steer", "yaw_rate", "ax", "ay", "omega_fl", "omega_fr", "omega_rl", "omega_rr"]
 PUNTO = (Path(sideslip.__file__).parent / "params" / "presets" / "punto.toml").read_text()
 

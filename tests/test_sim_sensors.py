@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid
 
 from sideslip.params import NoiseSpec
 from sideslip.physics.wheels import WHEELS
@@ -116,7 +117,7 @@ def test_wheel_tick_quantisation() -> None:
     assert np.abs(rec["omega_rl"] - rec["true_omega_rl"])[1:].max() <= step + 1e-9
     # over the run the tick count is the wheel angle
     angle = np.sum(rec["omega_rl"][1:] * 0.02)
-    true_angle = np.trapezoid(rec["true_omega_rl"], rec.t)
+    true_angle = trapezoid(rec["true_omega_rl"], rec.t)
     assert abs(angle - true_angle) < 2 * math.pi / 48
 
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 import sideslip
 from sideslip.estimates import ESTIMATE_COLUMNS, Estimates
 from sideslip.estimators.paper_ekf import Reason
+from sideslip.io import read_estimates
 from sideslip.recording import Recording
 from sideslip.timebase import TimeMap, irregular, nominal_rate, to_grid
 
@@ -99,7 +99,7 @@ def test_every_input_sample_gets_one_row_at_its_own_time(holey: Recording, metho
     assert any("irregular time base" in w for w in est.metadata["warnings"])
     out = tmp_path / "est.csv"
     sideslip.estimate_to_file(holey, out, method=method, rows=100)
-    frame = pd.read_csv(out, comment="#")
-    np.testing.assert_allclose(frame["t"], est.t, rtol=0, atol=0)
-    np.testing.assert_allclose(frame["beta"], est["beta"], rtol=1e-12, atol=1e-15)
-    np.testing.assert_array_equal(frame["valid"], est["valid"])
+    back = read_estimates(out)
+    np.testing.assert_array_equal(back.t, est.t)
+    np.testing.assert_allclose(back["beta"], est["beta"], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(back["valid"], est["valid"])
