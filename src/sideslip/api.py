@@ -147,19 +147,68 @@ def estimate_to_file(recording: Recording, out: str | Path,
     """
     from sideslip.io.writers import EstimatesWriter
 
+    writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
+    pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows)
+    with writer:
+        for piece in pieces:
+            writer.write(piece)
+            del piece  # the next piece's arrays are allocated while this one's are freed
+    return writer.summary
+
+
+def estimate_pieces(recording: Recording, vehicle: str | Path | VehicleParams = "punto",
+                    method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None, *,
+                    rows: int | None = None) -> Iterator[Estimates]:
+    """The estimates of :func:`estimate`, ``rows`` samples at a time, in bounded memory.
+
+    The inputs are checked and prepared now (errors and warnings as for :func:`estimate`);
+    the filter then runs as the pieces are taken, its state carried from one to the next, so
+    only one piece's results (with its extras) are held at a time. Each piece has the
+    kinematic beta of its rows and the metadata; concatenated, the pieces' columns are
+    exactly :func:`estimate`'s. :func:`estimate_to_file` writes them; a report draws them
+    (:func:`sideslip.report.estimate_report`).
+
+    Parameters
+    ----------
+    recording : Recording
+        As for :func:`estimate`.
+    vehicle : str, Path or VehicleParams
+        As for :func:`estimate`.
+    method : str
+        As for :func:`estimate`.
+    noise : NoiseSpec, optional
+        As for :func:`estimate`.
+    rows : int, optional
+        Samples per piece (>= 1), default :data:`PIECE_ROWS` of the method (see
+        :func:`estimate_to_file` for the memory it takes).
+
+    Returns
+    -------
+    iterator of Estimates
+        The pieces in time order; the first starts at recording row 0.
+
+    Raises
+    ------
+    SideslipError
+        As for :func:`estimate`; ``rows`` not a positive integer.
+    """
     if rows is None:
         rows = PIECE_ROWS.get(method, PIECE_ROWS["ekf"])
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
-    writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
     job = _Job.start(recording, vehicle, method)
-    with writer:
+
+    def pieces() -> Iterator[Estimates]:
         start = 0
         for piece in job.run_pieces(noise, rows):
-            writer.write(job.finish(piece, start))
-            start += len(piece)
-            del piece  # the next piece's arrays are allocated while this one's are freed
-    return writer.summary
+            n = len(piece)
+            done = job.finish(piece, start)
+            del piece  # held by neither name while the filter makes the next piece
+            yield done
+            del done
+            start += n
+
+    return pieces()
 
 
 @dataclasses.dataclass(frozen=True)

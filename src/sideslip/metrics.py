@@ -229,28 +229,73 @@ def _force_metrics(v: dict[str, float], est: Estimates, rec: Recording,
                                     - (rec["true_fx_fl"] + rec["true_fx_fr"])[mask])
 
 
+#: Names under which :func:`consistency_terms` may be given in ``Estimates.extras`` (one value
+#: per sample), for estimates whose state and covariance extras were not kept (streamed).
+CONSISTENCY_TERMS = ("nees_terms", "nees_dof_terms", "nis_terms", "nis_dof_terms")
+
+
+def consistency_terms(estimates: Estimates, recording: Recording,
+                      rows: slice | None = None) -> dict[str, NDArray[np.float64]]:
+    """Per-sample NEES of the 8-state vector and NIS of the innovations, with their degrees of
+    freedom, under the names of :data:`CONSISTENCY_TERMS`.
+
+    Parameters
+    ----------
+    estimates : Estimates
+        With the extras ``state`` and ``covariance`` (for NEES; also needs the recording's
+        ``true_*`` state channels), ``innovations`` and ``innovation_cov`` (for NIS).
+    recording : Recording
+        The truth.
+    rows : slice, optional
+        The recording rows of ``estimates`` (a piece of a streamed run); default all.
+
+    Returns
+    -------
+    dict of str to ndarray, shape (n,)
+        What the extras allow (NEES, NIS, both or neither), NaN where the estimate is not
+        valid (the metrics are taken over the valid samples). The NIS counts as degrees of
+        freedom only the outputs a sample used (``used``; masked or gated outputs carry zero
+        innovation).
+    """
+    sl = slice(None) if rows is None else rows
+    ex = estimates.extras
+    ok = estimates.valid  # the others may have singular covariances (start-up, standstill)
+    n = len(estimates)
+    out: dict[str, NDArray[np.float64]] = {}
+    if "state" in ex and "covariance" in ex and recording.has(
+            *_TRUTH_STATE, "true_fx_fl", "true_fx_fr"):
+        truth = np.column_stack([recording[c][sl] for c in _TRUTH_STATE]
+                                + [recording["true_fx_fl"][sl] + recording["true_fx_fr"][sl]])
+        err = ex["state"][ok] - truth[ok]
+        out["nees_terms"] = _filled(n, ok, np.einsum(
+            "ni,ni->n", err, np.linalg.solve(ex["covariance"][ok], err[..., None])[..., 0]))
+        out["nees_dof_terms"] = np.full(n, float(err.shape[1]))
+    if "innovations" in ex and "innovation_cov" in ex:
+        nu = ex["innovations"][ok]
+        out["nis_terms"] = _filled(n, ok, np.einsum(
+            "ni,ni->n", nu, np.linalg.solve(ex["innovation_cov"][ok], nu[..., None])[..., 0]))
+        out["nis_dof_terms"] = (np.sum(ex["used"], axis=1, dtype=float) if "used" in ex
+                                else np.full(n, float(nu.shape[1])))
+    return out
+
+
+def _filled(n: int, where: NDArray[np.bool_], values: NDArray[np.float64]) -> NDArray[np.float64]:
+    out = np.full(n, np.nan)
+    out[where] = values
+    return out
+
+
 def _consistency(v: dict[str, float], est: Estimates, rec: Recording,
                  mask: NDArray[np.bool_]) -> None:
-    if "state" in est.extras and "covariance" in est.extras and rec.has(
-            *_TRUTH_STATE, "true_fx_fl", "true_fx_fr"):
-        truth = np.column_stack([rec[c] for c in _TRUTH_STATE]
-                                + [rec["true_fx_fl"] + rec["true_fx_fr"]])[mask]
-        err = est.extras["state"][mask] - truth
-        cov = est.extras["covariance"][mask]
-        nees = np.einsum("ni,ni->n", err, np.linalg.solve(cov, err[..., None])[..., 0])
-        lo, hi = chi2_mean_bounds(err.shape[1], err.shape[0])
+    given = {k: est.extras[k] for k in CONSISTENCY_TERMS if k in est.extras}
+    terms = given or consistency_terms(est, rec)
+    if "nees_terms" in terms:
+        nees = terms["nees_terms"][mask]
+        lo, hi = chi2_mean_bounds(int(terms["nees_dof_terms"][0]), nees.size)
         v["nees_mean"] = float(np.mean(nees))
         v["nees_bound_lo"], v["nees_bound_hi"] = lo, hi
-    if "innovations" in est.extras and "innovation_cov" in est.extras:
-        nu = est.extras["innovations"][mask]
-        s = est.extras["innovation_cov"][mask]
-        nis = np.einsum("ni,ni->n", nu, np.linalg.solve(s, nu[..., None])[..., 0])
-        # Outputs a sample did not use (masked, gated) carry zero innovation: count only the
-        # used ones as degrees of freedom.
-        if "used" in est.extras:
-            dof = float(np.sum(est.extras["used"][mask]))
-        else:
-            dof = float(nu.shape[0] * nu.shape[1])
-        lo, hi = chi2_total_bounds(dof, nu.shape[0])
+    if "nis_terms" in terms:
+        nis = terms["nis_terms"][mask]
+        lo, hi = chi2_total_bounds(float(np.sum(terms["nis_dof_terms"][mask])), nis.size)
         v["nis_mean"] = float(np.mean(nis))
         v["nis_bound_lo"], v["nis_bound_hi"] = lo, hi
