@@ -151,14 +151,15 @@ def report(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar, warnings or summary."),
 ) -> None:
     """Estimate, then write one self-contained HTML page: summary, figures, metrics."""
-    from sideslip.api import estimate as run_estimate
-    from sideslip.report import write_report
+    from functools import partial
+
+    from sideslip.report import estimate_report
 
     if out.suffix.lower() not in (".html", ".htm"):
         raise SideslipError(f"{out}: report must end in .html")
     rec = _read_log(log, channels, quiet)
-    est = _run_estimate(run_estimate, rec, vehicle, method, quiet)
-    write_report(rec, est, out)
+    # streamed: each piece of the filter is drawn and dropped, never held for the whole log
+    _run_estimate(partial(estimate_report, path=out), rec, vehicle, method, quiet)
     if not quiet:
         typer.echo(f"wrote {out}")
 

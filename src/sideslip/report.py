@@ -7,6 +7,12 @@ per-channel source/rate/gaps, notes and plausibility warnings), beta with its +-
 dead-reckoned from the estimated velocities when the log has none, labelled so), the sensor
 signals, lateral and vertical tire forces, friction use, and the metrics table when the
 recording has truth (:func:`sideslip.evaluate`).
+
+The figures are drawn from :class:`sideslip.plots.FigureData` (a few thousand points per line,
+axes that follow the valid data). :func:`estimate_report` makes the page of a log of any length
+in bounded memory: the filter streams (:func:`sideslip.api.estimate_pieces`), each piece is
+folded into the figure data and dropped, and only the columns the metrics need are kept for
+the whole log, and only when the recording has truth to score against.
 """
 
 from __future__ import annotations
@@ -14,23 +20,28 @@ from __future__ import annotations
 import base64
 import html
 import io
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sideslip.estimates import Estimates
+from sideslip import plots
+from sideslip.estimates import ESTIMATE_COLUMNS, Estimates
 from sideslip.io.atomic import write_atomic
+from sideslip.methods import DEFAULT_METHOD
+from sideslip.plots import FigureData
 from sideslip.recording import Recording
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from sideslip.metrics import Metrics
+    from sideslip.params.noise import NoiseSpec
+    from sideslip.params.vehicle import VehicleParams
 
 _DPI = 96
-_G = 9.80665
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:60rem;
@@ -52,60 +63,16 @@ def _png(fig: Figure) -> str:
     return base64.b64encode(buf.getvalue()).decode("ascii")
 
 
-def _axes(height: float = 4.0) -> tuple[Figure, Any]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8.0, height), constrained_layout=True)
-    return fig, ax
-
-
-def fig_gg(rec: Recording) -> Figure:
-    """g-g diagram: measured ay against ax [g], with the 1 g circle."""
-    fig, ax = _axes(4.5)
-    ax.plot(rec["ay"] / _G, rec["ax"] / _G, ".", ms=1.5, alpha=0.5, label="measured")
-    phi = np.linspace(0, 2 * np.pi, 200)
-    ax.plot(np.cos(phi), np.sin(phi), "k:", lw=0.8, label="1 g")
-    ax.set(xlabel="a_y [g]", ylabel="a_x [g]", title="g-g diagram")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    return fig
-
-
-def fig_trajectory(rec: Recording, est: Estimates) -> Figure:
-    """Measured CG track, or dead reckoning from the estimated vx, vy and yaw rate."""
-    from sideslip.plots import fig_trajectory as measured
-
-    if rec.has("pos_x", "pos_y") or rec.has("true_pos_x", "true_pos_y"):
-        return measured(rec)
-    fig, ax = _axes(4.0)
-    t = est.t
-    dt = np.diff(t, prepend=t[0])
-    psi = np.cumsum(est["yaw_rate"] * dt)
-    x = np.cumsum((est["vx"] * np.cos(psi) - est["vy"] * np.sin(psi)) * dt)
-    y = np.cumsum((est["vx"] * np.sin(psi) + est["vy"] * np.cos(psi)) * dt)
-    ax.plot(x, y, lw=1.0, label="dead-reckoned from the estimates (drifts)")
-    ax.set(xlabel="x [m]", ylabel="y [m]", title="trajectory (no position in the log)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=8)
-    return fig
-
-
-def _figures(rec: Recording, est: Estimates) -> list[tuple[str, Figure]]:
-    from sideslip import plots
-
-    return [
-        ("Sideslip angle β (±2σ)", plots.fig_sideslip(rec, est)),
-        ("g-g diagram", fig_gg(rec)),
-        ("Trajectory", fig_trajectory(rec, est)),
-        ("Sensor signals", plots.fig_sensors(rec)),
-        ("Lateral tire forces", plots.fig_lateral_forces(rec, est)),
-        ("Vertical tire loads", plots.fig_vertical_forces(rec, est)),
-        ("Lateral friction use F_y/F_z", plots.fig_friction_use(rec, est)),
-    ]
+#: The figures of the page: caption, whether it shows estimates, how it is drawn.
+_FIGURES: list[tuple[str, bool, Callable[[FigureData], Figure]]] = [
+    ("Sideslip angle β (±2σ)", True, plots.fig_sideslip),
+    ("g-g diagram", False, plots.fig_gg),
+    ("Trajectory", False, plots.fig_trajectory),
+    ("Sensor signals", False, plots.fig_sensors),
+    ("Lateral tire forces (per tire and per axle)", True, plots.fig_lateral_forces),
+    ("Vertical tire loads", True, plots.fig_vertical_forces),
+    ("Lateral friction use F_y/F_z (per tire and per axle)", True, plots.fig_friction_use),
+]
 
 
 def _table(rows: list[list[str]], head: list[str], numeric: set[int] | None = None) -> str:
@@ -117,19 +84,19 @@ def _table(rows: list[list[str]], head: list[str], numeric: set[int] | None = No
     return f"<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>"
 
 
-def _summary(rec: Recording, est: Estimates) -> str:
+def _summary(rec: Recording, data: FigureData) -> str:
     meta: Mapping[str, Any] = rec.metadata
     gap = rec["gap"] if "gap" in rec else np.zeros(len(rec))
+    share = 100.0 * data.valid / max(data.samples, 1)
     rows = [
         ["source", rec.source],
         ["format", str(meta.get("source_format") or "canonical table")],
         ["duration", f"{rec.duration:.2f} s"],
         ["samples", f"{len(rec)} at {rec.rate:.4g} Hz"],
         ["gaps", f"{int(np.sum(gap > 0.5))} samples ({100 * float(np.mean(gap > 0.5)):.1f} %)"],
-        ["valid estimates", f"{int(est.valid.sum())} of {len(est)} "
-                            f"({100 * float(np.mean(est.valid)):.1f} %)"],
-        ["vehicle", str(est.metadata.get("vehicle", ""))],
-        ["method", str(est.metadata.get("method", ""))],
+        ["valid estimates", f"{data.valid} of {data.samples} ({share:.1f} %)"],
+        ["vehicle", str(data.metadata.get("vehicle", ""))],
+        ["method", data.method],
     ]
     out = [_table(rows, ["", ""])]
     info = meta.get("input")
@@ -182,25 +149,31 @@ def render_report(recording: Recording, estimates: Estimates, *,
         from sideslip.api import evaluate
 
         metrics = evaluate(estimates, recording)
+    return _page(recording, FigureData.of(recording, estimates), metrics, title)
+
+
+def _page(recording: Recording, data: FigureData, metrics: Metrics | None,
+          title: str | None) -> str:
     name = title or f"sideslip report: {Path(recording.source).name}"
     parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8>"
              f"<meta name=viewport content='width=device-width,initial-scale=1'>"
              f"<title>{html.escape(name)}</title><style>{_CSS}</style></head><body>",
-             f"<h1>{html.escape(name)}</h1>", "<h2>Input</h2>", _summary(recording, estimates)]
+             f"<h1>{html.escape(name)}</h1>",
+             f"<p>Estimated with the <b>{html.escape(data.method)}</b> method on the "
+             f"<b>{html.escape(str(data.metadata.get('vehicle', '')))}</b> vehicle.</p>",
+             "<h2>Input</h2>", _summary(recording, data)]
     if metrics is not None:
         parts += ["<h2>Metrics against the truth</h2>", _metrics_html(metrics)]
-    for caption, fig in _figures(recording, estimates):
+    for caption, estimated, draw in _FIGURES:
         alt = html.escape(caption, quote=True)
-        parts.append(f"<h2>{html.escape(caption)}</h2><figure><img alt=\"{alt}\" "
-                     f"src=\"data:image/png;base64,{_png(fig)}\"></figure>")
+        head = f"{caption}, {data.method}" if estimated else caption
+        parts.append(f"<h2>{html.escape(head)}</h2><figure><img alt=\"{alt}\" "
+                     f"src=\"data:image/png;base64,{_png(draw(data))}\"></figure>")
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
-def write_report(recording: Recording, estimates: Estimates, path: str | Path, *,
-                 metrics: Metrics | None = None, title: str | None = None) -> Path:
-    """Write :func:`render_report` to ``path`` atomically; return the path."""
-    page = render_report(recording, estimates, metrics=metrics, title=title)
+def _write_page(page: str, path: str | Path) -> Path:
     path = Path(path)
 
     def write(tmp: Path) -> None:
@@ -208,3 +181,126 @@ def write_report(recording: Recording, estimates: Estimates, path: str | Path, *
 
     write_atomic(path, write)
     return path
+
+
+def write_report(recording: Recording, estimates: Estimates, path: str | Path, *,
+                 metrics: Metrics | None = None, title: str | None = None) -> Path:
+    """Write :func:`render_report` to ``path`` atomically; return the path.
+
+    For a long log, :func:`estimate_report` makes the same page without holding the
+    whole-log estimates.
+    """
+    return _write_page(render_report(recording, estimates, metrics=metrics, title=title), path)
+
+
+def estimate_report(recording: Recording, path: str | Path,
+                    vehicle: str | Path | VehicleParams = "punto", method: str = DEFAULT_METHOD,
+                    noise: NoiseSpec | None = None, *, rows: int | None = None,
+                    title: str | None = None,
+                    progress: Callable[[int], None] | None = None) -> WrittenReport:
+    """Estimate piece by piece and write the report, in memory bounded by the log's own.
+
+    The page is :func:`write_report`'s for ``estimate(recording, vehicle, method, noise)``,
+    but the estimates are never held for the whole log: each piece of the filter
+    (:func:`sideslip.api.estimate_pieces`) is folded into the figure data (a few thousand
+    points per line) and dropped. With truth in the recording (``true_beta``), the columns
+    the metrics read (:data:`~sideslip.estimates.ESTIMATE_COLUMNS`) and the per-sample
+    NEES/NIS terms (:func:`~sideslip.metrics.consistency_terms`) are kept, ~0.2 kB a sample.
+
+    Parameters
+    ----------
+    recording : Recording
+        The input, as read.
+    path : str or Path
+        The HTML file (written atomically).
+    vehicle : str, Path or VehicleParams
+        As for :func:`sideslip.estimate`.
+    method : str
+        As for :func:`sideslip.estimate`.
+    noise : NoiseSpec, optional
+        As for :func:`sideslip.estimate`.
+    rows : int, optional
+        Samples per piece (default the method's, :data:`sideslip.api.PIECE_ROWS`).
+    title : str, optional
+        Page title; default the source's file name.
+    progress : callable, optional
+        Called with the number of samples just finished after each piece (a progress bar's
+        ``advance``); they add up to ``len(recording)``.
+
+    Returns
+    -------
+    WrittenReport
+        The page, the samples and valid samples estimated, the estimates' metadata (incl.
+        ``warnings``).
+
+    Raises
+    ------
+    SideslipError
+        As for :func:`sideslip.estimate`.
+    """
+    from sideslip.api import estimate_pieces
+
+    pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows)
+    data = FigureData(recording)
+    kept = _MetricColumns(recording) if "true_beta" in recording else None
+    start = 0
+    for piece in pieces:
+        n = len(piece)
+        data.add(piece, start)
+        if kept is not None:
+            kept.add(piece, start)
+        del piece  # nothing of a piece outlives it but what was folded in
+        start += n
+        if progress is not None:
+            progress(n)
+    metrics = kept.evaluate(data.metadata) if kept is not None else None
+    page = _write_page(_page(recording, data, metrics, title), path)
+    return WrittenReport(page, data.samples, data.valid, data.metadata)
+
+
+@dataclass(frozen=True)
+class WrittenReport:
+    """What :func:`estimate_report` wrote.
+
+    Parameters
+    ----------
+    path : Path
+        The page.
+    rows : int
+        Samples estimated.
+    valid : int
+        Samples marked valid.
+    metadata : mapping
+        The estimates' metadata (method, vehicle, ``warnings``).
+    """
+
+    path: Path
+    rows: int
+    valid: int
+    metadata: Mapping[str, Any]
+
+
+class _MetricColumns:
+    """The whole-log columns :func:`sideslip.evaluate` reads, filled piece by piece, and the
+    per-sample NEES/NIS terms of each piece (its state and covariance extras are dropped)."""
+
+    def __init__(self, recording: Recording) -> None:
+        self.recording = recording
+        n = len(recording)
+        self.columns = {name: np.empty(n) for name in ESTIMATE_COLUMNS}
+        self.terms: dict[str, np.ndarray] = {}
+
+    def add(self, piece: Estimates, start: int) -> None:
+        from sideslip.metrics import consistency_terms
+
+        rows = slice(start, start + len(piece))
+        for name, column in self.columns.items():
+            column[rows] = piece[name]
+        for name, values in consistency_terms(piece, self.recording, rows).items():
+            self.terms.setdefault(name, np.full(len(self.recording), np.nan))[rows] = values
+
+    def evaluate(self, metadata: Mapping[str, Any]) -> Metrics:
+        from sideslip.api import evaluate
+
+        est = Estimates(columns=self.columns, metadata=metadata, extras=self.terms)
+        return evaluate(est, self.recording)
