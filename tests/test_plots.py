@@ -74,9 +74,19 @@ def _panel(fig, title: str):  # type: ignore[no-untyped-def]
     return next(ax for ax in fig.axes if ax.get_title() == title)
 
 
+def _without_friction_use_columns(est: Estimates) -> Estimates:
+    """As an estimates file written before the axle and mu_y std columns existed."""
+    new = {*(f"mu_y_{w}_std" for w in WHEELS), "fy_front", "fy_rear", "fy_front_std",
+           "fy_rear_std", "mu_y_front", "mu_y_rear", "mu_y_front_std", "mu_y_rear_std"}
+    return Estimates(columns={k: v for k, v in est.columns.items() if k not in new},
+                     metadata=est.metadata)
+
+
 def test_friction_use_per_tire_and_per_axle_with_truth_and_limit(
         sim: Recording, runs: dict[str, Estimates]) -> None:
-    est = runs["ekf"]
+    """Of an estimates file without the axle columns: the axle mu_y from the tires' forces and
+    loads, the truth, ±mu, and no band (there is no std to draw one from)."""
+    est = _without_friction_use_columns(runs["ekf"])
     fig = plots.fig_friction_use(FigureData.of(sim, est))
     assert len(fig.axes) == 6
     for w, title in zip(WHEELS, ("front left", "front right", "rear left", "rear right"),
@@ -97,7 +107,25 @@ def test_friction_use_per_tire_and_per_axle_with_truth_and_limit(
         levels = sorted(line.get_ydata()[0] for line in ax.get_lines()
                         if line.get_linestyle() == ":")
         assert levels == pytest.approx([-mu, mu])
-        assert not ax.collections or all("±2σ" not in c.get_label() for c in ax.collections)
+        assert all("±2σ" not in c.get_label() for c in ax.collections)
+
+
+@pytest.mark.parametrize("method", ["ekf", "robust"])
+def test_friction_use_bands_are_the_estimates_std(sim: Recording, runs: dict[str, Estimates],
+                                                  method: str) -> None:
+    """With the estimators' mu_y_*_std and axle columns: mu ± 2 std where valid, the axle
+    mu_y as the estimator gives it."""
+    est = runs[method]
+    fig = plots.fig_friction_use(FigureData.of(sim, est))
+    ok = est.valid
+    for key, title in (("fl", "front left"), ("rr", "rear right"), ("front", "front axle"),
+                       ("rear", "rear axle")):
+        band = _band_vertices(_panel(fig, title))
+        mu, std = est[f"mu_y_{key}"][ok], est[f"mu_y_{key}_std"][ok]
+        assert band[:, 1].max() == pytest.approx((mu + 2 * std).max())
+        assert band[:, 1].min() == pytest.approx((mu - 2 * std).min())
+    line = _lines(_panel(fig, "front axle"))[f"estimate ({method})"]
+    np.testing.assert_array_equal(line.get_ydata(), est["mu_y_front"])
 
 
 def test_friction_use_draws_the_robust_methods_friction(sim: Recording,
@@ -149,6 +177,13 @@ def test_lateral_forces_per_tire_with_bands_and_axle_sums(sim: Recording,
     np.testing.assert_allclose(lines["estimate (ekf)"].get_ydata(), est["fy_fl"] + est["fy_fr"])
     np.testing.assert_allclose(lines["truth"].get_ydata(),
                                sim["true_fy_fl"] + sim["true_fy_fr"])
+    band = _band_vertices(_panel(fig, "front axle"))
+    top = (est["fy_front"] + 2 * est["fy_front_std"])[ok].max()
+    assert band[:, 1].max() == pytest.approx(top)
+    old = plots.fig_lateral_forces(FigureData.of(sim, _without_friction_use_columns(est)))
+    np.testing.assert_allclose(_lines(_panel(old, "front axle"))["estimate (ekf)"].get_ydata(),
+                               est["fy_fl"] + est["fy_fr"])
+    assert all("±2σ" not in c.get_label() for c in _panel(old, "front axle").collections)
 
 
 def test_sideslip_band_and_axis_are_the_settled_filters(sim: Recording,

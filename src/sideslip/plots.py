@@ -446,7 +446,8 @@ def fig_sideslip(data: FigureData) -> Figure:
     fig, ax = _figure(1, 1, 4.0)
     env = data.series
     _band(ax[0], env, "beta", color="tab:blue", alpha=0.2, label="estimate ±2σ (valid)")
-    _line(ax[0], env, "beta", color="tab:blue", lw=1.2, label=f"β estimated ({data.method})")
+    _line(ax[0], env, "beta", color="tab:blue", lw=1.2, zorder=3,
+          label=f"β estimated ({data.method})")
     _line(ax[0], env, "beta_kinematic", color="tab:orange", lw=0.8, label="β kinematic (Eq 20)")
     _line(ax[0], env, "true_beta", color="k", ls="--", lw=0.9, label="β truth")
     _shade_invalid(ax[0], data, "not valid")
