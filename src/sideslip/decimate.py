@@ -39,6 +39,9 @@ DEFAULT_BINS = 1_500
 PATH_POINTS = 5_000
 #: Valid values of a series kept (every k-th) for the percentiles of its axis.
 SAMPLE_VALUES = 8_192
+#: Samples of small pieces collected before they are folded in (the per-call cost of numpy
+#: dominates pieces of a few thousand samples): ~9 MB for 70 series.
+FOLD_ROWS = 16_384
 
 
 @dataclass
@@ -94,8 +97,11 @@ class Envelope:
         self._width = max(self.t_stop - self.t_start, 1e-12) / self.bins
         self._state: dict[str, _Bins] = {}
         self._raw: dict[str, list[tuple[Array, Array, NDArray[np.bool_]]]] = {}
+        self._pending: dict[tuple[str, ...], list[tuple[Array, list[Array], NDArray[np.bool_]]]]
+        self._pending = {}
 
     def __contains__(self, name: object) -> bool:
+        self._fold_all()
         return name in self._state or name in self._raw
 
     def add(self, t: ArrayLike, series: Mapping[str, ArrayLike],
@@ -122,12 +128,31 @@ class Envelope:
             for name, y in series.items():
                 self._raw.setdefault(name, []).append((t, np.asarray(y, dtype=float)[sel], ok))
             return
+        key = tuple(series)
+        pending = self._pending.setdefault(key, [])
+        # copies: a column of a filter's piece is a view that would keep the whole piece alive
+        pending.append((t, [np.array(series[n], dtype=float)[sel] for n in key], ok))
+        if sum(p[0].size for p in pending) >= FOLD_ROWS:
+            self._fold(key)
+
+    def _fold_all(self) -> None:
+        for key in list(self._pending):
+            self._fold(key)
+
+    def _fold(self, key: tuple[str, ...]) -> None:
+        pending = self._pending.pop(key, [])
+        if not pending:
+            return
+        t = np.concatenate([p[0] for p in pending])
+        ok = np.concatenate([p[2] for p in pending])
         b = np.minimum(((t - self.t_start) / self._width).astype(np.int64), self.bins - 1)
         starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
         at = b[starts]
-        for name, values in series.items():
-            y = np.asarray(values, dtype=float)[sel]
-            s = self._state.setdefault(name, _Bins.empty(self.bins))
+        for k, name in enumerate(key):
+            y = np.concatenate([p[1][k] for p in pending])
+            s = self._state.get(name)
+            if s is None:
+                s = self._state[name] = _Bins.empty(self.bins)
             s.lo[at] = np.fmin(s.lo[at], np.fmin.reduceat(y, starts))
             s.hi[at] = np.fmax(s.hi[at], np.fmax.reduceat(y, starts))
             s.first[at] = np.where(np.isnan(s.first[at]), y[starts], s.first[at])
@@ -145,6 +170,10 @@ class Envelope:
         return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
                 np.concatenate([p[2] for p in parts]))
 
+    def _bins(self, name: str) -> _Bins:
+        self._fold_all()
+        return self._state[name]
+
     def _left(self) -> Array:
         return self.t_start + self._width * np.arange(self.bins)
 
@@ -157,7 +186,7 @@ class Envelope:
         if self.whole:
             t, y, _ = self._raw_of(name)
             return t, y
-        s = self._state[name]
+        s = self._bins(name)
         min_first = np.abs(s.first - s.lo) <= np.abs(s.first - s.hi)
         a = np.where(min_first, s.lo, s.hi)
         b = np.where(min_first, s.hi, s.lo)
@@ -173,7 +202,7 @@ class Envelope:
             return t, lo, self._raw_of(upper)[1]
         left = self._left()
         t = np.column_stack([left, left + self._width]).ravel()
-        return (t, np.repeat(self._state[lower].lo, 2), np.repeat(self._state[upper].hi, 2))
+        return (t, np.repeat(self._bins(lower).lo, 2), np.repeat(self._bins(upper).hi, 2))
 
     def flag(self, name: str) -> tuple[Array, NDArray[np.bool_]]:
         """Where a 0/1 series is ever 1: (t, mask), a bin wide in a reduced log."""
@@ -182,7 +211,7 @@ class Envelope:
             return t, y > 0.5
         left = self._left()
         t = np.column_stack([left, left + self._width]).ravel()
-        return t, np.repeat(self._state[name].hi > 0.5, 2)
+        return t, np.repeat(self._bins(name).hi > 0.5, 2)
 
     def valid_values(self, name: str) -> Array:
         """The finite values ``name`` took on valid samples: all of them in a log kept whole,
@@ -191,14 +220,14 @@ class Envelope:
             _, y, ok = self._raw_of(name)
             y = y[ok]
             return y[np.isfinite(y)]
-        return np.concatenate(self._state[name].sample)
+        return np.concatenate(self._bins(name).sample)
 
     def extremes(self, name: str) -> tuple[float, float]:
         """(min, max) over the valid samples of ``name`` (nan, nan when there is none)."""
         if self.whole:
             y = self.valid_values(name)
             return (float(y.min()), float(y.max())) if y.size else (np.nan, np.nan)
-        s = self._state[name]
+        s = self._bins(name)
         if np.all(np.isnan(s.valid_lo)):
             return (np.nan, np.nan)
         return float(np.nanmin(s.valid_lo)), float(np.nanmax(s.valid_hi))

@@ -1,12 +1,12 @@
 """One self-contained HTML page of a run: input summary, figures, metrics.
 
-The figures are PNG (96 dpi) embedded as base64 ``data:`` URIs, so the page is one file of a few
-hundred kB that any browser opens offline. Contents: the input summary (source, duration, rate,
-per-channel source/rate/gaps, notes and plausibility warnings), beta with its +-2 sigma band
-(kinematic beta and truth when present), the g-g diagram, the trajectory (measured position, or
-dead-reckoned from the estimated velocities when the log has none, labelled so), the sensor
-signals, lateral and vertical tire forces, friction use, and the metrics table when the
-recording has truth (:func:`sideslip.evaluate`).
+The figures are PNG (96 dpi) embedded as base64 ``data:`` URIs, so the page is one file (under
+a megabyte) that any browser opens offline. Contents: the method and vehicle, the input summary
+(source, duration, rate, per-channel source/rate/gaps, notes and plausibility warnings), beta
+with its +-2 sigma band (kinematic beta and truth when present), the g-g diagram, the trajectory
+(measured position, or dead-reckoned from the estimated velocities when the log has none,
+labelled so), the sensor signals, lateral tire forces and friction use per tire and per axle,
+vertical loads, and the metrics table when the recording has truth (:func:`sideslip.evaluate`).
 
 The figures are drawn from :class:`sideslip.plots.FigureData` (a few thousand points per line,
 axes that follow the valid data). :func:`estimate_report` makes the page of a log of any length
