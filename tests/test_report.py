@@ -51,6 +51,10 @@ def test_every_image_is_an_embedded_png(page: Path) -> None:
         width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
         assert 300 < width < 2000 and 200 < height < 2000
     assert "g-g diagram" in parser.alts and "Sideslip angle β (±2σ)" in parser.alts
+    # the method that made the estimates heads the page and every figure of estimates
+    assert "Estimated with the <b>robust</b> method" in text
+    assert "<h2>Sideslip angle β (±2σ), robust</h2>" in text
+    assert "<h2>Lateral friction use F_y/F_z (per tire and per axle), robust</h2>" in text
     assert "http" not in text.replace("https://", "")  # self-contained: nothing to fetch
     assert page.stat().st_size < 2_000_000
 
