@@ -47,11 +47,9 @@ def test_consistency_from_the_pieces_is_the_whole_runs(sim: Recording) -> None:
     whole = sideslip.estimate(sim, vehicle="punto", method="robust")
     expected = sideslip.evaluate(whole, sim)
     terms: dict[str, list[np.ndarray]] = {}
-    start = 0
     for piece in api.estimate_pieces(sim, "punto", "robust", rows=ROWS):
-        for k, v in consistency_terms(piece, sim, slice(start, start + len(piece))).items():
+        for k, v in consistency_terms(piece, sim).items():
             terms.setdefault(k, []).append(v)
-        start += len(piece)
     slim = Estimates(columns=whole.columns, metadata=whole.metadata,
                      extras={k: np.concatenate(v) for k, v in terms.items()})
     got = sideslip.evaluate(slim, sim)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -12,13 +13,16 @@ from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
-from sideslip.methods import DEFAULT_METHOD, ESTIMATORS
+from sideslip.estimators.guard import Measured, guard_start, implausible, measured_for_guard
+from sideslip.estimators.paper_ekf import Reason
+from sideslip.methods import DEFAULT_METHOD, ESTIMATORS, MIN_VALIDATED_RATE
 from sideslip.methods import METHODS as METHODS  # re-exported: sideslip.api.METHODS
 from sideslip.metrics import Metrics
 from sideslip.params.loader import load_vehicle, vehicle_from_dict
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
 from sideslip.recording import REQUIRED_CHANNELS, Recording
+from sideslip.timebase import TimeMap, describe, irregular, nominal_rate, to_grid
 
 if TYPE_CHECKING:
     from sideslip.io.writers import WrittenEstimates
@@ -96,7 +100,8 @@ def estimate(recording: Recording, vehicle: str | Path | VehicleParams = "punto"
     estimate_to_file : the same estimates written to a file piece by piece (bounded memory).
     """
     job = _Job.start(recording, vehicle, method)
-    return job.finish(job.run_whole(noise), 0)
+    est = job.finish(job.run_whole(noise), 0, guard_start())[0]
+    return est if job.times is None else TimeMap(job.recording.t, job.times).map(est)
 
 
 def estimate_to_file(recording: Recording, out: str | Path,
@@ -164,9 +169,11 @@ def estimate_pieces(recording: Recording, vehicle: str | Path | VehicleParams = 
     The inputs are checked and prepared now (errors and warnings as for :func:`estimate`);
     the filter then runs as the pieces are taken, its state carried from one to the next, so
     only one piece's results (with its extras) are held at a time. Each piece has the
-    kinematic beta of its rows and the metadata; concatenated, the pieces' columns are
-    exactly :func:`estimate`'s. :func:`estimate_to_file` writes them; a report draws them
-    (:func:`sideslip.report.estimate_report`).
+    plausibility guard applied, the kinematic beta of its rows and the metadata, and is mapped
+    back to the input's own time stamps where those are irregular (a piece is then the input
+    rows of ``rows`` grid samples); concatenated, the pieces' columns are exactly
+    :func:`estimate`'s, one row per input sample. :func:`estimate_to_file` writes them; a
+    report draws them (:func:`sideslip.report.estimate_report`).
 
     Parameters
     ----------
@@ -185,7 +192,7 @@ def estimate_pieces(recording: Recording, vehicle: str | Path | VehicleParams = 
     Returns
     -------
     iterator of Estimates
-        The pieces in time order; the first starts at recording row 0.
+        The pieces in time order; the first starts at the recording's row 0.
 
     Raises
     ------
@@ -197,14 +204,15 @@ def estimate_pieces(recording: Recording, vehicle: str | Path | VehicleParams = 
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
     job = _Job.start(recording, vehicle, method)
+    mapper = None if job.times is None else TimeMap(job.recording.t, job.times)
 
     def pieces() -> Iterator[Estimates]:
-        start = 0
+        start, carry = 0, guard_start()
         for piece in job.run_pieces(noise, rows):
             n = len(piece)
-            done = job.finish(piece, start)
+            done, carry = job.finish(piece, start, carry)
             del piece  # held by neither name while the filter makes the next piece
-            yield done
+            yield done if mapper is None else mapper.map(done)
             del done
             start += n
 
@@ -217,9 +225,11 @@ class _Job:
 
     method: str
     params: VehicleParams
-    recording: Recording  # prepared (stuck sensors masked)
+    recording: Recording  # prepared (stuck sensors masked), on its grid if irregular
     found: list[str]
     kinematic: tuple[NDArray[np.float64], NDArray[np.bool_]] | None
+    measured: Measured  # what the plausibility guard checks the estimates against
+    times: NDArray[np.float64] | None  # the input's own time stamps where it was irregular
 
     @classmethod
     def start(cls, recording: Recording, vehicle: str | Path | VehicleParams,
@@ -231,12 +241,25 @@ class _Job:
         recording.require(REQUIRED_CHANNELS)
         from sideslip.estimators.kinematic import has_pose, kinematic_sideslip
         from sideslip.io.plausibility import warn_all
-        from sideslip.io.validate import RepairWarning, prepare
+        from sideslip.io.validate import RepairWarning, check_time_base, prepare
 
-        recording, found = prepare(recording)
+        check_time_base(recording)
+        times, found = None, []
+        if irregular(recording.t):  # estimated on a grid, mapped back (sideslip.timebase)
+            times = recording.t
+            recording, info = to_grid(recording)
+            found.append(describe(times, info))
+        rate = nominal_rate(recording.t) if len(recording) > 2 else math.inf
+        if rate < MIN_VALIDATED_RATE:
+            found.append(f"t: the log's rate, {rate:g} Hz, is below the {MIN_VALIDATED_RATE:g} Hz "
+                         "the estimators are validated at: expect larger beta errors (2-5x at "
+                         "5 Hz on the simulated sine maneuvers; docs/accuracy.md, \"Log rate\")")
+        recording, stuck = prepare(recording)
+        found += stuck
         warn_all(found, recording.source, RepairWarning)
         kinematic = kinematic_sideslip(recording) if has_pose(recording) else None
-        return cls(method, params, recording, found, kinematic)
+        return cls(method, params, recording, found, kinematic,
+                   measured_for_guard(recording, params), times)
 
     def run_whole(self, noise: NoiseSpec | None) -> Estimates:
         """The method's estimates of the whole recording."""
@@ -260,33 +283,86 @@ class _Job:
         run = getattr(import_module(found[0]), found[1])
         yield from run(self.recording, self.params, noise, rows=rows)
 
-    def finish(self, est: Estimates, start: int) -> Estimates:
-        """Samples ``start:start + len(est)`` with the kinematic beta and the metadata."""
+    def finish(self, est: Estimates, start: int, carry: NDArray[np.float64]
+               ) -> tuple[Estimates, NDArray[np.float64]]:
+        """Samples ``start:start + len(est)`` with the plausibility guard applied
+        (:mod:`sideslip.estimators.guard`: a valid sample the measurements forbid becomes
+        ``valid = 0``, reason IMPLAUSIBLE), the kinematic beta and the metadata; and the
+        guard's carry for the next piece."""
+        sl = slice(start, start + len(est))
+        bad, carry = implausible(est.t, est["beta"], est["vx"], est.valid,
+                                 self.measured.rows(sl), self.params, carry)
+        columns: dict[str, Any] = {}
+        if bad.any():
+            columns["valid"] = np.where(bad, 0.0, est["valid"])
+            columns["reason"] = np.where(bad, float(Reason.IMPLAUSIBLE), est["reason"])
         if self.kinematic is not None:
-            sl = slice(start, start + len(est))
             beta_k, ok = self.kinematic
-            est = est.with_columns({"beta_kinematic": beta_k[sl], "beta_kinematic_valid": ok[sl]})
+            columns.update({"beta_kinematic": beta_k[sl], "beta_kinematic_valid": ok[sl]})
+        if columns:
+            est = est.with_columns(columns)
+        codes = {**est.metadata.get("reason_codes", {}),
+                 str(int(Reason.IMPLAUSIBLE)): Reason.IMPLAUSIBLE.name.lower()}
         meta = {**est.metadata, "method": self.method, "vehicle": self.params.name,
                 "vehicle_params": dataclasses.asdict(self.params),
-                "source": self.recording.source, "warnings": self.found}
-        return Estimates(columns=est.columns, metadata=meta, extras=est.extras)
+                "source": self.recording.source, "warnings": self.found,
+                "reason_codes": codes}
+        return Estimates(columns=est.columns, metadata=meta, extras=est.extras), carry
 
 
-def evaluate(estimates: Estimates, recording: Recording,
+def evaluate(estimates: Estimates | str | Path, recording: Recording | str | Path,
              vehicle: str | Path | VehicleParams | None = None) -> Metrics:
     """Score estimates against the recording's ``true_*`` channels (see :mod:`sideslip.metrics`).
 
-    ``vehicle`` defaults to the one recorded in the estimates' metadata.
+    Parameters
+    ----------
+    estimates : Estimates, str or Path
+        The estimates, or their file in any output format (:func:`sideslip.io.read_estimates`).
+        Rows are matched to the recording by time (:func:`sideslip.metrics.match_times`), so a
+        file at another rate or over a part of the recording is scored on its own samples.
+    recording : Recording, str or Path
+        With ``true_beta``; or a canonical CSV/Parquet file of it.
+    vehicle : str, Path or VehicleParams, optional
+        For the baselines; default the one recorded in the estimates' metadata
+        (``vehicle_params``).
+
+    Raises
+    ------
+    SideslipError
+        No vehicle given and none recorded (an older estimates file, or one another tool
+        wrote: say which), no truth, no time overlap.
     """
     from sideslip.metrics import evaluate as _evaluate
 
-    if vehicle is None:
-        stored = estimates.metadata.get("vehicle_params")
-        params = vehicle_from_dict(_toml_shape(stored), "estimates metadata") if stored \
-            else load_vehicle("punto")
-    else:
-        params = load_vehicle(vehicle)
-    return _evaluate(estimates, recording, params)
+    name = "estimates"
+    if isinstance(estimates, (str, Path)):
+        from sideslip.io.writers import read_estimates
+
+        name, estimates = str(estimates), read_estimates(estimates)
+    if isinstance(recording, (str, Path)):
+        from sideslip.io.tables import read_recording
+
+        recording = read_recording(recording)
+    params = load_vehicle(vehicle) if vehicle is not None else _recorded_vehicle(estimates, name)
+    return _evaluate(estimates, recording, params, name=name)
+
+
+def _recorded_vehicle(estimates: Estimates, name: str) -> VehicleParams:
+    """The vehicle the estimates' metadata records; a one-line error when it records none."""
+    stored = estimates.metadata.get("vehicle_params")
+    ask = ("pass the vehicle they were made with (--vehicle NAME or FILE; vehicle= in "
+           "sideslip.evaluate)")
+    if not stored:
+        named = estimates.metadata.get("vehicle")
+        what = (f"name the vehicle {named!r} but not its parameters" if named else
+                "do not say which vehicle made them (no sideslip metadata: an older file or "
+                "one another tool wrote)")
+        raise SideslipError(f"{name}: the estimates {what}; {ask}")
+    try:
+        return vehicle_from_dict(_toml_shape(stored), f"{name}: vehicle_params")
+    except (KeyError, TypeError):
+        raise SideslipError(f"{name}: the recorded vehicle_params are incomplete; {ask}") \
+            from None
 
 
 def _toml_shape(stored: dict[str, Any]) -> dict[str, Any]:

@@ -296,7 +296,7 @@ class _MetricColumns:
         rows = slice(start, start + len(piece))
         for name, column in self.columns.items():
             column[rows] = piece[name]
-        for name, values in consistency_terms(piece, self.recording, rows).items():
+        for name, values in consistency_terms(piece, self.recording).items():
             self.terms.setdefault(name, np.full(len(self.recording), np.nan))[rows] = values
 
     def evaluate(self, metadata: Mapping[str, Any]) -> Metrics:

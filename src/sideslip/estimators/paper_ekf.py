@@ -69,8 +69,10 @@ Reason codes
 ------------
 The ``reason`` column holds a :class:`Reason` (an int). One code per sample, the first that
 applies of: GAP, LOW_SPEED, RESET, SETTLING (these are the ``valid = 0`` ones), OUTLIER,
-DROPOUT, OK. ``Estimates.metadata["reason_codes"]`` maps code to name and :func:`reason_names`
-gives the name per sample.
+DROPOUT, OK; :func:`sideslip.estimate` then sets IMPLAUSIBLE (``valid = 0``) on a valid sample
+that its physical plausibility guard rejects (:mod:`.guard`).
+``Estimates.metadata["reason_codes"]`` maps code to name and :func:`reason_names` gives the
+name per sample.
 """
 
 from __future__ import annotations
@@ -251,7 +253,9 @@ class Reason(IntEnum):
     LOW_SPEED (parked below ``min_speed``), RESET (numerical failure or persistent rejection:
     restarted from this sample), SETTLING (within ``settle_time`` of a (re)start).
     ``valid = 1``: OUTLIER (at least one output rejected by the gate), DROPOUT (at least one
-    output masked by an ``avail_*`` channel), OK.
+    output masked by an ``avail_*`` channel), OK. IMPLAUSIBLE (``valid = 0``) is set on a valid
+    sample that the measurements forbid by :func:`sideslip.estimate`'s guard
+    (:mod:`.guard`), whatever the method; the filters never set it.
     """
 
     OK = 0
@@ -261,6 +265,7 @@ class Reason(IntEnum):
     GAP = 4
     OUTLIER = 5
     DROPOUT = 6
+    IMPLAUSIBLE = 7
 
 
 #: Code -> lower-case name of every :class:`Reason` (in the estimates' metadata).
@@ -718,13 +723,13 @@ class PaperEKF:
         """
         backend = piece_backend(backend, rows)
         recording.require(("steer", "yaw_rate", "ax", "ay"))
-        source = _vx_source(recording)
+        source = vx_source(recording)
         if source != self._vx_source:
             yield from PaperEKF(self._vehicle, self._noise, self._config,
                                 vx_source=source).run_pieces(recording, rows=rows,
                                                              backend=backend)
             return
-        t, u_all, z_all, avail = self._filter_inputs(recording)
+        t, u_all, u_point, z_all, avail = self._filter_inputs(recording)
         n = t.size
         full = n <= rows and n <= self._config.full_covariance_max_samples
         carry: Any = None
@@ -742,10 +747,13 @@ class PaperEKF:
                 t_prev = float(t[start - 1]) if start else None
                 state = self._run_numpy(t[sl], u_all[sl], z_all[sl], avail[sl], out,
                                         state, t_prev)
-            yield self._estimates(t[sl], u_all[sl], out, source, backend)
+            yield self._estimates(t[sl], u_point[sl], out, source, backend)
 
-    def _filter_inputs(self, recording: Recording) -> tuple[Array, Array, Array, BoolArray]:
-        """Time, inputs (n, 5), measurements (n, 4) and availability (n, 4) of a recording."""
+    def _filter_inputs(self, recording: Recording
+                       ) -> tuple[Array, Array, Array, Array, BoolArray]:
+        """Time, the inputs over each sample interval (n, 5; :func:`interval_mean`), the inputs
+        at each sample (n, 5; for the reported loads and slip angles), measurements (n, 4)
+        and availability (n, 4) of a recording."""
         if self._vx_source == "wheels":
             vx = speed_from_rear_wheels(recording["omega_rl"], recording["omega_rr"],
                                         self._vehicle.tires.wheel_radius)
@@ -755,9 +763,11 @@ class PaperEKF:
         steer, ax, ay = recording["steer"], recording["ax"], recording["ay"]
         z_all = self.measurements(recording["yaw_rate"], vx, ax, ay)
         gap: BoolArray = np.logical_not(avail.any(axis=1))
-        u_all = self.inputs(hold_last(steer, ~gap), hold_last(ax, avail[:, Output.AX]),
-                            hold_last(ay, avail[:, Output.AY]))
-        return recording.t, u_all, z_all, avail
+        held = (hold_last(steer, ~gap), hold_last(ax, avail[:, Output.AX]),
+                hold_last(ay, avail[:, Output.AY]))
+        u_point = self.inputs(*held)
+        return (recording.t, self.inputs(*(interval_mean(v) for v in held)), u_point, z_all,
+                avail)
 
     def start(self, u: Array, z: Array, available: BoolArray) -> tuple[EkfState, Reason, bool]:
         """State, reason and validity of the first sample of a run.
@@ -879,7 +889,7 @@ def _store(out: RunArrays, k: int, state: EkfState, info: StepInfo | None, full:
         out.rejected[k] = info.rejected
 
 
-def _vx_source(recording: Recording) -> str:
+def vx_source(recording: Recording) -> str:
     """Where the EKF's measured Vx comes from: ``"wheels"`` (Eq 5) or the ``vx`` channel."""
     if recording.has("omega_rl", "omega_rr"):
         return "wheels"
@@ -903,6 +913,23 @@ def availability(recording: Recording) -> BoolArray:
     if "gap" in recording:
         avail &= ~(recording["gap"] > 0.5)[:, None]
     return avail
+
+
+def interval_mean(values: Array) -> Array:
+    """The input over each sample interval (t_(k-1), t_k]: (v_(k-1) + v_k) / 2, the first
+    sample's own value for the first (n,).
+
+    The time update integrates the model over the interval with the input held; a
+    point-sampled input held from the interval's end leads the car by half a sample, which an
+    adaptive filter explains with wrong stiffness scales (at 10 Hz the robust default's beta
+    error quadrupled). The interval's mean (the trapezoid of a first-order hold, Franklin,
+    Powell and Workman, *Digital Control of Dynamic Systems*, 3rd ed., 1998, sec. 6.3.2)
+    has no lead.
+    """
+    out = np.array(values, dtype=float)
+    if out.size > 1:
+        out[1:] = 0.5 * (out[1:] + out[:-1])
+    return out
 
 
 def hold_last(values: Array, ok: BoolArray) -> Array:
