@@ -103,3 +103,19 @@ def test_cli_report_memory_does_not_grow_with_the_estimates(tmp_path: Path) -> N
             tracemalloc.stop()
     assert result.exit_code == 0, result.output
     assert peak < 600 * n, f"{peak / n:.0f} B a sample"
+
+
+def test_streamed_report_of_an_irregular_log(sim: Recording, tmp_path: Path) -> None:
+    """A log with a hole: the filter runs on a grid and its pieces are mapped back, one row
+    per input sample, and the page's metrics are the whole run's."""
+    keep = np.ones(len(sim), bool)
+    keep[200:260] = False  # a 0.6 s hole
+    holed = Recording(t=sim.t[keep], channels={k: v[keep] for k, v in sim.channels.items()},
+                      units=sim.units, metadata=sim.metadata, source="holed")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        written = estimate_report(holed, tmp_path / "s.html", "punto", "robust", rows=ROWS)
+        est = sideslip.estimate(holed, vehicle="punto", method="robust")
+    assert written.rows == len(holed) == len(est)
+    whole = write_report(holed, est, tmp_path / "w.html").read_text()
+    assert _metric_rows(written.path.read_text()) == _metric_rows(whole)
