@@ -491,8 +491,7 @@ def read_estimates_mf4(path: str | Path) -> Estimates:
     from sideslip.io.mdf import open_mdf
 
     path = Path(path)
-    mdf = open_mdf(path)
-    try:
+    with open_mdf(path) as mdf:
         cols: dict[str, np.ndarray] = {}
         for index, group in enumerate(mdf.groups):
             master = mdf.masters_db.get(index)
@@ -507,8 +506,6 @@ def read_estimates_mf4(path: str | Path) -> Estimates:
                                         f"{len(sig.samples)} samples, 't' has {len(cols['t'])}")
                 cols[channel.name] = np.asarray(sig.samples, dtype=float)
         comment = str(mdf.header.comment or "")
-    finally:
-        mdf.close()
     return _estimates(cols, _mf4_metadata(comment), path)
 
 
