@@ -174,27 +174,77 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be a callable taking a sample count, got "
                         f"{type(progress).__name__}")
-    recording = as_recording(recording)
+    writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
+    pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows)
+    with writer:
+        for piece in pieces:
+            writer.write(piece)
+            if progress is not None:
+                progress(len(piece))
+            del piece  # the next piece's arrays are allocated while this one's are freed
+    return writer.summary
 
+
+def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
+                    vehicle: str | Path | VehicleParams = "punto",
+                    method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None, *,
+                    rows: int | None = None) -> Iterator[Estimates]:
+    """The estimates of :func:`estimate`, ``rows`` samples at a time, in bounded memory.
+
+    The inputs are checked and prepared now (errors and warnings as for :func:`estimate`);
+    the filter then runs as the pieces are taken, its state carried from one to the next, so
+    only one piece's results (with its extras) are held at a time. Each piece has the
+    plausibility guard applied, the kinematic beta of its rows and the metadata, and is mapped
+    back to the input's own time stamps where those are irregular (a piece is then the input
+    rows of ``rows`` grid samples); concatenated, the pieces' columns are exactly
+    :func:`estimate`'s, one row per input sample. :func:`estimate_to_file` writes them; a
+    report draws them (:func:`sideslip.report.estimate_report`).
+
+    Parameters
+    ----------
+    recording : Recording, str, Path or pandas.DataFrame
+        As for :func:`estimate`.
+    vehicle : str, Path or VehicleParams
+        As for :func:`estimate`.
+    method : str
+        As for :func:`estimate`.
+    noise : NoiseSpec, optional
+        As for :func:`estimate`.
+    rows : int, optional
+        Samples per piece (>= 1), default :data:`PIECE_ROWS` of the method (see
+        :func:`estimate_to_file` for the memory it takes).
+
+    Returns
+    -------
+    iterator of Estimates
+        The pieces in time order; the first starts at the recording's row 0.
+
+    Raises
+    ------
+    SideslipError
+        As for :func:`estimate`; ``rows`` not a positive integer.
+    TypeError
+        As for :func:`estimate`.
+    """
+    recording = as_recording(recording)
     if rows is None:
         rows = PIECE_ROWS.get(method, PIECE_ROWS["ekf"])
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
-    writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
     job = _Job.start(recording, vehicle, method)
     mapper = None if job.times is None else TimeMap(job.recording.t, job.times)
-    with writer:
+
+    def pieces() -> Iterator[Estimates]:
         start, carry = 0, guard_start()
         for piece in job.run_pieces(noise, rows):
+            n = len(piece)
             done, carry = job.finish(piece, start, carry)
-            if mapper is not None:  # the input's own time stamps (sideslip.timebase)
-                done = mapper.map(done)
-            writer.write(done)
-            start += len(piece)
-            if progress is not None:
-                progress(len(done))
-            del piece, done  # the next piece's arrays are allocated while this one's are freed
-    return writer.summary
+            del piece  # held by neither name while the filter makes the next piece
+            yield done if mapper is None else mapper.map(done)
+            del done
+            start += n
+
+    return pieces()
 
 
 def as_recording(recording: Recording | str | os.PathLike[str] | pd.DataFrame) -> Recording:

@@ -353,29 +353,82 @@ def _force_metrics(v: dict[str, float], est: Column, true: Column, rec: Recordin
         v["fx_front_rmse_n"] = rmse(est("fx_front") - (true("true_fx_fl") + true("true_fx_fr")))
 
 
-def _consistency(v: dict[str, float], est: Estimates, rows: NDArray[np.intp], true: Column,
-                 rec: Recording) -> None:
-    if "state" in est.extras and "covariance" in est.extras and rec.has(
-            *_TRUTH_STATE, "true_fx_fl", "true_fx_fr"):
+#: Names under which :func:`consistency_terms` may be given in ``Estimates.extras`` (one value
+#: per row), for estimates whose state and covariance extras were not kept (streamed).
+CONSISTENCY_TERMS = ("nees_terms", "nees_dof_terms", "nis_terms", "nis_dof_terms")
+
+
+def consistency_terms(estimates: Estimates, recording: Recording) -> dict[str, NDArray[np.float64]]:
+    """Per-row NEES of the 8-state vector and NIS of the innovations, with their degrees of
+    freedom, under the names of :data:`CONSISTENCY_TERMS`: what :func:`evaluate` averages,
+    for a piece of a streamed run whose covariances are then dropped.
+
+    Parameters
+    ----------
+    estimates : Estimates
+        With the extras ``state`` and ``covariance`` (for NEES; also needs the recording's
+        ``true_*`` state channels), ``innovations`` and ``innovation_cov`` (for NIS).
+    recording : Recording
+        The truth; the rows are matched to it by time (:func:`match_times`).
+
+    Returns
+    -------
+    dict of str to ndarray, shape (n,)
+        What the extras allow (NEES, NIS, both or neither), NaN on the rows that are not valid
+        or not on the recording (the metrics are taken over the valid matched rows).
+    """
+    match = match_times(estimates, recording)
+    keep = estimates.valid[match.rows]
+    rows = match.rows[keep]
+
+    def true(channel: str) -> NDArray[np.float64]:
+        return match.values(recording[channel])[keep]
+
+    n = len(estimates)
+    out = {}
+    for name, values in _terms(estimates, rows, true, recording).items():
+        out[name] = np.full(n, np.nan)
+        out[name][rows] = values
+    return out
+
+
+def _terms(est: Estimates, rows: NDArray[np.intp], true: Column,
+           rec: Recording) -> dict[str, NDArray[np.float64]]:
+    """NEES, NIS and their degrees of freedom on the estimate ``rows`` (what the extras
+    allow)."""
+    ex = est.extras
+    out: dict[str, NDArray[np.float64]] = {}
+    if "state" in ex and "covariance" in ex and rec.has(*_TRUTH_STATE, "true_fx_fl",
+                                                         "true_fx_fr"):
         truth = np.column_stack([true(c) for c in _TRUTH_STATE]
                                 + [true("true_fx_fl") + true("true_fx_fr")])
-        err = est.extras["state"][rows] - truth
-        cov = est.extras["covariance"][rows]
-        nees = np.einsum("ni,ni->n", err, np.linalg.solve(cov, err[..., None])[..., 0])
-        lo, hi = chi2_mean_bounds(err.shape[1], err.shape[0])
-        v["nees_mean"] = float(np.mean(nees))
-        v["nees_bound_lo"], v["nees_bound_hi"] = lo, hi
-    if "innovations" in est.extras and "innovation_cov" in est.extras:
-        nu = est.extras["innovations"][rows]
-        s = est.extras["innovation_cov"][rows]
-        nis = np.einsum("ni,ni->n", nu, np.linalg.solve(s, nu[..., None])[..., 0])
+        err = ex["state"][rows] - truth
+        cov = ex["covariance"][rows]
+        out["nees_terms"] = np.einsum("ni,ni->n", err, np.linalg.solve(cov, err[..., None])[..., 0])
+        out["nees_dof_terms"] = np.full(rows.size, float(err.shape[1]))
+    if "innovations" in ex and "innovation_cov" in ex:
+        nu = ex["innovations"][rows]
+        s = ex["innovation_cov"][rows]
+        out["nis_terms"] = np.einsum("ni,ni->n", nu, np.linalg.solve(s, nu[..., None])[..., 0])
         # Outputs a sample did not use (masked, gated) carry zero innovation: count only the
         # used ones as degrees of freedom.
-        if "used" in est.extras:
-            dof = float(np.sum(est.extras["used"][rows]))
-        else:
-            dof = float(nu.shape[0] * nu.shape[1])
-        lo, hi = chi2_total_bounds(dof, nu.shape[0])
+        out["nis_dof_terms"] = (np.sum(ex["used"][rows], axis=1, dtype=float) if "used" in ex
+                                else np.full(rows.size, float(nu.shape[1])))
+    return out
+
+
+def _consistency(v: dict[str, float], est: Estimates, rows: NDArray[np.intp], true: Column,
+                 rec: Recording) -> None:
+    given = {k: est.extras[k][rows] for k in CONSISTENCY_TERMS if k in est.extras}
+    terms = given or _terms(est, rows, true, rec)
+    if "nees_terms" in terms:
+        nees = terms["nees_terms"]
+        lo, hi = chi2_mean_bounds(int(terms["nees_dof_terms"][0]), nees.size)
+        v["nees_mean"] = float(np.mean(nees))
+        v["nees_bound_lo"], v["nees_bound_hi"] = lo, hi
+    if "nis_terms" in terms:
+        nis = terms["nis_terms"]
+        lo, hi = chi2_total_bounds(float(np.sum(terms["nis_dof_terms"])), nis.size)
         v["nis_mean"] = float(np.mean(nis))
         v["nis_bound_lo"], v["nis_bound_hi"] = lo, hi
 
