@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 import sideslip
+from cli_runner import cli_runner
 from sideslip import api
 from sideslip.cli import app
 from sideslip.estimates import Estimates
@@ -89,7 +89,7 @@ def test_cli_report_memory_does_not_grow_with_the_estimates(tmp_path: Path) -> N
     write_recording(_long_log(n), log)
     small = tmp_path / "small.parquet"
     write_recording(_long_log(3_000), small)
-    runner = CliRunner()
+    runner = cli_runner()
     args = ["--method", "ekf", "--quiet", "--out", str(tmp_path / "r.html")]
     assert runner.invoke(app, ["report", str(small), *args]).exit_code == 0  # imports, JIT
     with warnings.catch_warnings():
