@@ -79,6 +79,7 @@ def test_one_sample_by_hand() -> None:
     expect = math.sqrt(100.0**2 + split**2 + mu**2 * fz_var) / 3000.0
     assert out["mu_y_fl"][0] == pytest.approx(mu)
     assert out["mu_y_fl_std"][0] == pytest.approx(expect)
+    assert out["fy_fl_std"][0] == pytest.approx(math.sqrt(100.0**2 + split**2))
     # rear axle: its own cross covariance
     assert out["fy_rear_std"][0] == pytest.approx(math.sqrt(90.0**2 + 80.0**2 - 4000.0))
 
@@ -109,3 +110,6 @@ def test_the_axle_is_better_known_than_the_tire_and_both_bands_cover_the_truth(
         rmse[place] = float(np.sqrt(np.mean(err**2)))
     assert rmse["front"] < 0.6 * rmse["fl"]
     assert rmse["rear"] < 0.6 * rmse["rr"]
+    for w in ("fl", "fr", "rl", "rr"):  # the per-tire force's band holds the split's error
+        err = (est[f"fy_{w}"] - rec[f"true_fy_{w}"])[ok]
+        assert 0.8 <= np.mean(np.abs(err) <= 2.0 * est[f"fy_{w}_std"][ok]) <= 1.0, w

@@ -119,3 +119,17 @@ def test_streamed_report_of_an_irregular_log(sim: Recording, tmp_path: Path) -> 
     assert written.rows == len(holed) == len(est)
     whole = write_report(holed, est, tmp_path / "w.html").read_text()
     assert _metric_rows(written.path.read_text()) == _metric_rows(whole)
+
+
+def test_a_simulated_run_longer_than_a_piece_keeps_the_full_consistency(tmp_path: Path) -> None:
+    """An EKF run of 12 000 samples (more than its 8 192-row pieces): estimated in one piece,
+    so the page has the NEES of the full state that evaluate() gives."""
+    from sideslip.report import estimate_report
+
+    rec = sideslip.simulate("step", vehicle="punto", seed=3, duration=120.0)
+    assert len(rec) > 8_192
+    out = tmp_path / "r.html"
+    estimate_report(rec, out, method="ekf")
+    nees = sideslip.evaluate(sideslip.estimate(rec, method="ekf"), rec)["nees_mean"]
+    page = out.read_text()
+    assert "nees_mean" in page and f"{nees:.4g}" in page

@@ -193,6 +193,10 @@ def write_report(recording: Recording, estimates: Estimates, path: str | Path, *
     return _write_page(render_report(recording, estimates, metrics=metrics, title=title), path)
 
 
+#: A recording with truth of at most this many samples is estimated in one piece by
+#: :func:`estimate_report` (the EKF's ``full_covariance_max_samples``: ~1.5 kB a sample).
+WHOLE_TRUTH_ROWS = 100_000
+
 def estimate_report(recording: Recording, path: str | Path,
                     vehicle: str | Path | VehicleParams = "punto", method: str = DEFAULT_METHOD,
                     noise: NoiseSpec | None = None, *, rows: int | None = None,
@@ -220,7 +224,9 @@ def estimate_report(recording: Recording, path: str | Path,
     noise : NoiseSpec, optional
         As for :func:`sideslip.estimate`.
     rows : int, optional
-        Samples per piece (default the method's, :data:`sideslip.api.PIECE_ROWS`).
+        Samples per piece: default the method's (:data:`sideslip.api.PIECE_ROWS`), and one
+        piece for a recording with truth of at most :data:`WHOLE_TRUTH_ROWS` samples (the
+        EKF keeps its covariances, for the NEES, only in a piece of that size).
     title : str, optional
         Page title; default the source's file name.
     progress : callable, optional
@@ -240,9 +246,14 @@ def estimate_report(recording: Recording, path: str | Path,
     """
     from sideslip.api import estimate_pieces
 
+    truth = "true_beta" in recording
+    if rows is None and truth and len(recording) <= WHOLE_TRUTH_ROWS:
+        # a simulated run, short: in one piece, so the filters keep their covariances and the
+        # page scores the full state's consistency, as evaluate() does
+        rows = max(len(recording), 1)
     pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows)
     data = FigureData(recording)
-    kept = _MetricColumns(recording) if "true_beta" in recording else None
+    kept = _MetricColumns(recording) if truth else None
     start = 0
     for piece in pieces:
         n = len(piece)

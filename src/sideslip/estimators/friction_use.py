@@ -1,5 +1,5 @@
-"""Lateral friction use mu_y = F_y / F_z (paper Eq 21) per tire and per axle, with honest
-standard deviations: the output columns every estimator shares.
+"""Lateral forces and friction use mu_y = F_y / F_z (paper Eq 21) per tire and per axle, with
+honest standard deviations: the output columns every estimator shares.
 
 How well each is known
 ----------------------
@@ -65,7 +65,7 @@ TIRE_LOAD_EXPONENT: tuple[float, float] = (0.4, 1.0)
 
 #: Columns :func:`friction_use` returns besides ``mu_y_<w>``.
 FRICTION_USE_COLUMNS: tuple[str, ...] = (
-    *(f"mu_y_{w}_std" for w in WHEELS),
+    *(f"fy_{w}_std" for w in WHEELS), *(f"mu_y_{w}_std" for w in WHEELS),
     *(f"fy_{a}" for a in AXLES), *(f"fy_{a}_std" for a in AXLES),
     *(f"mu_y_{a}" for a in AXLES), *(f"mu_y_{a}_std" for a in AXLES),
 )
@@ -134,7 +134,9 @@ def friction_use(fy: Array, fy_var: Array, fy_cross: Array, fz: Array,
     Returns
     -------
     dict of str to ndarray, shape (n,)
-        ``mu_y_<w>`` and :data:`FRICTION_USE_COLUMNS`: ``mu_y_<w>_std`` [-], ``fy_front``,
+        ``mu_y_<w>`` and :data:`FRICTION_USE_COLUMNS`: ``fy_<w>_std`` [N] (the filter's
+        variance and the split's consider term: the per-tire force as well as it is known),
+        ``mu_y_<w>_std`` [-], ``fy_front``,
         ``fy_rear`` [N], ``fy_front_std``, ``fy_rear_std`` [N], ``mu_y_front``, ``mu_y_rear``,
         ``mu_y_front_std``, ``mu_y_rear_std`` [-] (module docstring).
     """
@@ -156,8 +158,10 @@ def friction_use(fy: Array, fy_var: Array, fy_cross: Array, fz: Array,
                                          min_load)
         for i in (left, right):
             split = split_factor * f_axle * (_ratio(fz[:, i], z_axle, min_load) - 0.5)
-            var = np.maximum(fy_var[:, i], 0.0) + split**2 + mu[:, i] ** 2 * fz_var[i]
-            out[f"mu_y_{WHEELS[i]}_std"] = _ratio(np.sqrt(var), fz[:, i], min_load)
+            force_var = np.maximum(fy_var[:, i], 0.0) + split**2
+            out[f"fy_{WHEELS[i]}_std"] = np.sqrt(force_var)
+            out[f"mu_y_{WHEELS[i]}_std"] = _ratio(np.sqrt(force_var + mu[:, i] ** 2 * fz_var[i]),
+                                                  fz[:, i], min_load)
     cols = {f"mu_y_{w}": mu[:, i] for i, w in enumerate(WHEELS)}
     cols.update({name: out[name] for name in FRICTION_USE_COLUMNS})
     return cols

@@ -850,10 +850,8 @@ class PaperEKF:
         cols["vx_std"] = std[:, State.VX]
         cols["vy_std"] = std[:, State.VY]
         cols["yaw_rate_std"] = std[:, State.YAW_RATE]
-        for i, w in enumerate(WHEELS):
-            cols[f"fy_{w}_std"] = std[:, State.FY_FL + i]
         cols["fx_front_std"] = std[:, State.FX_FRONT]
-        cols.update(use)
+        cols.update(use)  # fy_<w>_std with the left/right split's error, friction use
         cols["nis"] = out.nis
         cols["reason"] = out.reason.astype(float)
         metadata = {"method": "ekf", "vehicle": veh.name, "config": cfg.as_dict(),

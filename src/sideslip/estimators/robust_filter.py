@@ -1486,10 +1486,8 @@ class RobustFilter:
         cols["vx_std"] = std[:, State.VX]
         cols["vy_std"] = std[:, State.VY]
         cols["yaw_rate_std"] = std[:, State.YAW_RATE]
-        for i, w in enumerate(WHEELS):
-            cols[f"fy_{w}_std"] = std[:, State.FY_FL + i]
         cols["fx_front_std"] = std[:, State.FX_FRONT]
-        cols.update(use)
+        cols.update(use)  # fy_<w>_std with the left/right split's error, friction use
         cols["nis"] = run.nis
         cols["reason"] = run.reason
         opt = self._model.options
