@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import sideslip
 from sideslip.errors import SideslipError
 from sideslip.estimators.baselines import (
     beta_linear_from_steer,
@@ -103,3 +104,24 @@ def test_kinematic_beta_uses_only_fresh_fixes() -> None:
     beta, valid = kinematic_sideslip(held)
     assert valid.mean() > 0.8
     np.testing.assert_allclose(beta[valid], 0.04, atol=1e-5)
+
+
+def test_a_step_of_the_pose_invalidates_the_kinematic_beta_around_it() -> None:
+    """Two runs joined as bench/throughput.py joins them: the heading steps by 41 deg at the
+    join (the second run's own start), which the track does not; the window around the step
+    is not valid, the rest is as accurate as the runs alone."""
+    first = sideslip.simulate("step", vehicle="punto", seed=0)
+    second = sideslip.simulate("sine-dwell", vehicle="punto", seed=0)
+    t0 = first.t[-1] + 0.01
+    channels = {}
+    for n in ("pos_x", "pos_y", "heading"):
+        b = second[n] - (second[n][0] - first[n][-1] if n != "heading" else 0.0)
+        channels[n] = np.concatenate([first[n], b])
+    rec = Recording(t=np.concatenate([first.t, second.t - second.t[0] + t0]), channels=channels)
+    beta, ok = kinematic_sideslip(rec)
+    join = first.t.size
+    half = 50  # the 1 s window at 100 Hz
+    assert not ok[join - half:join + half].any()
+    assert ok[join - 2 * half:join - half - 1].all() and ok[join + half + 1:join + 2 * half].all()
+    truth = np.concatenate([first["true_beta"], second["true_beta"]])
+    assert np.degrees(np.abs(beta - truth)[ok]).max() < 0.6

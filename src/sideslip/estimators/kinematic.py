@@ -22,6 +22,10 @@ Validity
 --------
 The track angle is undefined at standstill: samples whose ground speed from the derivative is
 below ``min_speed`` (default 2 m/s), and the first and last half window, are flagged invalid.
+So is every sample whose window holds a step of the pose that no car makes between two fixes,
+the heading turning faster than ``max_yaw_rate`` (3 rad/s) or the position moving faster
+than ``max_speed`` (100 m/s): a re-initialised INS, a GNSS jump or two logs joined; the
+window's polynomial would spread the step over a whole window of beta.
 """
 
 from __future__ import annotations
@@ -48,11 +52,16 @@ class KinematicConfig:
         Savitzky-Golay polynomial order.
     min_speed : float
         Ground speed below which the track angle is undefined [m/s].
+    max_yaw_rate, max_speed : float
+        A heading [rad/s] or position [m/s] that changes faster between two fixes is a step
+        of the pose, not motion (module docstring).
     """
 
     window: float = 1.0
     polyorder: int = 3
     min_speed: float = 2.0
+    max_yaw_rate: float = 3.0
+    max_speed: float = 100.0
 
 
 def heading_from_quaternion(w: NDArray[np.float64], x: NDArray[np.float64],
@@ -140,6 +149,13 @@ def kinematic_sideslip(
     half = n_win // 2
     ok[:half] = False
     ok[-half:] = False
+    dtf = np.diff(tf)
+    step = (np.abs(np.diff(np.unwrap(psi[fixes]))) > cfg.max_yaw_rate * dtf) | \
+        (np.hypot(np.diff(px), np.diff(py)) > cfg.max_speed * dtf)
+    if step.any():  # every window that holds a step, i.e. within half a window of one
+        near = np.convolve(np.concatenate(([False], step)).astype(float), np.ones(n_win),
+                           mode="same") > 0
+        ok &= ~near
     if fixes.all():
         beta_all, valid = beta_f, ok
     else:
