@@ -50,11 +50,11 @@ def test_warnings_and_errors_are_lines(logged: tuple[Path, Path]) -> None:
     result = runner.invoke(app, ["estimate", str(log), "--channels", str(cmap),
                                  "--out", str(log.parent / "e.csv")])
     assert result.exit_code == 0
-    assert "warning: yaw_rate: sign looks flipped" in result.output
+    assert "warning: yaw_rate: sign looks flipped" in result.stderr
     bad = runner.invoke(app, ["estimate", str(log), "--channels", str(cmap), "--out", "e.txt"])
     assert bad.exit_code == 2 and "output must end in .csv, .parquet, .pq, .mcap, .mf4" in \
-        bad.output
+        bad.stderr
     cmap.write_text(flipped.replace('"YawRate_dps"', '"Yaw"'))
     bad = runner.invoke(app, ["estimate", str(log), "--channels", str(cmap)])
-    assert bad.exit_code == 2 and "Traceback" not in bad.output
-    assert "no column 'Yaw' in logger.csv (columns: time_ms" in bad.output
+    assert bad.exit_code == 2 and "Traceback" not in bad.stderr
+    assert "no column 'Yaw' in logger.csv (columns: time_ms" in bad.stderr
