@@ -295,7 +295,7 @@ class _Job:
         rate = nominal_rate(recording.t) if len(recording) > 2 else math.inf
         if rate < MIN_VALIDATED_RATE:
             found.append(f"t: the log's rate, {rate:g} Hz, is below the {MIN_VALIDATED_RATE:g} Hz "
-                         "the estimators are validated at: expect larger beta errors (2-5x at "
+                         "the estimators are validated at: expect larger beta errors (2-8x at "
                          "5 Hz on the simulated sine maneuvers; docs/accuracy.md, \"Log rate\")")
         recording, stuck = prepare(recording)
         found += stuck

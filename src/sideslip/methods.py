@@ -20,9 +20,9 @@ METHODS: tuple[str, ...] = tuple(ESTIMATORS)
 #: filter, is ~5x faster end to end (docs/performance.md).
 DEFAULT_METHOD = "robust"
 #: The lowest log rate [Hz] the methods are validated at: on the simulated maneuvers every
-#: method keeps its 100 Hz accuracy down to 10 Hz and beats the steady-state baselines there;
-#: at 5 Hz beta errors grow 2-5x on the sine and slalom maneuvers (docs/accuracy.md, "Log
-#: rate"). ``sideslip.estimate`` warns below it.
+#: method beats the steady-state baselines on every maneuver at 10 Hz; at 5 Hz beta errors
+#: grow 2-8x over 100 Hz on the sine and slalom maneuvers (docs/accuracy.md, "Log rate").
+#: ``sideslip.estimate`` warns below it.
 MIN_VALIDATED_RATE = 10.0
 #: Samples per second of each method without numba (the numpy reference loops; measured by
 #: ``python bench/throughput.py`` on a 2-core EPYC VM, docs/performance.md): what the CLI
