@@ -118,8 +118,8 @@ def test_a_file_without_metadata_is_refused(run: tuple[Path, Recording],
     plain = tmp_path / "other.csv"
     est.to_pandas().to_csv(plain, index=False)  # another tool's CSV: no sidecar
     result = runner.invoke(app, ["evaluate", str(log), str(plain)])
-    assert result.exit_code == 2 and "Traceback" not in result.output
-    line = result.output.strip()
+    assert result.exit_code == 2 and "Traceback" not in result.stderr
+    line = result.stderr.strip()
     assert "\n" not in line
     assert line.startswith(f"error: {plain}: the estimates do not say which vehicle made them")
     assert "--vehicle" in line
@@ -189,7 +189,7 @@ def test_no_time_overlap_names_both_files(run: tuple[Path, Recording], tmp_path:
     save_estimates(est, path, time_offset=UNIX)  # a ROS log's estimates, truth from 0
     result = runner.invoke(app, ["evaluate", str(log), str(path)])
     assert result.exit_code == 2
-    line = result.output.strip()
+    line = result.stderr.strip()
     assert "\n" not in line
     assert line.startswith(f"error: {path} and {log} do not overlap in time")
     assert "not the same clock" in line

@@ -239,7 +239,7 @@ def test_cli_estimate_streams_the_same_file(rec: Recording, whole: Estimates,
                                                    "--out", str(tmp_path / "cli.csv")])
     assert result.exit_code == 0, result.output
     assert f"{len(whole)} rows, {int(whole.valid.sum())} valid (method robust)" in result.output
-    assert "warning: yaw_rate" in result.output
+    assert "warning: yaw_rate" in result.stderr
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         read_back = sideslip.read(log)

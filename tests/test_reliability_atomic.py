@@ -121,8 +121,12 @@ def test_interrupted_while_writing_leaves_no_half_file(
     elif name.endswith(".mf4"):
         import asammdf
 
-        monkeypatch.setattr(asammdf.MDF, "save",
-                            lambda self, dst, **kw: half_then_die(dst))
+        # asammdf 8 saves in MDF itself; 7 hands MDF's attributes over to its MDF4 object
+        if hasattr(asammdf.MDF, "save"):
+            owner = asammdf.MDF
+        else:
+            from asammdf.blocks.mdf_v4 import MDF4 as owner
+        monkeypatch.setattr(owner, "save", lambda self, dst, **kw: half_then_die(dst))
     else:
         monkeypatch.setattr(Path, "write_text",
                             lambda self, text, **kw: half_then_die(self))
