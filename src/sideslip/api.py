@@ -95,9 +95,13 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
     Returns
     -------
     Estimates
-        One row per input sample; ``metadata`` records the method and the vehicle, and
-        ``warnings`` what :func:`sideslip.io.validate.prepare` found (stuck sensors, masked
-        through ``avail_*``), also emitted as warnings.
+        One row per input sample, at its own time stamp (an irregular time base is estimated
+        on a grid and mapped back: :mod:`sideslip.timebase`); a sample the filter calls valid
+        but the measurements forbid is not (reason ``implausible``:
+        :mod:`sideslip.estimators.guard`). ``metadata`` records the method and the vehicle,
+        and ``warnings`` what :func:`sideslip.io.validate.prepare` found (stuck sensors,
+        masked through ``avail_*``), an irregular time base and a rate below
+        :data:`~sideslip.methods.MIN_VALIDATED_RATE`, also emitted as warnings.
 
     Raises
     ------
