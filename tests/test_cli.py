@@ -116,7 +116,6 @@ def test_maneuvers_listed(name: str) -> None:
 def test_estimate_does_not_load_scipy_linalg_and_leaves_it_importable(tmp_path: Path) -> None:
     """The compiled EKF needs no BLAS: ``estimate`` keeps numba from importing scipy.linalg
     (start-up time), and scipy.linalg still imports afterwards in the same process."""
-    pytest.importorskip("numba")
     log = tmp_path / "run.csv"
     assert runner.invoke(app, ["simulate", "--maneuver", "step", "--out", str(log)]).exit_code == 0
     script = (
@@ -124,8 +123,7 @@ def test_estimate_does_not_load_scipy_linalg_and_leaves_it_importable(tmp_path: 
         "from sideslip.cli import app\n"
         f"try:\n    app(['estimate', {str(log)!r}, '--out', {str(tmp_path / 'e.csv')!r}, "
         "'--quiet'])\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-        "import sideslip.estimators.compiled_ekf as c\n"
-        "print('scipy.linalg' in sys.modules, c.HAVE_NUMBA)\n"
+        "print('scipy.linalg' in sys.modules, True)\n"
         "import scipy.linalg\n"
         "print(float(scipy.linalg.det([[2.0, 0.0], [0.0, 3.0]])))\n")
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
@@ -135,20 +133,24 @@ def test_estimate_does_not_load_scipy_linalg_and_leaves_it_importable(tmp_path: 
     assert (tmp_path / "e.csv").stat().st_size > 0
 
 
-def test_a_long_log_without_numba_gets_a_hint(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Without numba the default (robust) runs as numpy, ~560 samples/s: an hour of 100 Hz
-    would take ~11 min, so the CLI says so and names the extra; short logs get no note."""
-    import importlib.util
+def test_the_first_run_says_once_that_it_compiles(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """A fresh cache folder: the first estimate notes that it compiles, the next does not;
+    under NUMBA_DISABLE_JIT nothing compiles and nothing is said."""
+    import sideslip._jit as jit
 
-    from sideslip import cli
-
-    real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *a: None if name == "numba" else real(name, *a))
-    hint = cli._slow_backend_hint("robust", 360_000)
-    assert hint is not None and "~11 min" in hint and "sideslip[fast]" in hint
-    assert cli._slow_backend_hint("robust", 10_000) is None       # 18 s: no note
-    assert cli._slow_backend_hint("ekf", 360_000) is not None       # 3 min
-    monkeypatch.setattr(importlib.util, "find_spec", real)
-    if real("numba") is not None:
-        assert cli._slow_backend_hint("robust", 360_000) is None
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    log = tmp_path / "run.csv"
+    assert runner.invoke(app, ["simulate", "--maneuver", "step", "--duration", "2",
+                               "--out", str(log)]).exit_code == 0
+    notes = []
+    for _ in range(2):
+        result = runner.invoke(app, ["estimate", str(log), "--method", "ekf",
+                                     "--out", str(tmp_path / "e.csv")])
+        assert result.exit_code == 0, result.stderr
+        notes.append("compiling the filters for this machine, once" in result.stderr)
+    assert notes == [True, False]
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "other"))
+    monkeypatch.setattr(jit._numba.config, "DISABLE_JIT", True)
+    assert not jit.compiles_first()

@@ -17,7 +17,6 @@ import math
 import numpy as np
 import pytest
 
-from sideslip._jit import HAVE_NUMBA
 from sideslip.errors import SideslipError
 from sideslip.estimators import EkfConfig, PaperEKF, Reason, compiled_ekf, run_ekf
 from sideslip.estimators.paper_ekf import RunArrays
@@ -26,7 +25,6 @@ from sideslip.physics.wheels import WHEELS
 from sideslip.recording import Recording
 
 sim = pytest.importorskip("sideslip.sim")
-pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="the compiled backend needs numba")
 
 VEHICLE = load_vehicle("punto")
 DISCRETE = ("valid", "reason")

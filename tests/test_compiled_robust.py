@@ -29,7 +29,6 @@ import numpy as np
 import pytest
 
 import sideslip
-from sideslip._jit import HAVE_NUMBA
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators import compiled_robust
@@ -51,8 +50,6 @@ from sideslip.physics.kinematics import speed_from_rear_wheels
 from sideslip.recording import Recording
 from sideslip.sim.faults import inject
 from test_robust import _kinematic_recording
-
-pytestmark = pytest.mark.skipif(not HAVE_NUMBA, reason="the compiled backend needs numba")
 
 VEHICLE = load_vehicle("punto")
 DISCRETE = ("valid", "reason")

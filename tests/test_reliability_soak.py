@@ -11,10 +11,6 @@ import importlib.util
 from pathlib import Path
 from types import ModuleType
 
-import pytest
-
-from sideslip._jit import HAVE_NUMBA
-
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "soak.py"
 
 
@@ -26,7 +22,6 @@ def _bench() -> ModuleType:
     return module
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="the soak runs the compiled path (numba)")
 def test_ten_minutes_through_the_compiled_path() -> None:
     bench = _bench()
     rec = bench.build_log(hours=10 / 60, seeds=1)
@@ -43,7 +38,6 @@ def test_ten_minutes_through_the_compiled_path() -> None:
     assert fig["valid_fraction"] > 0.99
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="the soak runs the compiled path (numba)")
 def test_ten_minutes_through_the_robust_filter() -> None:
     """The robust bank in pieces over the same log: finite rows in order, P positive definite
     at every sample, no drift, the adapted parameters inside physical ranges."""

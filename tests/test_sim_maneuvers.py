@@ -7,14 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from sideslip._jit import HAVE_NUMBA
 from sideslip.errors import SideslipError
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.sim import MANEUVERS, get_maneuver, list_maneuvers, simulate
 
 QUIET = NoiseSpec.noiseless()
 #: Runs of > 20 simulated seconds take minutes in pure Python; they need the numba extra.
-needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="long runs need numba to be fast")
 EXPECTED = {"paper-sine", "step", "sine-dwell", "lane-change", "circle", "slalom"}
 
 
@@ -95,21 +93,18 @@ def _check_no_spin(preset: str, name: str) -> None:
     assert min(rec[f"true_fz_{w}"].min() for w in ("fl", "fr", "rl", "rr")) > 0.0
 
 
-@pytest.mark.parametrize("name", [pytest.param(n, marks=needs_numba) if n == "circle" else n
-                                  for n in sorted(EXPECTED)])
+@pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_no_spin_out_punto(name: str) -> None:
     _check_no_spin("punto", name)
 
 
-@needs_numba
 @pytest.mark.parametrize("preset", ["suv", "sports"])
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_no_spin_out_other_presets(preset: str, name: str) -> None:
     _check_no_spin(preset, name)
 
 
-@pytest.mark.parametrize("name", ["lane-change", "slalom",
-                                  pytest.param("circle", marks=needs_numba)])
+@pytest.mark.parametrize("name", ["lane-change", "slalom", "circle"])
 def test_driver_follows_the_path(name: str) -> None:
     man = get_maneuver(name)
     assert man.path is not None

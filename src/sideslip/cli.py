@@ -331,9 +331,7 @@ def _run_estimate(run: Any, rec: Any, vehicle: str, method: str, quiet: bool,
         warnings.simplefilter("ignore")
         if quiet:
             return run(rec, vehicle=vehicle, method=method)
-        hint = _slow_backend_hint(method, len(rec))
-        if hint:
-            typer.echo(hint, err=True)
+        _note_first_compile()
         if streamed:
             with sample_progress(len(rec), f"estimating ({method})") as progress:
                 est = run(rec, vehicle=vehicle, method=method, progress=progress)
@@ -345,19 +343,14 @@ def _run_estimate(run: Any, rec: Any, vehicle: str, method: str, quiet: bool,
     return est
 
 
-def _slow_backend_hint(method: str, samples: int, min_seconds: float = 30.0) -> str | None:
-    """A note that numba would help, when it is missing and the log would take more than
-    ``min_seconds`` on the numpy reference (the default ``robust`` runs ~560 samples/s there)."""
-    from importlib.util import find_spec
+def _note_first_compile() -> None:
+    """Say, once per install (and after an upgrade), that this run compiles the loops."""
+    from sideslip._jit import compiled, compiles_first
 
-    from sideslip.methods import NUMPY_SAMPLES_PER_S
-
-    rate = NUMPY_SAMPLES_PER_S.get(method)
-    if rate is None or find_spec("numba") is not None or samples / rate < min_seconds:
-        return None
-    return (f"note: numba is not installed, so '{method}' runs as numpy (~{rate:,.0f} "
-            f"samples/s: ~{samples / rate / 60:.0f} min for these {samples} samples); "
-            "pip install 'sideslip[fast]' compiles it (40-800x faster)")
+    if compiles_first():
+        typer.echo("note: compiling the filters for this machine, once (about a minute); later "
+                   "runs start in seconds", err=True)
+        compiled()
 
 
 @app.command()
@@ -406,6 +399,7 @@ def demo(
     from sideslip.plots import paper_figures
 
     rec = run_sim("paper-sine", vehicle=vehicle, seed=seed, rate=100.0)
+    _note_first_compile()
     est = run_estimate(rec, vehicle=vehicle, method=method.value)
     metrics = run_evaluate(est, rec)
     out.mkdir(parents=True, exist_ok=True)

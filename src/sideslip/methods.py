@@ -24,9 +24,5 @@ DEFAULT_METHOD = "robust"
 #: grow 2-8x over 100 Hz on the sine and slalom maneuvers (docs/accuracy.md, "Log rate").
 #: ``sideslip.estimate`` warns below it.
 MIN_VALIDATED_RATE = 10.0
-#: Samples per second of each method without numba (the numpy reference loops; measured by
-#: ``python bench/throughput.py`` on a 2-core EPYC VM, docs/performance.md): what the CLI
-#: quotes when it suggests the ``fast`` extra.
-NUMPY_SAMPLES_PER_S: dict[str, float] = {"ekf": 2_000.0, "ukf": 1_550.0, "robust": 560.0}
 
-__all__ = ["DEFAULT_METHOD", "ESTIMATORS", "METHODS", "MIN_VALIDATED_RATE", "NUMPY_SAMPLES_PER_S"]
+__all__ = ["DEFAULT_METHOD", "ESTIMATORS", "METHODS", "MIN_VALIDATED_RATE"]

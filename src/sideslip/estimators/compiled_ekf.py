@@ -42,11 +42,10 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from sideslip._jit import HAVE_NUMBA
-from sideslip._jit import njit as _plain_njit
 from sideslip.errors import SideslipError
 
 if TYPE_CHECKING:
@@ -62,31 +61,19 @@ _FASTMATH = {"contract"}
 def njit(func):  # type: ignore[no-untyped-def]
     """``numba.njit(cache=True, error_model="numpy")``: float division by zero gives inf/nan
     (checked for explicitly) instead of a Python exception, so the loop has no per-division
-    branch. Plain Python without numba."""
-    if not HAVE_NUMBA:
-        return _plain_njit(func)
-    import numba
-
+    branch."""
     return numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)(func)
 
 
 def njit_nogil(func):  # type: ignore[no-untyped-def]
     """:func:`njit` that releases the GIL while it runs, so that two loops can run on two
-    threads at once (the robust bank's two filters). Plain Python without numba."""
-    if not HAVE_NUMBA:
-        return _plain_njit(func)
-    import numba
-
+    threads at once (the robust bank's two filters)."""
     return numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH, nogil=True)(func)
 
 
 def _inline(func):  # type: ignore[no-untyped-def]
     """A helper of the loop, inlined into it at compile time (no call, no reference counting
     of its array arguments)."""
-    if not HAVE_NUMBA:
-        return func
-    import numba
-
     return numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH,
                       inline="always")(func)
 
@@ -183,8 +170,6 @@ def run_compiled(ekf: PaperEKF, t: NDArray[np.float64], u: NDArray[np.float64],
     this piece's first sample is an ordinary step from it, so pieces run one after the other
     give exactly the numbers of one run over the whole log.
     """
-    if not HAVE_NUMBA:
-        raise SideslipError("backend 'numba' needs numba (pip install 'sideslip[fast]')")
     scalars, vectors = pack_parameters(ekf)
     full = out.covariance.shape[0] == t.size
     if carry is None:

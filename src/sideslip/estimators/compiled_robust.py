@@ -76,7 +76,6 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from sideslip._jit import HAVE_NUMBA
 from sideslip.errors import SideslipError
 from sideslip.estimators.compiled_ekf import _inline, njit, njit_nogil
 from sideslip.estimators.model_bank import LN_2PI
@@ -278,8 +277,6 @@ def run_compiled(f: RobustFilter, t: Array, u: Array, z: Array, track: PoseTrack
     available : ndarray of bool, shape (m, 4), optional
         Which of [r, Vx, ax, ay] each sample measures (all by default; ``RobustFilter.step``).
     """
-    if not HAVE_NUMBA:
-        raise SideslipError("backend 'numba' needs numba (pip install 'sideslip[fast]')")
     ints, scalars, vectors, bounds = pack_parameters(f)
     n_x, w = int(ints[I_N]), int(ints[I_WINDOW])
     if carry is None:

@@ -134,17 +134,13 @@ BACKENDS: tuple[str, ...] = ("auto", "numpy", "numba")
 
 
 def piece_backend(backend: str, rows: int) -> str:
-    """The backend ``run_pieces`` runs (``"auto"``: numba when importable, else numpy), with a
+    """The backend ``run_pieces`` runs (``"auto"``: the compiled loop), with a
     clear error for a ``backend`` or piece size ``rows`` it cannot use."""
     if backend not in BACKENDS:
         raise SideslipError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
-    if backend == "auto":
-        from sideslip._jit import HAVE_NUMBA
-
-        return "numba" if HAVE_NUMBA else "numpy"
-    return backend
+    return "numba" if backend == "auto" else backend
 
 
 _ALL = np.ones(N_OUTPUTS, dtype=bool)
@@ -699,8 +695,7 @@ class PaperEKF:
         recording : Recording
         backend : {"auto", "numpy", "numba"}
             ``"numpy"`` drives :meth:`step` (the reference); ``"numba"`` the compiled loop of
-            :mod:`.compiled_ekf` (an error without numba); ``"auto"`` the compiled loop when
-            numba is importable, else numpy. Both give the same numbers to round-off.
+            :mod:`.compiled_ekf`, also ``"auto"``. Both give the same numbers to round-off.
         """
         return next(self.run_pieces(recording, rows=max(len(recording), 1), backend=backend))
 
@@ -972,7 +967,7 @@ def run_ekf(recording: Recording, vehicle: VehicleParams | str,
     config : EkfConfig, optional
         Defaults to ``EkfConfig()``.
     backend : {"auto", "numpy", "numba"}
-        See :meth:`PaperEKF.run`; ``"auto"`` uses the compiled loop when numba is installed.
+        See :meth:`PaperEKF.run`; ``"auto"`` is the compiled loop.
     """
     return next(run_ekf_pieces(recording, vehicle, noise, config, rows=max(len(recording), 1),
                                backend=backend))

@@ -1179,9 +1179,8 @@ class RobustFilter:
         recording : Recording
         backend : {"auto", "numpy", "numba"}
             ``"numpy"`` drives :meth:`step` (the reference); ``"numba"`` the compiled loop of
-            :mod:`.compiled_robust` (an error without numba); ``"auto"`` the compiled loop when
-            numba is importable, else numpy. Both give the same numbers to round-off; the one
-            used is ``metadata["backend"]``.
+            :mod:`.compiled_robust`, also ``"auto"``. Both give the same numbers to round-off;
+            the one used is ``metadata["backend"]``.
         """
         return next(self.run_pieces(recording, rows=max(len(recording), 1), backend=backend))
 
