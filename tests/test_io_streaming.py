@@ -259,13 +259,13 @@ def test_rows_and_concatenate_round_trip(whole: Estimates) -> None:
 
 def test_default_piece_size_follows_the_method(tmp_path: Path) -> None:
     # the sigma-point filters hold 14 x 14 covariances per sample: smaller default pieces
-    from sideslip.api import PIECE_ROWS
+    from sideslip.methods import REGISTRY
 
     pytest.importorskip("pyarrow")
     rec = sideslip.simulate("circle", vehicle="punto", seed=0, duration=25.0).without_truth()
     n = len(rec)
-    assert PIECE_ROWS["robust"] < n <= PIECE_ROWS["ekf"]
+    assert REGISTRY["robust"].rows < n <= REGISTRY["ekf"].rows
     for method in ("ekf", "robust"):
         estimate_to_file(rec, tmp_path / f"{method}.parquet", method=method)
         _, groups = _parquet(tmp_path / f"{method}.parquet")
-        assert groups == -(-n // PIECE_ROWS[method]), method
+        assert groups == -(-n // REGISTRY[method].rows), method

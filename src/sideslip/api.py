@@ -17,7 +17,7 @@ from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.guard import Measured, guard_start, implausible, measured_for_guard
 from sideslip.estimators.paper_ekf import Reason
-from sideslip.methods import DEFAULT_METHOD, ESTIMATORS, MIN_VALIDATED_RATE
+from sideslip.methods import DEFAULT_METHOD, MIN_VALIDATED_RATE, REGISTRY
 from sideslip.methods import METHODS as METHODS  # re-exported: sideslip.api.METHODS
 from sideslip.metrics import Metrics
 from sideslip.params.loader import load_vehicle, vehicle_from_dict
@@ -32,16 +32,6 @@ if TYPE_CHECKING:
     from sideslip.io.writers import WrittenEstimates
     from sideslip.sim.maneuvers import Maneuver
 
-#: Default samples per piece of :func:`estimate_to_file` (the sigma-point filters carry
-#: 14 x 14 covariances per sample, the EKF 8 x 8).
-PIECE_ROWS: dict[str, int] = {"ekf": 8_192, "ukf": 2_048, "robust": 2_048}
-#: The piece-by-piece variant of each estimator (``run_pieces(recording, vehicle, noise,
-#: rows=...)``, the pieces concatenated exactly the whole run's estimates), for streaming.
-_PIECES: dict[str, tuple[str, str]] = {
-    "ekf": ("sideslip.estimators.paper_ekf", "run_ekf_pieces"),
-    "ukf": ("sideslip.estimators.robust_filter", "run_ukf_pieces"),
-    "robust": ("sideslip.estimators.robust_filter", "run_robust_pieces"),
-}
 
 
 def simulate(maneuver: str | Maneuver = "paper-sine",
@@ -87,8 +77,9 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
     vehicle : str, Path or VehicleParams
         Preset name or TOML file of the car the estimator assumes.
     method : str
-        A key of :data:`ESTIMATORS`, default :data:`DEFAULT_METHOD` (``"robust"``); ``"ekf"``
-        is the paper's extended Kalman filter (README, "Which method to use when").
+        A key of :data:`~sideslip.methods.REGISTRY`, default :data:`DEFAULT_METHOD`
+        (``"robust"``); ``"ekf"`` is the paper's extended Kalman filter (README, "Which method
+        to use when").
     noise : NoiseSpec, optional
         Sensor noise the filter assumes (its R matrix); default the paper's.
 
@@ -215,7 +206,7 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
     noise : NoiseSpec, optional
         As for :func:`estimate`.
     rows : int, optional
-        Samples per piece (>= 1), default :data:`PIECE_ROWS` of the method (see
+        Samples per piece (>= 1), default the method's (:data:`~sideslip.methods.REGISTRY`; see
         :func:`estimate_to_file` for the memory it takes).
 
     Returns
@@ -232,7 +223,7 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
     """
     recording = as_recording(recording)
     if rows is None:
-        rows = PIECE_ROWS.get(method, PIECE_ROWS["ekf"])
+        rows = REGISTRY[method].rows if method in REGISTRY else 1
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
     job = _Job.start(recording, vehicle, method)
@@ -282,8 +273,8 @@ class _Job:
     def start(cls, recording: Recording, vehicle: str | Path | VehicleParams,
               method: str) -> _Job:
         """Check, prepare (warnings emitted) and compute the kinematic beta of the whole log."""
-        if method not in ESTIMATORS:
-            raise SideslipError(f"unknown method '{method}' (available: {', '.join(ESTIMATORS)})")
+        if method not in REGISTRY:
+            raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
         params = load_vehicle(vehicle)
         recording.require(REQUIRED_CHANNELS)
         from sideslip.estimators.kinematic import has_pose, kinematic_sideslip
@@ -309,25 +300,16 @@ class _Job:
                    measured_for_guard(recording, params), times)
 
     def run_whole(self, noise: NoiseSpec | None) -> Estimates:
-        """The method's estimates of the whole recording."""
-        from importlib import import_module
-
-        module, function, _ = ESTIMATORS[self.method]
-        run = getattr(import_module(module), function)
-        return run(self.recording, self.params, noise=noise)  # type: ignore[no-any-return]
+        """The method's estimates of the whole recording (one piece)."""
+        return next(self.run_pieces(noise, max(len(self.recording), 1)))
 
     def run_pieces(self, noise: NoiseSpec | None, rows: int) -> Iterator[Estimates]:
         """The method's estimates ``rows`` samples at a time: the filter runs piece by piece
-        with its state carried over (a method without that runs whole and is cut)."""
+        with its state carried over."""
         from importlib import import_module
 
-        found = _PIECES.get(self.method)
-        if found is None:  # pragma: no cover - every method has pieces
-            whole = self.run_whole(noise)
-            for a in range(0, len(whole), rows):
-                yield whole.rows(a, a + rows)
-            return
-        run = getattr(import_module(found[0]), found[1])
+        found = REGISTRY[self.method]
+        run = getattr(import_module(found.module), found.pieces)
         yield from run(self.recording, self.params, noise, rows=rows)
 
     def finish(self, est: Estimates, start: int, carry: NDArray[np.float64]

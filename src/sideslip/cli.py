@@ -23,10 +23,10 @@ from typing import Any, TypeVar
 import typer
 
 from sideslip.errors import SideslipError
-from sideslip.methods import DEFAULT_METHOD, ESTIMATORS
+from sideslip.methods import DEFAULT_METHOD, REGISTRY
 
-#: The ``--method`` choices, from :data:`sideslip.methods.ESTIMATORS`.
-Method = enum.Enum("Method", {name: name for name in ESTIMATORS}, type=str)  # type: ignore[misc]
+#: The ``--method`` choices, from :data:`sideslip.methods.REGISTRY`.
+Method = enum.Enum("Method", {name: name for name in REGISTRY}, type=str)  # type: ignore[misc]
 
 _METHOD_HELP = ("Estimator: robust (adaptive UKF bank + GNSS, the most accurate; docs/robust.md), "
                 "ekf (the paper's EKF, ~5x faster), ukf (unscented KF on the paper's model).")

@@ -2,22 +2,49 @@
 
 from __future__ import annotations
 
-#: Estimators selectable by ``method``: name -> (module, function, one-line description).
-#: Each function is ``run(recording, vehicle, noise=None) -> Estimates``.
-ESTIMATORS: dict[str, tuple[str, str, str]] = {
-    "ekf": ("sideslip.estimators.paper_ekf", "run_ekf",
-            "the paper's EKF: Dugoff tires + relaxation, loads from Eq 1"),
-    "ukf": ("sideslip.estimators.robust_filter", "run_ukf",
-            "unscented KF on the paper's model, Q and R (docs/robust.md)"),
-    "robust": ("sideslip.estimators.robust_filter", "run_robust",
-               "UKF + load-dependent stiffness + adaptive mu/stiffness + GNSS fusion "
-               "+ NIS monitor (docs/robust.md)"),
-}
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
+
+@dataclass(frozen=True, slots=True)
+class Method:
+    """One selectable estimator.
+
+    Parameters
+    ----------
+    module, pieces : str
+        Where its piecewise run is: ``pieces(recording, vehicle, noise=None, *, rows)`` yields
+        the estimates ``rows`` samples at a time, the filter carried over (one piece of the
+        whole log is the whole run).
+    rows : int
+        Samples per piece when streaming (the sigma-point filters carry 14 x 14 covariances
+        per sample, the EKF 8 x 8).
+    description : str
+        One line, for ``--help``.
+    """
+
+    module: str
+    pieces: str
+    rows: int
+    description: str
+
+
+#: Every estimator ``method`` selects, by name.
+REGISTRY: Mapping[str, Method] = MappingProxyType({
+    "ekf": Method("sideslip.estimators.paper_ekf", "run_ekf_pieces", 8_192,
+                  "the paper's EKF: Dugoff tires + relaxation, loads from Eq 1"),
+    "ukf": Method("sideslip.estimators.robust_filter", "run_ukf_pieces", 2_048,
+                  "unscented KF on the paper's model, Q and R (docs/robust.md)"),
+    "robust": Method("sideslip.estimators.robust_filter", "run_robust_pieces", 2_048,
+                     "UKF + load-dependent stiffness + adaptive mu/stiffness + GNSS fusion "
+                     "+ NIS monitor (docs/robust.md)"),
+})
 #: Names accepted by ``method``.
-METHODS: tuple[str, ...] = tuple(ESTIMATORS)
-#: The method used when none is given: the most accurate on ``bench/robustness.py`` (0.038 deg
-#: mean beta RMSE against the paper EKF's 0.181 deg; docs/robust.md). ``"ekf"``, the paper's
-#: filter, is ~5x faster end to end (docs/performance.md).
+METHODS: tuple[str, ...] = tuple(REGISTRY)
+#: The method used when none is given: the most accurate on ``bench/robustness.py`` (0.036 deg
+#: mean beta RMSE against the paper EKF's 0.182 deg; docs/robust.md). ``"ekf"``, the paper's
+#: filter, is ~4x faster end to end (docs/performance.md).
 DEFAULT_METHOD = "robust"
 #: The lowest log rate [Hz] the methods are validated at: on the simulated maneuvers every
 #: method beats the steady-state baselines on every maneuver at 10 Hz; at 5 Hz beta errors
@@ -25,4 +52,4 @@ DEFAULT_METHOD = "robust"
 #: ``sideslip.estimate`` warns below it.
 MIN_VALIDATED_RATE = 10.0
 
-__all__ = ["DEFAULT_METHOD", "ESTIMATORS", "METHODS", "MIN_VALIDATED_RATE"]
+__all__ = ["DEFAULT_METHOD", "METHODS", "MIN_VALIDATED_RATE", "REGISTRY", "Method"]

@@ -224,7 +224,7 @@ def estimate_report(recording: Recording, path: str | Path,
     noise : NoiseSpec, optional
         As for :func:`sideslip.estimate`.
     rows : int, optional
-        Samples per piece: default the method's (:data:`sideslip.api.PIECE_ROWS`), and one
+        Samples per piece: default the method's (:data:`sideslip.methods.REGISTRY`), and one
         piece for a recording with truth of at most :data:`WHOLE_TRUTH_ROWS` samples (the
         EKF keeps its covariances, for the NEES, only in a piece of that size).
     title : str, optional
