@@ -18,7 +18,7 @@ class Method:
         the estimates ``rows`` samples at a time, the filter carried over (one piece of the
         whole log is the whole run).
     rows : int
-        Samples per piece when streaming (the sigma-point filters carry 14 x 14 covariances
+        Samples per piece when streaming (the sigma-point filters carry 15 x 15 covariances
         per sample, the EKF 8 x 8).
     description : str
         One line, for ``--help``.
