@@ -7,9 +7,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from channel_maps import LOGGER_MAP
 from cli_runner import cli_runner
+from sample_logs import logger_frame
 from sideslip.cli import app
-from test_io_tables import MAP, _sae_frame
 
 runner = cli_runner()
 
@@ -17,8 +18,8 @@ runner = cli_runner()
 @pytest.fixture()
 def logged(tmp_path: Path) -> tuple[Path, Path]:
     log = tmp_path / "logger.csv"
-    _sae_frame().to_csv(log, index=False)
-    (tmp_path / "map.toml").write_text(MAP)
+    logger_frame().to_csv(log, index=False)
+    (tmp_path / "map.toml").write_text(LOGGER_MAP)
     return log, tmp_path / "map.toml"
 
 

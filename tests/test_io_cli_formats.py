@@ -7,12 +7,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-import test_io_mdf
-import test_io_ros
+from channel_maps import LOGGER_MAP, MF4_MAP, ROS_MAP
 from cli_runner import cli_runner
+from sample_logs import logger_frame, write_bag, write_mf4
 from sideslip.cli import app
-from test_io_tables import MAP as CSV_MAP
-from test_io_tables import _sae_frame
 
 runner = cli_runner()
 
@@ -25,15 +23,15 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, str]
     root = tmp_path_factory.mktemp("formats")
     out: dict[str, tuple[Path, str]] = {}
     for kind, name in (("ros1", "run.bag"), ("sqlite3", "run_db3"), ("mcap", "run_mcap")):
-        test_io_ros._write_bag(root / name, kind, np.random.default_rng(5))
-        out[kind] = (root / name, test_io_ros.MAP)
-    test_io_mdf._write_mf4(root / "run.mf4")
-    out["mf4"] = (root / "run.mf4", test_io_mdf.MAP)
-    frame = _sae_frame()
+        write_bag(root / name, kind, np.random.default_rng(5))
+        out[kind] = (root / name, ROS_MAP)
+    write_mf4(root / "run.mf4")
+    out["mf4"] = (root / "run.mf4", MF4_MAP)
+    frame = logger_frame()
     frame.to_csv(root / "run.csv", index=False)
-    out["csv"] = (root / "run.csv", CSV_MAP)
+    out["csv"] = (root / "run.csv", LOGGER_MAP)
     frame.to_parquet(root / "run.parquet")
-    out["parquet"] = (root / "run.parquet", CSV_MAP)
+    out["parquet"] = (root / "run.parquet", LOGGER_MAP)
     return out
 
 

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 import sideslip
+from channel_maps import LOGGER_MAP, LOGGER_NAMES
+from sample_logs import logger_frame
 from sideslip.errors import SideslipError
 from sideslip.io.dialect import PLAIN, SNIFF_ROWS, Dialect, sniff
 from sideslip.io.tables import _csv_columns, _read_columns, read_recording, write_recording
-from test_io_synth import canonical_recording
-from test_io_tables import MAP, NAMES, _sae_frame
+from synthetic import canonical_recording
 
 
 def _european(plain: Path, out: Path, separator: str = ";") -> Path:
@@ -94,13 +95,13 @@ def test_quoted_decimal_commas_in_a_comma_file(tmp_path: Path) -> None:
 
 # --- through a channel map ------------------------------------------------------------------
 def test_channel_map_reads_a_european_logger_file(tmp_path: Path) -> None:
-    frame = _sae_frame()
+    frame = logger_frame()
     frame.to_csv(tmp_path / "plain.csv", index=False)
     frame.to_csv(tmp_path / "euro.csv", index=False, sep=";", decimal=",")
-    (tmp_path / "map.toml").write_text(MAP)
+    (tmp_path / "map.toml").write_text(LOGGER_MAP)
     plain = sideslip.read(tmp_path / "plain.csv", channels=tmp_path / "map.toml")
     euro = sideslip.read(tmp_path / "euro.csv", channels=tmp_path / "map.toml")
-    for name in NAMES:
+    for name in LOGGER_NAMES:
         np.testing.assert_array_equal(euro[name], plain[name])
     assert any(n.startswith("euro.csv: read as ';'-separated with decimal commas")
                for n in euro.metadata["notes"])
@@ -115,12 +116,13 @@ def test_the_map_says_what_sniffing_cannot_see(tmp_path: Path) -> None:
     rows = [f"{k * 10};{0 if k < SNIFF_ROWS + 5 else '0,5'};0;0;0;{15}" for k in range(n)]
     path = tmp_path / "late.csv"
     path.write_text("time_ms;SWA_deg;YawRate_dps;AccX_g;AccY_g;Speed_kph\n" + "\n".join(rows))
-    (tmp_path / "map.toml").write_text(MAP)
+    (tmp_path / "map.toml").write_text(LOGGER_MAP)
     with pytest.raises(SideslipError, match=r"channel 'SWA_deg' has a non-numeric value '0,5' "
                                             r"at row 56 \(a decimal comma: set \[input\] "
                                             r"decimal = \",\" in a channel map\)"):
         sideslip.read(path, channels=tmp_path / "map.toml")
-    told = MAP.replace('time_unit = "ms"', 'time_unit = "ms"\nseparator = ";"\ndecimal = ","')
+    told = LOGGER_MAP.replace('time_unit = "ms"',
+                              'time_unit = "ms"\nseparator = ";"\ndecimal = ","')
     (tmp_path / "told.toml").write_text(told)
     rec = sideslip.read(path, channels=tmp_path / "told.toml")
     assert not any("sniffed" in note for note in rec.metadata["notes"])
@@ -130,18 +132,19 @@ def test_the_map_says_what_sniffing_cannot_see(tmp_path: Path) -> None:
 
 def test_channels_t_is_the_time_column(tmp_path: Path) -> None:
     log = tmp_path / "logger.csv"
-    _sae_frame().to_csv(log, index=False)
-    (tmp_path / "input.toml").write_text(MAP)
-    via_t = (MAP.replace('time_column = "time_ms"\ntime_unit = "ms"\n', "")
+    logger_frame().to_csv(log, index=False)
+    (tmp_path / "input.toml").write_text(LOGGER_MAP)
+    via_t = (LOGGER_MAP.replace('time_column = "time_ms"\ntime_unit = "ms"\n', "")
              + '\n[channels.t]\nsource = "time_ms"\nunit = "ms"\n')
     (tmp_path / "t.toml").write_text(via_t)
     a = sideslip.read(log, channels=tmp_path / "input.toml")
     b = sideslip.read(log, channels=tmp_path / "t.toml")
     np.testing.assert_array_equal(a.t, b.t)
-    for name in NAMES:
+    for name in LOGGER_NAMES:
         np.testing.assert_array_equal(a[name], b[name])
     # both at once: the same values are fine, different ones an error
-    (tmp_path / "both.toml").write_text(MAP + '\n[channels.t]\nsource = "time_ms"\nunit = "ms"\n')
+    (tmp_path / "both.toml").write_text(LOGGER_MAP
+                                        + '\n[channels.t]\nsource = "time_ms"\nunit = "ms"\n')
     np.testing.assert_array_equal(sideslip.read(log, channels=tmp_path / "both.toml").t, a.t)
 
 
@@ -160,7 +163,7 @@ def test_channels_t_is_the_time_column(tmp_path: Path) -> None:
 def test_channels_t_mistakes(tmp_path: Path, extra: str, message: str) -> None:
     from sideslip.io.channel_map import load_channel_map
 
-    (tmp_path / "m.toml").write_text(MAP + "\n" + extra)
+    (tmp_path / "m.toml").write_text(LOGGER_MAP + "\n" + extra)
     with pytest.raises(SideslipError, match=message) as info:
         load_channel_map(tmp_path / "m.toml")
     assert "\n" not in str(info.value)
@@ -168,8 +171,8 @@ def test_channels_t_mistakes(tmp_path: Path, extra: str, message: str) -> None:
 
 def test_a_missing_time_column_names_where_the_map_gives_it(tmp_path: Path) -> None:
     log = tmp_path / "logger.csv"
-    _sae_frame().to_csv(log, index=False)
-    text = (MAP.replace('time_column = "time_ms"\ntime_unit = "ms"\n', "")
+    logger_frame().to_csv(log, index=False)
+    text = (LOGGER_MAP.replace('time_column = "time_ms"\ntime_unit = "ms"\n', "")
             + '\n[channels.t]\nsource = "Time"\nunit = "ms"\n')
     (tmp_path / "m.toml").write_text(text)
     with pytest.raises(SideslipError, match=r"\[channels.t\] source 'Time' is not a column of "
@@ -186,9 +189,9 @@ def test_a_missing_time_column_names_where_the_map_gives_it(tmp_path: Path) -> N
 def test_bad_dialect_keys(tmp_path: Path, line: str, message: str) -> None:
     from sideslip.io.channel_map import load_channel_map
 
-    (tmp_path / "m.toml").write_text(MAP.replace("rate = 100.0", f"rate = 100.0\n{line}"))
+    (tmp_path / "m.toml").write_text(LOGGER_MAP.replace("rate = 100.0", f"rate = 100.0\n{line}"))
     with pytest.raises(SideslipError, match=message):
         load_channel_map(tmp_path / "m.toml")
-    (tmp_path / "tab.toml").write_text(MAP.replace("rate = 100.0", 'rate = 100.0\nseparator = '
-                                                                   '"tab"'))
+    (tmp_path / "tab.toml").write_text(LOGGER_MAP.replace("rate = 100.0",
+                                                          'rate = 100.0\nseparator = "tab"'))
     assert load_channel_map(tmp_path / "tab.toml").separator == "\t"

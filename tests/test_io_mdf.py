@@ -10,53 +10,24 @@ import pytest
 asammdf = pytest.importorskip("asammdf")
 
 import sideslip  # noqa: E402
-from sample_logs import write_mf4 as _write_mf4  # noqa: E402
+from channel_maps import MF4_MAP  # noqa: E402
+from sample_logs import write_mf4  # noqa: E402
 from sideslip.errors import SideslipError  # noqa: E402
-from test_io_synth import (  # noqa: E402
+from synthetic import (  # noqa: E402
     assert_matches_truth,
     assert_same_estimates,
     canonical_recording,
 )
 
-MAP = """
-[input]
-rate = 100.0
-
-[channels.yaw_rate]
-source = "YawRate"            # the file says deg/s: no unit needed
-
-[channels.ax]
-source = "AccX"
-unit = "g"
-
-[channels.ay]
-source = "AccY"
-unit = "m/s^2"
-
-[channels.steer]
-source = "SteeringWheelAngle"
-unit = "deg"
-scale = 0.0625
-
-[channels.omega_rl]
-source = "WheelSpeedRL"
-unit = "rpm"
-group = 1
-
-[channels.omega_rr]
-source = "WheelSpeedRR"
-unit = "rpm"
-"""
-
 
 @pytest.fixture(scope="module")
 def mf4(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("mdf") / "run.mf4"
-    _write_mf4(path)
+    write_mf4(path)
     return path
 
 
-def _read(mf4: Path, tmp: Path, text: str = MAP) -> sideslip.Recording:
+def _read(mf4: Path, tmp: Path, text: str = MF4_MAP) -> sideslip.Recording:
     (tmp / "map.toml").write_text(text)
     return sideslip.read(mf4, channels=tmp / "map.toml")
 
@@ -86,20 +57,20 @@ def test_estimates_from_mf4_match_canonical(mf4: Path, tmp_path: Path) -> None:
 def test_repeated_name_needs_group(mf4: Path, tmp_path: Path) -> None:
     with pytest.raises(SideslipError, match=r"\[channels.omega_rl\] source 'WheelSpeedRL': the "
                                             r"name is in data groups 1, 2; set group"):
-        _read(mf4, tmp_path, MAP.replace("group = 1\n", ""))
+        _read(mf4, tmp_path, MF4_MAP.replace("group = 1\n", ""))
     with pytest.raises(SideslipError, match=r"not in data group 0 \(it is in 1, 2\)"):
-        _read(mf4, tmp_path, MAP.replace("group = 1\n", "group = 0\n"))
+        _read(mf4, tmp_path, MF4_MAP.replace("group = 1\n", "group = 0\n"))
 
 
 def test_unknown_channel_lists_channels(mf4: Path, tmp_path: Path) -> None:
     with pytest.raises(SideslipError, match=r"no channel 'YawRat' in run.mf4 \(channels: YawRate, "
                                             r"AccX, AccY, SteeringWheelAngle, WheelSpeedRL "
                                             r"\(groups 1, 2\), WheelSpeedRR\)"):
-        _read(mf4, tmp_path, MAP.replace('"YawRate"', '"YawRat"'))
+        _read(mf4, tmp_path, MF4_MAP.replace('"YawRate"', '"YawRat"'))
 
 
 def test_unit_that_does_not_fit(mf4: Path, tmp_path: Path) -> None:
-    bad = MAP.replace('source = "YawRate"', 'source = "YawRate"\nunit = "km/h"')
+    bad = MF4_MAP.replace('source = "YawRate"', 'source = "YawRate"\nunit = "km/h"')
     with pytest.raises(SideslipError, match=r"\[channels.yaw_rate\] unit for 'yaw_rate': unit "
                                             r"'km/h' is a speed unit, the channel needs an "
                                             r"angular rate unit"):
@@ -111,6 +82,6 @@ def test_no_map_and_not_mdf(mf4: Path, tmp_path: Path) -> None:
         sideslip.read(mf4)
     junk = tmp_path / "junk.mf4"
     junk.write_bytes(b"\x00" * 64)
-    (tmp_path / "m.toml").write_text(MAP)
+    (tmp_path / "m.toml").write_text(MF4_MAP)
     with pytest.raises(SideslipError, match=r"junk.mf4: not a readable MDF file"):
         sideslip.read(junk, channels=tmp_path / "m.toml")

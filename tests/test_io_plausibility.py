@@ -12,7 +12,7 @@ import sideslip
 from sideslip.io.plausibility import PlausibilityWarning, check
 from sideslip.io.tables import write_recording
 from sideslip.recording import Recording
-from test_io_synth import canonical_recording
+from synthetic import canonical_recording
 
 NAMES = ("steer", "yaw_rate", "ax", "ay", "vx", "omega_rl", "omega_rr")
 

@@ -1,6 +1,6 @@
 """ROS 1 bag, ROS 2 sqlite3 bag and ROS 2 MCAP bag, written with rosbags, read through a map.
 
-Each bag holds the smooth synthetic signals of ``test_io_synth`` in ROS types and the units a
+Each bag holds the smooth synthetic signals of ``synthetic.py`` in ROS types and the units a
 real car would log (a custom vehicle message with the steering-wheel angle in degrees and wheel
 speeds in rpm); the read-back channels must match the closed-form truth within resampling error.
 """
@@ -18,17 +18,17 @@ pytest.importorskip("rosbags")
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 import sideslip  # noqa: E402
+from channel_maps import ROS_MAP  # noqa: E402
 from sample_logs import (  # noqa: E402
     LON0,
-    STEER_RATIO,
     T0_NS,
     VEHICLE_MSG,
     VEHICLE_TYPE,
+    ros_header,
+    write_bag,
 )
-from sample_logs import ros_header as _header  # noqa: E402
-from sample_logs import write_bag as _write_bag  # noqa: E402
 from sideslip.errors import SideslipError  # noqa: E402
-from test_io_synth import (  # noqa: E402
+from synthetic import (  # noqa: E402
     DURATION,
     assert_matches_truth,
     assert_same_estimates,
@@ -36,43 +36,6 @@ from test_io_synth import (  # noqa: E402
     jittered_times,
     smooth_truth,
 )
-
-MAP = f"""
-[input]
-time = "header"
-rate = 100.0
-
-[channels.yaw_rate]
-source = "/imu/data.angular_velocity.z"
-unit = "rad/s"
-
-[channels.ax]
-source = "/imu/data.linear_acceleration.x"
-unit = "m/s^2"
-
-[channels.ay]
-source = "/imu/data.linear_acceleration.y"
-unit = "m/s²"
-
-[channels.steer]
-source = "/vehicle/state.steering_wheel_angle"
-unit = "deg"
-scale = {1.0 / STEER_RATIO!r}
-
-[channels.omega_rl]
-source = "/vehicle/state.wheel_speeds[2]"
-unit = "rpm"
-
-[channels.omega_rr]
-source = "/vehicle/state.wheel_speeds[3]"
-unit = "rpm"
-
-[channels.pos_x]
-source = "/gps/fix.east"
-
-[channels.pos_y]
-source = "/gps/fix.north"
-"""
 
 NAMES = ("steer", "yaw_rate", "ax", "ay", "omega_rl", "omega_rr")
 
@@ -83,12 +46,12 @@ def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     rng = np.random.default_rng(1)
     out = {"ros1": root / "run.bag", "sqlite3": root / "run_db3", "mcap": root / "run_mcap"}
     for kind, path in out.items():
-        _write_bag(path, kind, rng)
-    (root / "run.toml").write_text(MAP)
+        write_bag(path, kind, rng)
+    (root / "run.toml").write_text(ROS_MAP)
     return out
 
 
-def _read(bag: Path, text: str = MAP, tmp: Path | None = None) -> sideslip.Recording:
+def _read(bag: Path, text: str = ROS_MAP, tmp: Path | None = None) -> sideslip.Recording:
     m = (tmp or bag.parent) / "map.toml"
     m.write_text(text)
     return sideslip.read(bag, channels=m)
@@ -126,7 +89,7 @@ def test_all_three_bags_agree(bags: dict[str, Path], tmp_path: Path) -> None:
 
 def test_log_time_is_later_than_header(bags: dict[str, Path], tmp_path: Path) -> None:
     head = _read(bags["ros1"], tmp=tmp_path)
-    log = _read(bags["ros1"], MAP.replace('time = "header"', 'time = "log"'), tmp=tmp_path)
+    log = _read(bags["ros1"], ROS_MAP.replace('time = "header"', 'time = "log"'), tmp=tmp_path)
     # IMU is logged 3 ms and the vehicle 5 ms after its stamp: with log time the offset moves
     assert log.metadata["time_offset"] > head.metadata["time_offset"] + 0.002
 
@@ -143,7 +106,7 @@ def test_estimates_from_bag_match_canonical(bags: dict[str, Path], tmp_path: Pat
 
 def test_old_ros2_bag_without_definitions_needs_msg_paths(tmp_path: Path) -> None:
     bag = tmp_path / "old"
-    _write_bag(bag, "sqlite3", np.random.default_rng(2))
+    write_bag(bag, "sqlite3", np.random.default_rng(2))
     db = next(bag.glob("*.db3"))
     with sqlite3.connect(db) as con:  # what a Foxy/Galactic bag looks like: no definitions
         con.execute("DELETE FROM message_definitions")
@@ -153,11 +116,11 @@ def test_old_ros2_bag_without_definitions_needs_msg_paths(tmp_path: Path) -> Non
     msgs = tmp_path / "msgs"
     msgs.mkdir()
     (msgs / "VehicleState.msg").write_text(VEHICLE_MSG)
-    rec = _read(bag, MAP.replace("rate = 100.0", 'rate = 100.0\nmsg_paths = ["msgs/"]'),
+    rec = _read(bag, ROS_MAP.replace("rate = 100.0", 'rate = 100.0\nmsg_paths = ["msgs/"]'),
                 tmp=tmp_path)
     assert_matches_truth(rec, NAMES, t_shift=_offset(rec))
     # a per-type definition works too, inline or as a file
-    inline = MAP.replace("rate = 100.0", "rate = 100.0\n[input.msg_types]\n"
+    inline = ROS_MAP.replace("rate = 100.0", "rate = 100.0\n[input.msg_types]\n"
                          f"\"{VEHICLE_TYPE}\" = '''{VEHICLE_MSG}'''\n")
     rec2 = _read(bag, inline, tmp=tmp_path)
     np.testing.assert_allclose(rec2["steer"], rec["steer"])
@@ -165,7 +128,7 @@ def test_old_ros2_bag_without_definitions_needs_msg_paths(tmp_path: Path) -> Non
 
 def test_gap_is_flagged_not_bridged(tmp_path: Path) -> None:
     bag = tmp_path / "gappy.bag"
-    _write_bag(bag, "ros1", np.random.default_rng(3), gap=(3.0, 3.5))
+    write_bag(bag, "ros1", np.random.default_rng(3), gap=(3.0, 3.5))
     rec = _read(bag, tmp=tmp_path)
     shift = _offset(rec)
     t_abs = rec.t + shift
@@ -194,7 +157,7 @@ def test_odometry_twist_float64_and_yaw(tmp_path: Path) -> None:
         for k, t in enumerate(times):
             s = {n: v[k:k + 1] for n, v in truth.items()}
             ns = T0_NS + int(t * 1e9)
-            h = _header(store, False, ns)
+            h = ros_header(store, False, ns)
             yaw = float(s["heading"][0])
             q = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=np.sin(yaw / 2),
                                                   w=np.cos(yaw / 2))
@@ -263,15 +226,15 @@ source = "/steer"
 ])
 def test_bad_sources(bags: dict[str, Path], tmp_path: Path, old: str, new: str,
                      message: str) -> None:
-    assert old in MAP
+    assert old in ROS_MAP
     with pytest.raises(SideslipError, match=message) as info:
-        _read(bags["ros1"], MAP.replace(old, new), tmp=tmp_path)
+        _read(bags["ros1"], ROS_MAP.replace(old, new), tmp=tmp_path)
     assert "\n" not in str(info.value)
 
 
 def test_missing_required_channel_lists_topics(bags: dict[str, Path], tmp_path: Path) -> None:
-    start = MAP.index("[channels.steer]")
-    text = MAP[:start] + MAP[MAP.index("[channels.omega_rl]"):]
+    start = ROS_MAP.index("[channels.steer]")
+    text = ROS_MAP[:start] + ROS_MAP[ROS_MAP.index("[channels.omega_rl]"):]
     with pytest.raises(SideslipError, match=r"no \[channels.steer\] \(required: steer\); the log "
                                             r"offers topics: /gps/fix"):
         _read(bags["mcap"], text, tmp=tmp_path)
@@ -286,7 +249,7 @@ def test_bag_without_map_lists_topics(bags: dict[str, Path]) -> None:
 def test_not_a_bag(tmp_path: Path) -> None:
     bad = tmp_path / "junk.bag"
     bad.write_bytes(b"this is not a bag")
-    (tmp_path / "m.toml").write_text(MAP)
+    (tmp_path / "m.toml").write_text(ROS_MAP)
     with pytest.raises(SideslipError, match=r"junk.bag: not a readable ROS 1 bag"):
         sideslip.read(bad, channels=tmp_path / "m.toml")
     with pytest.raises(SideslipError, match=r"nope.mcap: not a readable ROS 2 bag"):

@@ -1,23 +1,10 @@
-"""The synthetic smooth signals of the log-format tests (``synthetic.py``) check out.
-
-The helpers are re-exported here for the test files that import them from this one.
-"""
+"""The synthetic smooth signals of the log-format tests (``synthetic.py``) check out."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from synthetic import (  # noqa: F401  (re-exported)
-    DURATION,
-    HALF_TRACK,
-    RADIUS,
-    WHEELBASE,
-    assert_matches_truth,
-    assert_same_estimates,
-    canonical_recording,
-    jittered_times,
-    smooth_truth,
-)
+from synthetic import DURATION, canonical_recording, smooth_truth
 
 
 def test_truth_is_consistent() -> None:

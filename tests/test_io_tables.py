@@ -9,69 +9,38 @@ import numpy as np
 import pytest
 
 import sideslip
-from sample_logs import logger_frame as _sae_frame
+from channel_maps import LOGGER_MAP, LOGGER_NAMES
+from sample_logs import logger_frame
 from sideslip.errors import SideslipError
 from sideslip.io.tables import write_recording
-from test_io_synth import (
+from synthetic import (
     assert_matches_truth,
     assert_same_estimates,
     canonical_recording,
 )
 
-MAP = """
-[input]
-frame = "sae_j670"
-rate = 100.0
-time_column = "time_ms"
-time_unit = "ms"
-
-[channels.steer]
-source = "SWA_deg"
-unit = "deg"
-scale = 0.0625
-
-[channels.yaw_rate]
-source = "YawRate_dps"
-unit = "deg/s"
-
-[channels.ax]
-source = "AccX_g"
-unit = "g"
-
-[channels.ay]
-source = "AccY_g"
-unit = "g"
-
-[channels.vx]
-source = "Speed_kph"
-unit = "km/h"
-"""
-
-
-NAMES = ("steer", "yaw_rate", "ax", "ay", "vx")
-
 
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
 def test_sae_degrees_kph_read_back(tmp_path: Path, suffix: str) -> None:
     log = tmp_path / f"logger{suffix}"
-    frame = _sae_frame()
+    frame = logger_frame()
     frame.to_csv(log, index=False) if suffix == ".csv" else frame.to_parquet(log)
-    (tmp_path / "map.toml").write_text(MAP)
+    (tmp_path / "map.toml").write_text(LOGGER_MAP)
     rec = sideslip.read(log, channels=tmp_path / "map.toml")
     assert abs(rec.t[0] - 0.013) < 1e-9 and abs(rec.rate - 100.0) < 1e-6
-    assert_matches_truth(rec, NAMES, rtol=3e-3)
+    assert_matches_truth(rec, LOGGER_NAMES, rtol=3e-3)
     assert rec.metadata["warnings"] == []
-    canon = canonical_recording(rate=400.0, names=NAMES)
+    canon = canonical_recording(rate=400.0, names=LOGGER_NAMES)
     canon = sideslip.Recording(t=rec.t, channels={n: np.interp(rec.t, canon.t, canon[n])
-                                                  for n in NAMES})
+                                                  for n in LOGGER_NAMES})
     assert_same_estimates(rec, canon)
 
 
 def test_forgotten_frame_and_units_warn(tmp_path: Path) -> None:
     """The same CSV read as if ISO axes, SI units and seconds: the checks say what to set."""
     log = tmp_path / "logger.csv"
-    _sae_frame().to_csv(log, index=False)
-    naive = (MAP.replace('frame = "sae_j670"\n', "").replace('time_unit = "ms"\n', "")
+    logger_frame().to_csv(log, index=False)
+    naive = (LOGGER_MAP.replace('frame = "sae_j670"\n', "").replace('time_unit = "ms"\n', "")
              .replace('unit = "g"\n', "").replace('unit = "deg/s"\n', "")
              .replace('scale = 0.0625\n', "").replace('unit = "deg"\n', "")
              .replace('unit = "km/h"\n', "").replace("rate = 100.0", "rate = 0.05"))
@@ -87,7 +56,7 @@ def test_forgotten_frame_and_units_warn(tmp_path: Path) -> None:
 
 
 def test_canonical_csv_without_map(tmp_path: Path) -> None:
-    rec = canonical_recording(names=NAMES)
+    rec = canonical_recording(names=LOGGER_NAMES)
     write_recording(rec, tmp_path / "run.csv")
     back = sideslip.read(tmp_path / "run.csv")
     np.testing.assert_allclose(back["yaw_rate"], rec["yaw_rate"], rtol=1e-8)
@@ -95,11 +64,11 @@ def test_canonical_csv_without_map(tmp_path: Path) -> None:
 
 
 def test_csv_gaps_and_nan_cells(tmp_path: Path) -> None:
-    frame = _sae_frame(100.0)
+    frame = logger_frame(100.0)
     frame.loc[(frame.time_ms > 2000) & (frame.time_ms < 2300), "YawRate_dps"] = np.nan
     frame = frame[(frame.time_ms < 5000) | (frame.time_ms > 5400)]
     frame.to_csv(tmp_path / "g.csv", index=False)
-    (tmp_path / "map.toml").write_text(MAP)
+    (tmp_path / "map.toml").write_text(LOGGER_MAP)
     with pytest.warns(UserWarning, match=r"NaN/inf samples dropped as holes .*yaw_rate \(30\)"):
         rec = sideslip.read(tmp_path / "g.csv", channels=tmp_path / "map.toml")
     # NaN yaw-rate cells flag the gyro only; the 0.4 s hole in every column flags the steer too.
@@ -124,9 +93,9 @@ def test_csv_gaps_and_nan_cells(tmp_path: Path) -> None:
 ])
 def test_bad_map_for_csv(tmp_path: Path, old: str, new: str, message: str) -> None:
     log = tmp_path / "logger.csv"
-    _sae_frame().to_csv(log, index=False)
-    assert old in MAP
-    (tmp_path / "map.toml").write_text(MAP.replace(old, new))
+    logger_frame().to_csv(log, index=False)
+    assert old in LOGGER_MAP
+    (tmp_path / "map.toml").write_text(LOGGER_MAP.replace(old, new))
     with pytest.raises(SideslipError, match=message) as info:
         sideslip.read(log, channels=tmp_path / "map.toml")
     assert "\n" not in str(info.value)
@@ -139,5 +108,5 @@ def test_unsupported_and_missing(tmp_path: Path) -> None:
     with pytest.raises(SideslipError, match="file not found"):
         sideslip.read(tmp_path / "none.xyz")
     with pytest.raises(SideslipError, match="channel map not found"):
-        _sae_frame().to_csv(tmp_path / "l.csv", index=False)
+        logger_frame().to_csv(tmp_path / "l.csv", index=False)
         sideslip.read(tmp_path / "l.csv", channels=tmp_path / "nomap.toml")

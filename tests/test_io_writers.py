@@ -12,7 +12,7 @@ import sideslip
 from sideslip.errors import SideslipError
 from sideslip.estimates import ESTIMATE_COLUMNS, Estimates
 from sideslip.io.writers import MCAP_TOPIC, read_estimates_mcap, save_estimates
-from test_io_synth import canonical_recording
+from synthetic import canonical_recording
 
 OFFSET = 1_700_000_123.25  # a Unix time, as from a ROS bag
 

@@ -14,7 +14,7 @@ import pytest
 
 import sideslip
 from sideslip.report import write_report
-from test_io_synth import canonical_recording
+from synthetic import canonical_recording
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
