@@ -26,7 +26,7 @@ from sideslip.estimators.robust_filter import (
 )
 from sideslip.estimators.state import State
 from sideslip.params.loader import load_vehicle
-from test_robust import _stiffer
+from vehicle_variants import stiffer
 
 VEHICLE = load_vehicle("punto")
 #: the body velocities (Vx, Vy) in the state
@@ -151,7 +151,7 @@ def test_correction_rate_by_hand() -> None:
 
 def _band(maneuver: str, factor: float, cfg: RobustConfig) -> tuple[float, float, float]:
     """Mean beta_std, beta RMSE and +-2 sigma coverage of a run against the truth."""
-    rec = sideslip.simulate(maneuver, vehicle=_stiffer(VEHICLE, factor), seed=0)
+    rec = sideslip.simulate(maneuver, vehicle=stiffer(VEHICLE, factor), seed=0)
     est = run_robust(rec, VEHICLE, config=cfg)
     ok = est.valid
     err = np.asarray(est["beta"])[ok] - np.asarray(rec["true_beta"])[ok]
@@ -209,7 +209,7 @@ def test_without_the_pose_the_band_includes_the_stiffness_level() -> None:
     band includes what the parameter block's uncertainty explains (NO_POSE_BETA): on the step
     with tires 1.4x the file's, beta is 0.21 deg off and the band covers it 86 % of the time
     (with the friction part only: 26 %)."""
-    rec = sideslip.simulate("step", vehicle=_stiffer(VEHICLE, 1.4), seed=0)
+    rec = sideslip.simulate("step", vehicle=stiffer(VEHICLE, 1.4), seed=0)
     friction_only = RobustConfig.robust(
         use_gnss=False, beta_terms_without_pose=BetaTerms(consider=0.025, rate=0.25))
 
@@ -237,7 +237,7 @@ def test_the_bank_budget_reports_the_hypotheses_spread_at_full_scale() -> None:
     D = w (1 - w) (beta_a - beta_f)^2 to first order, recomputed here from the adaptive filter
     and the fixed twin run apart; it is reported at full scale and only the rest is scaled
     (0.1). On a lane change with tires 1/0.7 too stiff in the file the spread matters."""
-    rec = sideslip.simulate("lane-change", vehicle=_stiffer(VEHICLE, 0.7), seed=0)
+    rec = sideslip.simulate("lane-change", vehicle=stiffer(VEHICLE, 0.7), seed=0)
     cfg = RobustConfig.robust(beta_terms=BetaTerms(by_hypothesis=True))
     flt, mixed, adaptive, fixed = _members(rec, cfg)
     total, friction = _propagated_and_friction(mixed, flt)

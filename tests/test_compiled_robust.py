@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 
 import sideslip
+from recordings import kinematic_recording_with_pose
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators import compiled_robust
@@ -49,7 +50,6 @@ from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.physics.kinematics import speed_from_rear_wheels
 from sideslip.recording import Recording
 from sideslip.sim.faults import inject
-from test_robust import _kinematic_recording
 
 VEHICLE = load_vehicle("punto")
 DISCRETE = ("valid", "reason")
@@ -73,7 +73,7 @@ def _launches() -> Recording:
     t = np.arange(int(16 * rate)) / rate
     speed = np.interp(t, [0, 1, 4, 7, 8, 9.5, 10.5, 11.5, 14, 16],
                       [0, 0, 12, 12, 3.2, 3.2, 1.0, 0.0, 10, 10])
-    return _kinematic_recording(speed, 0.1 * np.sin(2 * np.pi * 0.3 * t), rate)
+    return kinematic_recording_with_pose(speed, 0.1 * np.sin(2 * np.pi * 0.3 * t), rate)
 
 
 def _faulty() -> Recording:

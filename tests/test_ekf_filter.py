@@ -8,13 +8,15 @@ import math
 import numpy as np
 import pytest
 
+from estimate_checks import assert_all_finite as _assert_all_finite
+from recordings import kinematic_recording as _kinematic_recording
+from recordings import synthetic_recording
 from sideslip.estimates import ESTIMATE_COLUMNS
 from sideslip.estimators import EkfConfig, EkfState, PaperEKF, Reason, State, run_ekf
 from sideslip.estimators.paper_ekf import interval_mean
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.physics.wheels import WHEELS
 from sideslip.recording import Recording
-from test_ekf_synthetic import synthetic_recording
 
 VEHICLE = load_vehicle("punto")
 
@@ -150,35 +152,6 @@ def _steer_sine(t, sign):
 
 
 # --- low speed ------------------------------------------------------------------------------
-
-def _kinematic_recording(speed: np.ndarray, steer: np.ndarray, rate: float = 100.0,
-                         seed: int = 0) -> Recording:
-    """No-slip kinematic driving with the paper's sensor noise (for the low-speed cases)."""
-    rng = np.random.default_rng(seed)
-    noise = NoiseSpec()
-    n = speed.size
-    t = np.arange(n) / rate
-    wheelbase = VEHICLE.wheelbase
-    r = speed * np.tan(steer) / wheelbase
-    ax = np.gradient(speed, t)
-    ay = speed * r
-    half, rw = VEHICLE.body.track_width / 2, VEHICLE.tires.wheel_radius
-    ch = {"steer": steer + rng.normal(0, noise.steer_std, n),
-          "yaw_rate": r + rng.normal(0, noise.gyro_std, n),
-          "ax": ax + rng.normal(0, noise.accel_std, n),
-          "ay": ay + rng.normal(0, noise.accel_std, n)}
-    for w, s in zip(WHEELS, (-1, 1, -1, 1), strict=True):
-        ch[f"omega_{w}"] = (speed + s * half * r) / rw + rng.normal(0, noise.wheel_speed_std, n)
-    ch["true_beta"] = np.arctan(VEHICLE.body.cg_to_rear_axle * np.tan(steer) / wheelbase)
-    return Recording(t=t, channels=ch)
-
-
-def _assert_all_finite(est) -> None:
-    for name, col in est.columns.items():
-        assert np.all(np.isfinite(col)), name
-    for name, arr in est.extras.items():
-        assert np.all(np.isfinite(arr)), name
-
 
 def test_standstill_for_minutes() -> None:
     n = 100 * 120  # two minutes at 100 Hz

@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+from recordings import synthetic_recording
 from sideslip.estimators import EkfConfig, PaperEKF, Reason, run_ekf
 from sideslip.estimators.paper_ekf import (
     REASON_CODES,
@@ -23,7 +24,6 @@ from sideslip.estimators.paper_ekf import (
 from sideslip.metrics import chi2_mean_bounds
 from sideslip.params import load_vehicle
 from sideslip.recording import CHANNEL_UNITS, Recording
-from test_ekf_synthetic import synthetic_recording
 
 VEHICLE = load_vehicle("punto")
 

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 import sideslip
+from estimate_checks import assert_all_finite
+from recordings import kinematic_recording_with_pose
 from sideslip.estimators.adaptive import AdaptationConfig, excitation
 from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.robust_filter import (
@@ -32,8 +34,7 @@ from sideslip.estimators.robust_model import (
 )
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.recording import Recording
-from test_ekf_filter import _assert_all_finite
-from test_ekf_filter import _kinematic_recording as _vehicle_sensors_only
+from vehicle_variants import stiffer
 
 VEHICLE = load_vehicle("punto")
 NO_GNSS = RobustConfig.robust(use_gnss=False)
@@ -41,17 +42,10 @@ NO_GNSS = RobustConfig.robust(use_gnss=False)
 ADAPTIVE = RobustConfig.robust(model_bank=False)
 
 
-def _stiffer(vehicle, factor: float):
-    t = vehicle.tires
-    return dataclasses.replace(vehicle, tires=dataclasses.replace(
-        t, cornering_stiffness_front=t.cornering_stiffness_front * factor,
-        cornering_stiffness_rear=t.cornering_stiffness_rear * factor))
-
-
 @functools.cache
 def _step_stiff(gnss_rate: float = 0.0, seed: int = 1) -> Recording:
     """ISO 7401 step steer, truth tires 1.4x stiffer than the estimator's file."""
-    return sideslip.simulate("step", vehicle=_stiffer(VEHICLE, 1.4), seed=seed,
+    return sideslip.simulate("step", vehicle=stiffer(VEHICLE, 1.4), seed=seed,
                              noise=NoiseSpec(gnss_rate=gnss_rate))
 
 
@@ -194,7 +188,7 @@ def test_adaptive_stiffness_converges_toward_the_truths_scale() -> None:
 
 def test_adaptive_states_freeze_on_straight_driving() -> None:
     # the step steer begins at 20 s: the 4 s simulated are all straight driving
-    rec = sideslip.simulate("step", vehicle=_stiffer(VEHICLE, 1.4), seed=2, start=20.0,
+    rec = sideslip.simulate("step", vehicle=stiffer(VEHICLE, 1.4), seed=2, start=20.0,
                             duration=4.0)
     est = run_robust(rec, VEHICLE, config=ADAPTIVE)
     assert not est.extras["excitation"].any()
@@ -438,9 +432,9 @@ def test_parameters_stay_in_the_models_range_on_data_no_tire_explains() -> None:
     rate = 100.0
     t = np.arange(int(20 * rate)) / rate
     speed = np.interp(t, [0, 5, 20], [5, 12, 12])
-    rec = _kinematic_recording(speed, np.full_like(t, 0.15), rate)
+    rec = kinematic_recording_with_pose(speed, np.full_like(t, 0.15), rate)
     est = run_robust(rec, VEHICLE)
-    _assert_all_finite(est)
+    assert_all_finite(est)
     x = est.extras["augmented_state"]
     lay = est.metadata["states"]
     opt = ModelOptions()
@@ -453,32 +447,15 @@ def test_parameters_stay_in_the_models_range_on_data_no_tire_explains() -> None:
 
 # --- low speed -----------------------------------------------------------------------------
 
-def _kinematic_recording(speed: np.ndarray, steer: np.ndarray, rate: float = 100.0,
-                         seed: int = 0) -> Recording:
-    """The EKF tests' no-slip kinematic driving, plus pose channels with the paper's noise."""
-    rec = _vehicle_sensors_only(speed, steer, rate, seed)
-    rng = np.random.default_rng(seed + 1000)
-    noise = NoiseSpec()
-    n = speed.size
-    r = speed * np.tan(steer) / VEHICLE.wheelbase
-    beta = rec["true_beta"]
-    psi = np.cumsum(r) / rate
-    px = np.cumsum(speed * np.cos(psi + beta)) / rate
-    py = np.cumsum(speed * np.sin(psi + beta)) / rate
-    return rec.with_channels({"pos_x": px + rng.normal(0, noise.position_std, n),
-                              "pos_y": py + rng.normal(0, noise.position_std, n),
-                              "heading": psi + rng.normal(0, noise.heading_std, n)})
-
-
 def test_no_nan_at_low_speed_and_kinematic_beta_while_parked() -> None:
     rate = 100.0
     t = np.arange(int(30 * rate)) / rate
     # standstill, launch to 12 m/s, back to a crawl of 1 m/s, stop
     speed = np.interp(t, [0, 5, 10, 18, 22, 26, 30], [0, 0, 12, 12, 1, 1, 0])
     steer = np.full_like(t, 0.15)
-    rec = _kinematic_recording(speed, steer, rate)
+    rec = kinematic_recording_with_pose(speed, steer, rate)
     est = run_robust(rec, VEHICLE)
-    _assert_all_finite(est)
+    assert_all_finite(est)
     slow = speed < 3.0
     assert not est.valid[slow].any()
     assert np.all(est["reason"][slow] == RobustReason.LOW_SPEED)
@@ -492,9 +469,9 @@ def test_no_nan_at_low_speed_and_kinematic_beta_while_parked() -> None:
 def test_reversing_is_parked_without_nan() -> None:
     n = 100 * 10
     speed = -np.clip(np.arange(n) / 100.0, 0, 4.0)
-    rec = _kinematic_recording(speed, np.full(n, -0.1))
+    rec = kinematic_recording_with_pose(speed, np.full(n, -0.1))
     est = run_robust(rec, VEHICLE)
-    _assert_all_finite(est)
+    assert_all_finite(est)
     assert not est.valid.any()
 
 
