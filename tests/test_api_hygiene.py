@@ -57,3 +57,19 @@ def test_the_default_method_is_robust_everywhere() -> None:
         assert {p.name: p.default for p in params}["method"] == "robust"
     rec = sideslip.simulate("paper-sine", duration=2.0)
     assert sideslip.estimate(rec).metadata["method"] == "robust"
+
+
+def test_no_test_module_imports_another() -> None:
+    """Shared test helpers live in helper modules (recordings.py, sample_logs.py, ...), never
+    in a test module another one imports: each test file stands alone."""
+    import ast
+    from pathlib import Path
+
+    here = Path(__file__).parent
+    offenders = []
+    for path in sorted(here.glob("test_*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            offenders += [f"{path.name}: {n}" for n in names if n.split(".")[0].startswith("test_")]
+    assert offenders == []
