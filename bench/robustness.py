@@ -275,8 +275,8 @@ EKF_SOURCES = ("estimators/paper_ekf.py", "estimators/ekf_params.py", "estimator
                "estimators/friction_use.py", "_jit.py")
 #: Sources of the UKF-based estimators (their settings enter the version through the config).
 ROBUST_SOURCES = ("estimators/robust_filter.py", "estimators/robust_model.py",
-                  "estimators/adaptive.py", "estimators/gnss.py", "estimators/ukf.py",
-                  "estimators/paper_model.py", "estimators/kalman.py", "estimators/tuning.py",
+                  "estimators/adaptive.py", "estimators/gnss.py",
+                  "estimators/paper_model.py", "estimators/tuning.py",
                   "estimators/state.py", "estimators/model_bank.py",
                   "estimators/robust_config.py", "estimators/robust_params.py",
                   "estimators/robust_transition.py", "estimators/sigma_points.py",

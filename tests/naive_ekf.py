@@ -2,7 +2,7 @@
 tested against (``test_ekf_kernels.py``), as stumpy keeps its naive references in tests.
 
 Written for reading, with numpy's matrix operations: the transition builds each factor's
-Jacobian and multiplies them (A = J3 J2 J1 per sub-step), the update is :mod:`.kalman`'s Joseph
+Jacobian and multiplies them (A = J3 J2 J1 per sub-step), the update is naive_kalman's Joseph
 form on the gathered rows of the used outputs with an LU solve, and the per-sample policy is a
 cascade of ``if``s. The kernels (:mod:`sideslip.estimators.ekf_sample`) compute the same numbers
 in another order (factor-wise covariance propagation, L D L^T, masking instead of gathering),
@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+import naive_kalman as kalman
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
-from sideslip.estimators import EkfConfig, EkfState, PaperEKF, Reason, StepInfo, kalman
+from sideslip.estimators import EkfConfig, EkfState, PaperEKF, Reason, StepInfo
 from sideslip.estimators.ekf_sample import EkfOutputs
 from sideslip.estimators.filter_io import ekf_estimates, vx_source
 from sideslip.estimators.filter_policy import sample_reason
@@ -28,7 +29,9 @@ from sideslip.estimators.state import CROSS_PAIRS, FY, FZ, N_OUTPUTS, N_STATES, 
 from sideslip.estimators.tuning import process_noise
 from sideslip.params.noise import NoiseSpec
 from sideslip.physics.dugoff import dugoff_lateral
+from sideslip.physics.four_wheel import body_forces
 from sideslip.physics.kinematics import slip_angles
+from sideslip.physics.relaxation import relaxation_derivative
 from sideslip.recording import Recording
 
 Array = NDArray[np.float64]
@@ -374,3 +377,26 @@ def _store(out: EkfOutputs, k: int, state: EkfState, info: StepInfo | None, full
         out.reason[k] = info.reason
         out.used[k] = info.used
         out.rejected[k] = info.rejected
+
+
+def continuous_derivative(x: Array, u: Array, model: PaperModel) -> Array:
+    """dx/dt of the continuous model, written with the :mod:`sideslip.physics` functions.
+
+    The reference the discrete transition is tested against (it converges to the exact flow of
+    this as the sub-step shrinks).
+    """
+    vehicle = model.vehicle
+    body = vehicle.body
+    r, vx, vy = x[_R], x[_VX], x[_VY]
+    steer = float(u[Input.STEER])
+    alpha = slip_angles(vx, vy, r, steer, body.cg_to_front_axle, body.cg_to_rear_axle,
+                        body.track_width, model.speed_guard)
+    fss, _, _ = dugoff_lateral(alpha, u[FZ], model.cornering_stiffness, model.friction)
+    fx = np.array([x[_FX] / 2, x[_FX] / 2, 0.0, 0.0])
+    fxb, fyb, mz = body_forces(fx, x[FY], steer, vehicle)
+    dx = np.zeros(N_STATES)
+    dx[_R] = mz / body.yaw_inertia
+    dx[_VX] = vy * r + fxb / body.mass
+    dx[_VY] = -vx * r + fyb / body.mass
+    dx[FY] = relaxation_derivative(x[FY], fss, vx, model.relaxation_length)
+    return dx

@@ -16,28 +16,24 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+import naive_kalman as kalman
+from naive_robust_model import scales, steady_forces, transition_batch, yaw_inertia_scales
+from naive_ukf import sigma_points, unscented_moments
 from sideslip.errors import SideslipError
-from sideslip.estimators import kalman
-from sideslip.estimators.adaptive import Excitation, excitation, parameter_noise, parameter_prior
+from sideslip.estimators.adaptive import AdaptationConfig, Excitation, excitation
 from sideslip.estimators.ekf_params import noise_matrices
 from sideslip.estimators.filter_policy import sample_reason
-from sideslip.estimators.gnss import PoseTrack, pose_innovation, pose_measurement, pose_noise
+from sideslip.estimators.gnss import PoseTrack, pose_innovation, pose_noise
 from sideslip.estimators.kinematic import wrap_angle
 from sideslip.estimators.model_bank import LN_2PI
 from sideslip.estimators.paper_model import force_matrix
 from sideslip.estimators.robust_config import RobustReason
 from sideslip.estimators.robust_filter import RobustFilter
-from sideslip.estimators.robust_model import (
-    steady_forces,
-    substep_count,
-    transition_batch,
-    vehicle_measurement_matrix,
-)
+from sideslip.estimators.robust_model import Layout, substep_count, vehicle_measurement_matrix
 from sideslip.estimators.robust_params import chi2_quantile
 from sideslip.estimators.robust_state import PoseGate, PoseSample, RobustState, RobustStepInfo
 from sideslip.estimators.state import FY, FZ, N_OUTPUTS, N_STATES, Input, Output, State
 from sideslip.estimators.tuning import process_noise
-from sideslip.estimators.ukf import sigma_points, unscented_moments
 from sideslip.estimators.ukf_carry import UkfOutputs
 
 Array = NDArray[np.float64]
@@ -87,13 +83,13 @@ class NaiveRobust:
             q[lay.pos_x] = q[lay.pos_y] = cfg.position_noise**2 * dt
         exc = _STILL
         if lay.adaptive:
-            mu = self._model.scales(x)[0]
+            mu = scales(self._model, x)[0]
             yaw_accel = 0.0
             if math.isfinite(self._adaptation.max_yaw_accel) or lay.log_yaw_inertia >= 0:
                 g = force_matrix(float(u[Input.STEER]), self._model)  # type: ignore[arg-type]
                 yaw_accel = float(g[2] @ x[int(State.FY_FL):int(State.FX_FRONT) + 1]
                                   / (self._model.yaw_inertia
-                                     * self._model.yaw_inertia_scales(x[None, :])[0]))
+                                     * yaw_inertia_scales(self._model, x[None, :])[0]))
             exc = excitation(x, u[FZ], mu, self._adaptation, yaw_accel)
             if not settled:
                 exc = _STILL
@@ -487,3 +483,43 @@ def _update(x_pred: Array, p_pred: Array, nu: Array, h: Array, r: Array,
     x = x_pred + k @ nu
     p = kalman.joseph_covariance(p_pred, k, h, r)
     return x, p, s, float(nu @ sol[:, -1])
+
+
+def parameter_noise(layout: Layout, exc: Excitation, config: AdaptationConfig,
+                    dt: float) -> Array:
+    """Diagonal discrete process noise (n,) of the parameter block (0 elsewhere)."""
+    q = np.zeros(layout.n)
+    if not layout.adaptive:
+        return q
+    if exc.friction:
+        q[layout.log_mu] = config.friction_rate**2 * dt
+    if exc.stiffness:
+        q[layout.log_stiffness_front] = config.stiffness_rate**2 * dt
+        q[layout.log_stiffness_rear] = config.stiffness_rate**2 * dt
+    if exc.yaw_inertia and layout.log_yaw_inertia >= 0:
+        q[layout.log_yaw_inertia] = config.yaw_inertia_rate**2 * dt
+    return q
+
+
+def parameter_prior(layout: Layout, config: AdaptationConfig) -> Array:
+    """Diagonal initial variances (n,) of the parameter block (0 elsewhere)."""
+    p = np.zeros(layout.n)
+    if layout.adaptive:
+        p[layout.log_mu] = config.friction_prior_std**2
+        p[layout.log_stiffness_front] = config.stiffness_prior_std**2
+        p[layout.log_stiffness_rear] = config.stiffness_prior_std**2
+    if layout.log_yaw_inertia >= 0:
+        p[layout.log_yaw_inertia] = config.yaw_inertia_prior_std**2
+    return p
+
+
+def pose_measurement(layout: Layout, use_heading: bool, use_position: bool) -> Array:
+    """Rows of H (k, n) selecting psi and/or X, Y from the state (k = 0..3)."""
+    rows = []
+    if use_heading:
+        rows.append(layout.heading)
+    if use_position:
+        rows += [layout.pos_x, layout.pos_y]
+    h = np.zeros((len(rows), layout.n))
+    h[np.arange(len(rows)), rows] = 1.0
+    return h

@@ -17,7 +17,8 @@ import math
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from sideslip.estimators.paper_model import PaperModel, continuous_derivative
+from naive_ekf import continuous_derivative
+from sideslip.estimators.paper_model import PaperModel
 from sideslip.estimators.state import FY, State
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.physics import body_forces, vertical_loads

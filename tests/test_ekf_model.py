@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from naive_ekf import continuous_derivative
 from sideslip.estimators.ekf_transition import (
     TransitionWork,
     measurement,
@@ -15,7 +16,6 @@ from sideslip.estimators.ekf_transition import (
 )
 from sideslip.estimators.paper_model import (
     PaperModel,
-    continuous_derivative,
     force_matrix,
     model_parameters,
     substep_count,

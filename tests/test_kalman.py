@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sideslip.estimators import kalman
+import naive_kalman as kalman
 
 
 def _textbook_kf(x, p, zs, f, h, q, r):

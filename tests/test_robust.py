@@ -11,6 +11,12 @@ import pytest
 
 import sideslip
 from estimate_checks import assert_all_finite
+from naive_robust_model import (
+    dugoff_lateral_force,
+    magic_lateral_force,
+    tire_parameters,
+    transition_batch,
+)
 from recordings import kinematic_recording_with_pose
 from sideslip.estimators.adaptive import AdaptationConfig, excitation
 from sideslip.estimators.gnss import pose_noise, pose_track
@@ -22,14 +28,7 @@ from sideslip.estimators.robust_config import (
     RobustReason,
 )
 from sideslip.estimators.robust_filter import PoseSample, RobustFilter, run_robust
-from sideslip.estimators.robust_model import (
-    ModelOptions,
-    RobustModel,
-    dugoff_lateral_force,
-    magic_lateral_force,
-    stiffness_factor,
-    transition_batch,
-)
+from sideslip.estimators.robust_model import ModelOptions, RobustModel, stiffness_factor
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.recording import Recording
 from vehicle_variants import stiffer
@@ -98,8 +97,8 @@ def test_axle_split_softens_the_axle_without_splitting_left_right() -> None:
     tire = RobustModel.build(VEHICLE, ModelOptions(stiffness_split="tire", adaptive=False,
                                                    pose=False))
     x = np.zeros((1, axle.layout.n))
-    c_axle = axle.tire_parameters(x, fz)[0][0]
-    c_tire = tire.tire_parameters(x, fz)[0][0]
+    c_axle = tire_parameters(axle, x, fz)[0][0]
+    c_tire = tire_parameters(tire, x, fz)[0][0]
     # by hand: the power law with p = 0.7 at (1 -+ e) Fz0
     lo, hi = (1 - e) ** 0.7, (1 + e) ** 0.7
     np.testing.assert_allclose(c_tire, c0 * [lo, hi, lo, hi], rtol=1e-12)

@@ -8,10 +8,9 @@ import math
 import numpy as np
 import pytest
 
+import naive_kalman as kalman
 import sideslip
-from sideslip.estimators import kalman, run_ekf
-from sideslip.estimators.robust_filter import RobustConfig, RobustFilter, run_ukf
-from sideslip.estimators.ukf import (
+from naive_ukf import (
     SigmaWeights,
     safe_cholesky,
     sigma_points,
@@ -19,6 +18,8 @@ from sideslip.estimators.ukf import (
     ukf_update,
     unscented_transform,
 )
+from sideslip.estimators import run_ekf
+from sideslip.estimators.robust_filter import RobustConfig, RobustFilter, run_ukf
 from sideslip.params import load_vehicle
 
 VEHICLE = load_vehicle("punto")

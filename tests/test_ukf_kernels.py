@@ -32,6 +32,7 @@ import pytest
 
 import sideslip
 from naive_robust import NaiveRobust
+from naive_ukf import safe_cholesky
 from recordings import kinematic_recording_with_pose
 from sideslip.errors import SideslipError
 from sideslip.estimators.adaptive import AdaptationConfig
@@ -51,7 +52,6 @@ from sideslip.estimators.robust_policy import wrap
 from sideslip.estimators.sigma_points import cholesky, lu_solve, window_sum
 from sideslip.estimators.sigma_points import safe_cholesky as compiled_safe_cholesky
 from sideslip.estimators.small_linalg import finite_n
-from sideslip.estimators.ukf import safe_cholesky
 from sideslip.estimators.ukf_carry import UkfOutputs, ukf_inputs
 from sideslip.estimators.ukf_sample import NIS_ALARM, filter_arrays
 from sideslip.params import NoiseSpec, load_vehicle

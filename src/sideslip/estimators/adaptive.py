@@ -105,7 +105,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sideslip._jit import inline_kernel
-from sideslip.estimators.robust_model import Layout
 from sideslip.estimators.state import State
 from sideslip.params._checks import check_positive
 
@@ -231,31 +230,3 @@ def excitation_gates(vx: float, lat: float, util: float, yaw_accel: float, min_s
     fric = turning and util >= min_utilisation and (steady or not friction_steady)
     inertia = moving and abs(yaw_accel) >= min_yaw_accel
     return stiff, fric, inertia
-
-
-def parameter_noise(layout: Layout, exc: Excitation, config: AdaptationConfig,
-                    dt: float) -> Array:
-    """Diagonal discrete process noise (n,) of the parameter block (0 elsewhere)."""
-    q = np.zeros(layout.n)
-    if not layout.adaptive:
-        return q
-    if exc.friction:
-        q[layout.log_mu] = config.friction_rate**2 * dt
-    if exc.stiffness:
-        q[layout.log_stiffness_front] = config.stiffness_rate**2 * dt
-        q[layout.log_stiffness_rear] = config.stiffness_rate**2 * dt
-    if exc.yaw_inertia and layout.log_yaw_inertia >= 0:
-        q[layout.log_yaw_inertia] = config.yaw_inertia_rate**2 * dt
-    return q
-
-
-def parameter_prior(layout: Layout, config: AdaptationConfig) -> Array:
-    """Diagonal initial variances (n,) of the parameter block (0 elsewhere)."""
-    p = np.zeros(layout.n)
-    if layout.adaptive:
-        p[layout.log_mu] = config.friction_prior_std**2
-        p[layout.log_stiffness_front] = config.stiffness_prior_std**2
-        p[layout.log_stiffness_rear] = config.stiffness_prior_std**2
-    if layout.log_yaw_inertia >= 0:
-        p[layout.log_yaw_inertia] = config.yaw_inertia_prior_std**2
-    return p

@@ -25,8 +25,8 @@ from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.robust_config import BetaTerms, RobustConfig, RobustReason
 from sideslip.estimators.robust_model import RobustModel, split_exponent
 from sideslip.estimators.robust_state import RobustInputs
+from sideslip.estimators.sigma_points import SigmaWeights
 from sideslip.estimators.state import FY, FY_LEFT, FY_RIGHT, FZ, N_OUTPUTS, N_STATES, Input, State
-from sideslip.estimators.ukf import SigmaWeights
 from sideslip.estimators.ukf_carry import FilterRun
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams

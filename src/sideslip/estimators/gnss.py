@@ -103,18 +103,6 @@ def pose_noise(noise: NoiseSpec, *, heading_floor: float = HEADING_FLOOR,
                      math.hypot(noise.position_std, position_floor)])
 
 
-def pose_measurement(layout: Layout, use_heading: bool, use_position: bool) -> Array:
-    """Rows of H (k, n) selecting psi and/or X, Y from the state (k = 0..3)."""
-    rows = []
-    if use_heading:
-        rows.append(layout.heading)
-    if use_position:
-        rows += [layout.pos_x, layout.pos_y]
-    h = np.zeros((len(rows), layout.n))
-    h[np.arange(len(rows)), rows] = 1.0
-    return h
-
-
 def pose_innovation(z_heading: float, z_x: float, z_y: float, x: Array, layout: Layout,
                     use_heading: bool, use_position: bool) -> Array:
     """z - h(x) for the selected pose rows; the heading difference wrapped to (-pi, pi]."""

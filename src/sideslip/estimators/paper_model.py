@@ -57,12 +57,9 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from sideslip.estimators.state import FY, FZ, N_STATES, Input, State
+from sideslip.estimators.state import State
 from sideslip.params.vehicle import VehicleParams
-from sideslip.physics.dugoff import dugoff_lateral
-from sideslip.physics.four_wheel import body_forces
-from sideslip.physics.kinematics import LOW_SPEED_GUARD, slip_angles
-from sideslip.physics.relaxation import relaxation_derivative
+from sideslip.physics.kinematics import LOW_SPEED_GUARD
 from sideslip.physics.wheels import FRONT, SIDE
 
 Array = NDArray[np.float64]
@@ -204,26 +201,3 @@ def force_matrix(steer: float, model: PaperModel) -> Array:
     g[1, 4] = sd
     g[2, 4] = model.cg_to_front_axle * sd
     return g
-
-
-def continuous_derivative(x: Array, u: Array, model: PaperModel) -> Array:
-    """dx/dt of the continuous model, written with the :mod:`sideslip.physics` functions.
-
-    The reference the discrete transition is tested against (it converges to the exact flow of
-    this as the sub-step shrinks).
-    """
-    vehicle = model.vehicle
-    body = vehicle.body
-    r, vx, vy = x[_R], x[_VX], x[_VY]
-    steer = float(u[Input.STEER])
-    alpha = slip_angles(vx, vy, r, steer, body.cg_to_front_axle, body.cg_to_rear_axle,
-                        body.track_width, model.speed_guard)
-    fss, _, _ = dugoff_lateral(alpha, u[FZ], model.cornering_stiffness, model.friction)
-    fx = np.array([x[_FX] / 2, x[_FX] / 2, 0.0, 0.0])
-    fxb, fyb, mz = body_forces(fx, x[FY], steer, vehicle)
-    dx = np.zeros(N_STATES)
-    dx[_R] = mz / body.yaw_inertia
-    dx[_VX] = vy * r + fxb / body.mass
-    dx[_VY] = -vx * r + fyb / body.mass
-    dx[FY] = relaxation_derivative(x[FY], fss, vx, model.relaxation_length)
-    return dx

@@ -193,7 +193,7 @@ class RobustConfig:
         fix then pulls the whole state; measured beta RMSE in the 2 s after a restart 0.071
         deg against 0.067 with 0.1 or 0.2 s, docs/robust.md).
     sigma_alpha, sigma_beta, sigma_kappa : float
-        Scaled sigma-point parameters (:mod:`.ukf`).
+        Scaled sigma-point parameters (:mod:`.sigma_points`).
     nis_monitor : bool
         Run the divergence monitor.
     nis_window : float

@@ -4,7 +4,7 @@ Two configurations of one filter (:class:`RobustFilter`):
 
 * ``method="ukf"`` (:func:`run_ukf`, :meth:`RobustConfig.ukf`): the paper's model, state, Q and R
   exactly (:mod:`.paper_model`, :mod:`.tuning`), with the EKF's linearisation replaced by the
-  unscented transform (:mod:`.ukf`). On a near-linear run it agrees with the EKF (tested).
+  unscented transform (:mod:`.sigma_points`). On a near-linear run it agrees with the EKF (tested).
 * ``method="robust"`` (:func:`run_robust`, :meth:`RobustConfig.robust`): the estimator for a car
   that does not match its parameter file. On top of the UKF:
 
@@ -23,7 +23,7 @@ Two configurations of one filter (:class:`RobustFilter`):
     :mod:`.model_bank`): the adaptation is used as far as the data show the file to be wrong
     (``model_bank``).
 
-Time update: sigma points of (x, P) (:class:`.ukf.SigmaWeights`, alpha = 1, beta = 2,
+Time update: sigma points of (x, P) (:class:`.sigma_points.SigmaWeights`, alpha = 1, beta = 2,
 kappa = 0, all covariance weights positive), each propagated by the sub-stepped transition
 (:mod:`.robust_transition`), mean and covariance from the weights (:mod:`.sigma_points`), plus
 Q_k = diag(q) dt (:func:`.robust_policy.process_noise`). Measurement update: y = [r, Vx, ax, ay]
@@ -92,7 +92,7 @@ from sideslip.estimators.robust_state import (
     state_of,
     step_info,
 )
-from sideslip.estimators.ukf import SigmaWeights
+from sideslip.estimators.sigma_points import SigmaWeights
 from sideslip.estimators.ukf_carry import (
     FilterRun,
     UkfMode,

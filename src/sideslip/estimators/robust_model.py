@@ -1,62 +1,28 @@
-"""The four-wheel model of the robust estimators: the paper's, with optional extensions.
+"""The four-wheel model of the robust estimators: the paper's, with optional extensions
+(design and measurements: docs/robust.md, section 2).
 
 Base (the paper's model, :mod:`.paper_model`): state x = [r, Vx, Vy, Fy_fl, Fy_fr, Fy_rl, Fy_rr,
 Fx_front], Eq 2 body dynamics, Dugoff tires (sigma_x = 0), Eq 10 relaxation, loads from Eq 1 as
-inputs, the same Strang-split sub-stepping (body h/2, forces h exactly, body h/2). It is written
-here *vectorised over a batch of states* (the 2n+1 sigma points of a UKF) and needs no Jacobian.
+inputs, Strang-split sub-stepping (body h/2, forces h exactly, body h/2). The kernels that
+integrate it are in :mod:`.robust_transition`; this module holds its constants.
 
 Extensions (each optional, :class:`ModelOptions`):
 
-* **Lateral tire curve** (``lateral_curve``, default ``"magic"``; ``"dugoff"`` is the paper's,
-  kept by :meth:`ModelOptions.paper` and so by the plain UKF). The Magic Formula shape
-  Fy = D sin(C atan(B t - E (B t - atan(B t)))), t = tan(alpha), with D = mu Fz (the peak),
-  B C D = C_i (the slope at 0 is the file's load-dependent, scaled stiffness, as for Dugoff),
-  shape factor C = ``magic_shape`` = 1.3 (the value typical of side force, Bakker, Nyborg and
-  Pacejka 1987, SAE 870421; Pacejka 2012, ch. 4) and curvature E = ``magic_curvature`` = 0.
-  Only the shape is taken from the Magic Formula, no coefficient set: B follows from the file's
-  C_alpha and mu, and the truth simulator's coefficients are not used. Dugoff is linear up to
-  50 % utilisation and then saturates; the Magic Formula bends gradually, which is where the
-  per-tire load law put the inner and outer tires wrongly (docs/robust.md). Measured (GNSS on,
-  nominal paper-sine, punto, seed 0): without adaptation 0.023 deg (Dugoff 0.115), with it
-  0.045 (Dugoff 0.053). On 24 hard cells of the grid (paper-sine, sine-dwell; nominal, Iz -20 %,
-  stiffness x0.7, mu 1.0; 2 seeds) Dugoff / E = 0 / E = -1 / E = 0.5 lost 14 / 8 / 8 / 6 cells
-  to a baseline (mean 0.050 / 0.044 / 0.046 / 0.043 deg) with 0 / 2 / 0 / 3 outside the
-  coverage band (the better fit makes beta_std's floor too wide on the sports car); on 32 more
-  (circle, lane-change, slalom; nominal, mu 0.5, stiffness x0.7 / x1.4) Dugoff / E = 0 / E = -1
-  lost 5 / 3 / 4 (0.061 / 0.058 / 0.058 deg), 4 / 4 / 5 outside the band. E = 0 is the default.
-
+* **Lateral tire curve** (``lateral_curve``): ``"magic"``, the Magic Formula's shape
+  Fy = D sin(C atan(B t - E (B t - atan(B t)))), t = tan(alpha), D = mu Fz, B C D = C_i,
+  C = 1.3 (side force, Bakker, Nyborg and Pacejka 1987; Pacejka 2012, ch. 4), E = 0; or
+  ``"dugoff"``, the paper's (:meth:`ModelOptions.paper`).
 * **Load-dependent cornering stiffness** C_alpha(Fz) = C_alpha0 (Fz / Fz0)^p, Fz0 the static
-  load of the tire's axle (:meth:`VehicleParams.static_loads`), so C_alpha(Fz0) = C_alpha0 of the
-  vehicle file. With 0 < p < 1 it is degressive: it grows with the load, ever more slowly, and the
-  axle loses cornering stiffness under lateral load transfer, as real tires do. Default
-  p = 0.7: the Magic Formula's load curve K = p_Ky1 Fz0 sin(2 atan(Fz / (p_Ky2 Fz0)))
-  (Pacejka 2012, *Tire and Vehicle Dynamics*, 3rd ed., sec. 4.3.2, Eq 4.E25) has the local
-  exponent d ln K / d ln Fz = 0.38 / 0.60 / 0.72 at Fz0 for p_Ky2 = 1.5 / 2 / 2.5, the range of
-  published passenger-car sets; 0.7 is the upper middle of that range and of the 0.7-0.8 often
-  quoted for passenger tires. (The project's truth simulator uses the sin-atan form with
-  p_Ky2 = 2; the estimator deliberately does not copy it.) ``stiffness_load = "pacejka"``
-  selects the sin-atan form instead, normalised to 1 at Fz0, with ``pacejka_load = p_Ky2``.
-  The relaxation length follows the stiffness (``relaxation_follows_stiffness``):
-  sigma_i = sigma C_i / C_alpha0,i, a constant lateral carcass stiffness (Pacejka 2012 sec. 7.2).
-  ``stiffness_split`` = ``"tire"`` (default) applies g to each tire's own Eq 1 load; ``"axle"``
-  gives both tires of an axle the axle mean (g(Fz_l) + g(Fz_r)) / 2 (the axle softens under
-  load transfer, the left/right split stays even). Measured without adaptation with Dugoff's
-  curve (GNSS on, the nominal paper-sine): per tire 0.115 deg, per axle 0.034, constant C 0.037
-  (the Eq 1 loads put the inner and outer tires at the wrong places of Dugoff's curve, which
-  saturates from 50 % utilisation on); with the Magic Formula curve per tire gives 0.023.
-  With the adaptation and its quasi-steady gate (:mod:`.adaptive`) the two are
-  within seed noise on most of the robustness grid; per tire is better with a softer truth
-  (slalom, suv, stiffness x0.7: 0.086-0.092 vs 0.108-0.111 deg), kept mu physical on the x1.4
-  step (1.13, where per axle ran it to the clip 1.6) and is the default (docs/robust.md).
-* **Pose** (for GNSS fusion): heading psi and the CG position X, Y in the local east/north frame,
-  psi' = r, X' = Vx cos psi - Vy sin psi, Y' = Vx sin psi + Vy cos psi, integrated inside the
-  body half-steps with the interval's mean yaw rate and velocities.
-* **Adaptive parameters**: ln mu, ln k_f, ln k_r as random-walk states; the tires use
-  mu = exp(ln mu) and C_i = k_axle C_alpha0,i g(Fz_i). Logarithms keep them positive for any
-  sigma point. They are clipped to [``scale_min``, ``scale_max``] (and ``mu_min``..``mu_max``)
-  inside the model so a wild sigma point cannot produce absurd tires. With
-  ``adaptive_yaw_inertia`` also ln s_Iz: the yaw equation uses Iz = s_Iz Iz_file, clipped to
-  [``yaw_inertia_min``, ``yaw_inertia_max``] (:mod:`.adaptive`, "Yaw inertia").
+  load of the tire's axle, p = 0.7 (the local exponent of Pacejka's sin-atan load curve is
+  0.38-0.72 for published passenger-car sets; Pacejka 2012, sec. 4.3.2); ``"pacejka"`` selects
+  the sin-atan form, ``"constant"`` the paper's. ``stiffness_split = "axle"`` gives both tires
+  of an axle the axle mean. The relaxation length follows the stiffness,
+  sigma_i = sigma C_i / C_alpha0,i (constant carcass lateral stiffness, Pacejka 2012, sec. 7.2).
+* **Pose** (GNSS fusion): heading psi and the CG position X, Y (east/north), psi' = r,
+  X' = Vx cos psi - Vy sin psi, Y' = Vx sin psi + Vy cos psi, integrated in the body half-steps.
+* **Adaptive parameters**: ln mu, ln k_f, ln k_r (and with ``adaptive_yaw_inertia`` ln s_Iz) as
+  random-walk states, clipped inside the model so a wild sigma point cannot produce absurd
+  tires (:mod:`.adaptive`).
 
 The state layout of a model is a :class:`Layout`: the paper's eight indices first (the same as
 :class:`sideslip.estimators.State`), then the pose block, then the parameter block.
@@ -79,8 +45,7 @@ from sideslip.physics.wheels import FRONT, SIDE
 
 Array = NDArray[np.float64]
 
-_R, _VX, _VY, _FX = int(State.YAW_RATE), int(State.VX), int(State.VY), int(State.FX_FRONT)
-_FY = slice(int(State.FY_FL), int(State.FY_RR) + 1)
+_R, _VX = int(State.YAW_RATE), int(State.VX)
 _FORCES = slice(int(State.FY_FL), int(State.FX_FRONT) + 1)
 
 StiffnessLoad = Literal["constant", "power", "pacejka"]
@@ -362,50 +327,6 @@ class RobustModel:
                    friction=tires.friction, relaxation_length=sigma, speed_guard=speed_guard,
                    omega_max=math.sqrt(omega2))
 
-    # --- parameters -------------------------------------------------------------------------
-    def tire_parameters(self, x: Array, fz: Array) -> tuple[Array, Array, Array]:
-        """Per-tire C_i [N/rad], mu [-] and relaxation length [m] for states ``x`` (N, n).
-
-        Returns arrays of shape (N, 4), (N, 1), (N, 4).
-        """
-        opt, lay = self.options, self.layout
-        g = stiffness_factor(fz, self.nominal_load, opt)  # (4,)
-        if opt.stiffness_split == "axle":
-            g = np.repeat(0.5 * (g[0::2] + g[1::2]), 2)
-        n_pts = x.shape[0]
-        if lay.adaptive:
-            kf = np.clip(np.exp(x[:, lay.log_stiffness_front]), opt.scale_min, opt.scale_max)
-            kr = np.clip(np.exp(x[:, lay.log_stiffness_rear]), opt.scale_min, opt.scale_max)
-            scale = np.stack([kf, kf, kr, kr], axis=1)
-            mu = np.clip(np.exp(x[:, lay.log_mu]), opt.mu_min, opt.mu_max)[:, None]
-        else:
-            scale = np.ones((n_pts, 4))
-            mu = np.full((n_pts, 1), self.friction)
-        rel = scale * g
-        c = self.cornering_stiffness * rel
-        if opt.relaxation_follows_stiffness:
-            sigma = self.relaxation_length * np.maximum(rel, 0.05)
-        else:
-            sigma = np.full((n_pts, 4), self.relaxation_length)
-        return c, mu, sigma
-
-    def scales(self, x: Array) -> tuple[float, float, float]:
-        """(mu, k_f, k_r) of one state vector (the file's mu and 1, 1 when not adaptive)."""
-        lay = self.layout
-        if not lay.adaptive:
-            return self.friction, 1.0, 1.0
-        lo, hi = self.parameter_bounds()
-        v = np.exp(np.clip(x[lay.params], lo, hi))
-        return float(v[0]), float(v[1]), float(v[2])
-
-    def yaw_inertia_scales(self, x: Array) -> Array:
-        """s_Iz (N,) of states ``x`` (N, n), clipped; ones when it is not a state."""
-        lay, opt = self.layout, self.options
-        if lay.log_yaw_inertia < 0:
-            return np.ones(x.shape[0])
-        return np.clip(np.exp(x[:, lay.log_yaw_inertia]), opt.yaw_inertia_min,
-                       opt.yaw_inertia_max)
-
     def parameter_bounds(self) -> tuple[Array, Array]:
         """Bounds of the parameter block [ln mu, ln k_f, ln k_r(, ln s_Iz)]: the logarithms of
         the model's clip ranges."""
@@ -421,134 +342,6 @@ def substep_count(dt: float, model: RobustModel, max_substep: float,
     """Sub-steps n with h = dt / n <= min(max_substep, stability / omega_max)."""
     h_max = min(max_substep, stability / model.omega_max)
     return max(1, math.ceil(dt / h_max - 1e-9))
-
-
-def slip_angles_batch(x: Array, steer: float, model: RobustModel) -> Array:
-    """Slip angles (Eq 3 with the low-speed guard of :mod:`.paper_model`), shape (N, 4)."""
-    r, vx, vy = x[:, _R:_R + 1], x[:, _VX:_VX + 1], x[:, _VY:_VY + 1]
-    vx_w = vx - model.wheel_y * r
-    vy_w = vy + model.wheel_x * r
-    g = np.where(vx_w > model.speed_guard, vx_w, model.speed_guard)
-    return np.asarray(model.steered * steer - np.arctan(vy_w / g), dtype=np.float64)
-
-
-def dugoff_lateral_force(alpha: Array, fz: Array, c: Array, mu: Array) -> Array:
-    """Pure-lateral Dugoff force (Eqs 7-9, sign corrected, sigma_x = 0), broadcast [N].
-
-    The same function as :func:`sideslip.physics.dugoff_lateral` without its derivatives.
-    """
-    t = np.tan(alpha)
-    mu_fz = mu * np.maximum(fz, 0.0)
-    abs_t = np.abs(t)
-    saturated = 2.0 * c * abs_t > mu_fz
-    safe = np.where(saturated & (mu_fz > 0.0), c * abs_t, 1.0)
-    fy_sat = np.sign(t) * (mu_fz - mu_fz**2 / (4.0 * safe))
-    return np.asarray(np.where(saturated, np.where(mu_fz > 0.0, fy_sat, 0.0), c * t),
-                      dtype=np.float64)
-
-
-def magic_lateral_force(alpha: Array, fz: Array, c: Array, mu: Array, shape: float = 1.3,
-                        curvature: float = 0.0) -> Array:
-    """Pure-lateral Magic Formula force with B C D = C_alpha and D = mu Fz, broadcast [N].
-
-    Fy = D sin(C atan(B t - E (B t - atan(B t)))), t = tan(alpha), C = ``shape``,
-    E = ``curvature``, D = mu max(Fz, 0), B = C_alpha / (C D) (0 force for a lifted tire).
-    Odd in alpha, slope C_alpha at 0, peak D (for 1 < C < 2, E < 1).
-    """
-    t = np.tan(alpha)
-    d = mu * np.maximum(fz, 0.0)
-    lifted = d <= 0.0
-    bx = c * t / (shape * np.where(lifted, 1.0, d))
-    arg = bx - curvature * (bx - np.arctan(bx))
-    return np.asarray(np.where(lifted, 0.0, d * np.sin(shape * np.arctan(arg))),
-                      dtype=np.float64)
-
-
-def lateral_force(alpha: Array, fz: Array, c: Array, mu: Array, options: ModelOptions) -> Array:
-    """The steady lateral force of ``options.lateral_curve`` (Dugoff or Magic Formula) [N]."""
-    if options.lateral_curve == "magic":
-        return magic_lateral_force(alpha, fz, c, mu, options.magic_shape,
-                                   options.magic_curvature)
-    return dugoff_lateral_force(alpha, fz, c, mu)
-
-
-def _body_kick(x: Array, tau: float, g: Array, model: RobustModel) -> Array:
-    """Body (and pose) states over ``tau`` with the tire forces frozen (batch)."""
-    forces = x[:, _FORCES]
-    mz = forces @ g[2] / (model.yaw_inertia * model.yaw_inertia_scales(x))
-    fxb = forces @ g[0] / model.mass
-    fyb = forces @ g[1] / model.mass
-    r, vx, vy = x[:, _R], x[:, _VX], x[:, _VY]
-    r_m = r + 0.5 * tau * mz
-    out = x.copy()
-    out[:, _R] = r + tau * mz
-    vx_new = vx + tau * (vy * r_m + fxb)
-    vy_new = vy + tau * (-vx * r_m + fyb)
-    out[:, _VX] = vx_new
-    out[:, _VY] = vy_new
-    lay = model.layout
-    if lay.has_pose:
-        psi_m = x[:, lay.heading] + 0.5 * tau * r_m
-        vx_m = 0.5 * (vx + vx_new)
-        vy_m = 0.5 * (vy + vy_new)
-        c, s = np.cos(psi_m), np.sin(psi_m)
-        out[:, lay.heading] = x[:, lay.heading] + tau * r_m
-        out[:, lay.pos_x] = x[:, lay.pos_x] + tau * (vx_m * c - vy_m * s)
-        out[:, lay.pos_y] = x[:, lay.pos_y] + tau * (vx_m * s + vy_m * c)
-    return out
-
-
-def _force_relax(x: Array, steer: float, fz: Array, h: float, model: RobustModel) -> Array:
-    """Tire forces over ``h`` with the body frozen: exact solution of Eq 10 (batch)."""
-    c, mu, sigma = model.tire_parameters(x, fz)
-    alpha = slip_angles_batch(x, steer, model)
-    fss = lateral_force(alpha, fz, c, mu, model.options)
-    e = np.exp(-np.abs(x[:, _VX:_VX + 1]) * h / sigma)
-    out = x.copy()
-    out[:, _FY] = fss + (x[:, _FY] - fss) * e
-    return out
-
-
-def transition_batch(x: Array, u: Array, dt: float, model: RobustModel,
-                     substeps: int = 1) -> Array:
-    """The discrete process model over ``dt`` for a batch of states ``x`` (N, n).
-
-    Parameters
-    ----------
-    x : ndarray, shape (N, n) or (n,)
-        States at the start of the interval (a 1-d state is treated as a batch of one).
-    u : ndarray, shape (5,)
-        [delta, Fz x4] held over the interval (paper Eq 17).
-    dt : float
-        Interval [s].
-    model : RobustModel
-    substeps : int
-        Equal sub-steps (:func:`substep_count`); each is body h/2, forces h, body h/2.
-
-    Returns
-    -------
-    ndarray, same shape as ``x``
-        The parameter block is unchanged (random walk: its noise is in Q).
-    """
-    single = x.ndim == 1
-    xb = np.atleast_2d(np.asarray(x, dtype=float))
-    steer = float(u[0])
-    fz = np.asarray(u[1:5], dtype=float)
-    g = force_matrix(steer, model)  # type: ignore[arg-type]
-    h = dt / substeps
-    for _ in range(substeps):
-        xb = _body_kick(xb, 0.5 * h, g, model)
-        xb = _force_relax(xb, steer, fz, h, model)
-        xb = _body_kick(xb, 0.5 * h, g, model)
-    return xb[0] if single else xb
-
-
-def steady_forces(x: Array, u: Array, model: RobustModel) -> Array:
-    """Steady-state forces Fy_ss (4,) of the model's lateral curve at one state (initialisation)."""
-    xb = np.atleast_2d(x)
-    c, mu, _ = model.tire_parameters(xb, u[1:5])
-    alpha = slip_angles_batch(xb, float(u[0]), model)
-    return np.asarray(lateral_force(alpha, u[1:5], c, mu, model.options)[0], dtype=np.float64)
 
 
 def vehicle_measurement_matrix(steer: float, model: RobustModel) -> Array:

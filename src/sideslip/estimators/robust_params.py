@@ -27,7 +27,7 @@ from sideslip.estimators.gnss import pose_noise
 from sideslip.estimators.paper_model import ModelParams, PaperModel, model_parameters
 from sideslip.estimators.robust_config import RobustConfig
 from sideslip.estimators.robust_model import RobustModel
-from sideslip.estimators.ukf import SigmaWeights
+from sideslip.estimators.sigma_points import SigmaWeights
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
 
@@ -118,7 +118,7 @@ class NoiseParams(NamedTuple):
 
 
 class SigmaParams(NamedTuple):
-    """The sigma points' scale and weights (:class:`.ukf.SigmaWeights`): centre and other
+    """The sigma points' scale and weights (:class:`.sigma_points.SigmaWeights`): centre and other
     points' mean and covariance weights."""
 
     scale: float

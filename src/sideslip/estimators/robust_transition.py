@@ -137,7 +137,7 @@ def tire_constants(lmu: float, lkf: float, lkr: float, adapt: bool, gl: Quad, fz
 
 @inline_kernel
 def _magic(t: float, d: float, b: float, shape: float, curvature: float) -> float:
-    """Magic-Formula lateral force (:func:`.robust_model.magic_lateral_force`) at
+    """Magic-Formula lateral force Fy = D sin(C atan(B t - E (B t - atan(B t)))) at
     t = tan(alpha), with D and B of :func:`_tire_constant`."""
     if d <= 0.0:
         return 0.0
@@ -315,7 +315,7 @@ def propagate_points(pts: Array, chol: Array, npts: int, nsub: int, h: float, st
 def steady_state_forces(x: Array, u: Array, prm: RobustParams) -> None:
     """Each Fy of ``x`` (in place) the steady force of the model's curve at the state, the
     sample's input ``u`` (steer, Fz x4) and the state's parameters
-    (:func:`.robust_model.steady_forces`)."""
+    (the filter's initialisation)."""
     lay, mp, tp = prm.layout, prm.model, prm.tire
     lmu, adapt = lay.log_mu, lay.adapt
     steer = u[0]

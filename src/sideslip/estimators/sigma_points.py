@@ -1,31 +1,108 @@
-"""Kernels of the sigma-point filter's linear algebra, for any state size n: the Cholesky factor
-with the fall-backs of :func:`.ukf.safe_cholesky`, the weighted moments of the transformed
-points, the LU solve and the linear update with frozen (Schmidt) gain rows in Joseph form, and
-the NIS window's sum.
+"""The sigma-point filter's weights and the kernels of its linear algebra, for any state size n.
 
-Where these do the maths of :mod:`.ukf` and :mod:`.kalman` differently (round-off only):
+Sigma points (van der Merwe's scaled set, :class:`SigmaWeights`). For an n-dimensional mean m
+with covariance P = L L^T (lower Cholesky factor L)::
+
+    lambda = alpha^2 (n + kappa) - n,   c = sqrt(n + lambda)
+    X_0 = m,   X_i = m + c L[:, i-1],   X_{n+i} = m - c L[:, i-1]    (i = 1..n)
+    Wm_0 = lambda / (n + lambda),   Wc_0 = Wm_0 + (1 - alpha^2 + beta)
+    Wm_i = Wc_i = 1 / (2 (n + lambda))
+
+The filters use alpha = 1, beta = 2, kappa = 0: lambda = 0, Wm_0 = 0, Wc_0 = 2 and every
+covariance weight positive, so the propagated covariance is a sum of positive semi-definite
+outer products and cannot turn indefinite (with the textbook alpha = 1e-3, Wc_0 is about -1e6).
+The price is a spread of sqrt(n) standard deviations, which the model tolerates: its angles are
+guarded and its positive parameters carried as logarithms. beta = 2 is optimal for Gaussian
+priors.
+
+The kernels: the Cholesky factor (on failure a diagonal jitter of 1e-12 ... 1e-6 of the mean
+diagonal, then an eigenvalue clip: never NaN for a finite input), the weighted moments of the
+transformed points, the LU solve and the linear update with frozen (Schmidt) gain rows in
+Joseph form, and the NIS window's sum. The numpy reference they are tested against is
+tests/naive_ukf.py. Where they differ from it (round-off only):
 
 * P is kept exactly symmetric: the moments and the Joseph update are computed on full rows
   (vectorised) and their upper triangle mirrored;
-* the Cholesky factor is hand-written (numpy's is LAPACK's); it fails, and the jitters and the
-  eigenvalue clip of :func:`.ukf.safe_cholesky` follow, on the same test (a pivot that is not
-  positive); the eigenvalues are Jacobi's (numpy.linalg.eigh in compiled code needs scipy's
-  LAPACK at load time, which the CLI keeps unloaded);
+* the Cholesky factor is hand-written (numpy's is LAPACK's); it fails on the same test (a pivot
+  that is not positive); the eigenvalues are Jacobi's (numpy.linalg.eigh in compiled code needs
+  scipy's LAPACK at load time, which the CLI keeps unloaded);
 * S is solved by LU with partial pivoting (as LAPACK's gesv: a failure only on an exactly
   singular S); the Joseph form P = (I - K H) P^- (I - K H)^T + K R K^T is evaluated as
   M + N K^T with M = P^- - K (H P^-) and N = K S - (H P^-)^T (an identity for any K, also with
   the frozen rows of K zeroed);
 * the NIS window's sum is an 8-way (pairwise) sum like numpy's.
+
+References
+----------
+Julier and Uhlmann (1997), "A new extension of the Kalman filter to nonlinear systems", SPIE
+3068; van der Merwe (2004), "Sigma-point Kalman filters for probabilistic inference in dynamic
+state-space models", PhD thesis, OGI, sec. 3.2; Wan and van der Merwe (2000), "The unscented
+Kalman filter for nonlinear estimation", IEEE AS-SPCC.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sideslip._jit import inline_kernel, kernel
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SigmaWeights:
+    """Weights of the scaled sigma-point set for dimension ``n`` (module docstring).
+
+    Parameters
+    ----------
+    n : int
+        State dimension.
+    alpha, beta, kappa : float
+        Spread, prior-distribution and secondary scaling parameters.
+    scale : float
+        sqrt(n + lambda), the distance of the points in Cholesky columns.
+    mean : ndarray, shape (2n+1,)
+        Wm, sums to 1.
+    cov : ndarray, shape (2n+1,)
+        Wc.
+    """
+
+    n: int
+    alpha: float
+    beta: float
+    kappa: float
+    scale: float
+    mean: Array
+    cov: Array
+
+    @classmethod
+    def merwe(cls, n: int, alpha: float = 1.0, beta: float = 2.0,
+              kappa: float = 0.0) -> SigmaWeights:
+        """van der Merwe's scaled weights for dimension ``n``.
+
+        Raises
+        ------
+        ValueError
+            n < 1, alpha <= 0 or n + lambda <= 0.
+        """
+        if n < 1:
+            raise ValueError(f"sigma points: n must be >= 1, got {n}")
+        if not alpha > 0:
+            raise ValueError(f"sigma points: alpha must be > 0, got {alpha}")
+        lam = alpha**2 * (n + kappa) - n
+        if not n + lam > 0:
+            raise ValueError(f"sigma points: n + lambda must be > 0 (alpha={alpha}, "
+                             f"kappa={kappa}, n={n})")
+        wm = np.full(2 * n + 1, 1.0 / (2.0 * (n + lam)))
+        wc = wm.copy()
+        wm[0] = lam / (n + lam)
+        wc[0] = wm[0] + (1.0 - alpha**2 + beta)
+        return cls(n=n, alpha=alpha, beta=beta, kappa=kappa, scale=math.sqrt(n + lam),
+                   mean=wm, cov=wc)
 
 
 @inline_kernel
@@ -125,7 +202,7 @@ def eigen_clip_cholesky(a: NDArray[np.float64], n: int, floor: float,
 
 @inline_kernel
 def safe_cholesky(a: NDArray[np.float64], n: int, lo: NDArray[np.float64]) -> bool:
-    """:func:`.ukf.safe_cholesky`: Cholesky, else with a jitter of 1e-12 ... 1e-6 of the mean
+    """Cholesky, else with a jitter of 1e-12 ... 1e-6 of the mean
     diagonal, else of the eigenvalue-clipped matrix. False only if even that fails."""
     if cholesky(a, n, 0.0, lo):
         return True
@@ -185,7 +262,7 @@ def lu_solve(a: NDArray[np.float64], m: int, b: NDArray[np.float64], ncol: int) 
 @inline_kernel
 def moments(pts: NDArray[np.float64], npts: int, n: int, wm0: float, wm1: float, wc0: float,
              wc1: float, xp: NDArray[np.float64], pp: NDArray[np.float64]) -> None:
-    """Weighted mean ``xp`` and covariance ``pp`` (:func:`.ukf.unscented_moments`) of the
+    """Weighted mean ``xp`` and covariance ``pp`` of the
     transformed points ``pts`` (left holding their deviations from the mean). Full rows
     (vectorised), the other points four at a time (a quarter of the loads and stores of P),
     then the upper triangle mirrored: P exactly symmetric."""
@@ -230,7 +307,7 @@ def schmidt_update(xp: NDArray[np.float64], pp: NDArray[np.float64],
                    nu: NDArray[np.float64], m: int, n: int, frozen: NDArray[np.bool_],
                    lu: NDArray[np.float64], rhs: NDArray[np.float64], kt: NDArray[np.float64],
                    nt: NDArray[np.float64]) -> tuple[bool, float]:
-    """The linear update (:func:`.kalman.update`, Schmidt's frozen rows) of x^- = ``xp``,
+    """The linear update (Schmidt's frozen rows) of x^- = ``xp``,
     P^- = ``pp`` in place, with H P^- = ``hp`` (m, n), S = ``s_mat`` and the innovation
     ``nu``: K = (S^-1 H P^-)^T with the
     ``frozen`` states' rows zeroed, x = x^- + K nu, P in Joseph form, computed as M + N K^T with

@@ -1,8 +1,7 @@
-"""Pure Kalman-filter maths: predict and update on arrays, returning new arrays.
-
-Nothing here knows about vehicles. The functions never modify their arguments, so a filter state
-can be shared, replayed and compared (the estimators build on them; tests check them against a
-textbook Kalman filter written out by hand).
+"""Kalman-filter maths in numpy: predict and update on arrays, returning new arrays; the oracle
+of the filters' linear-algebra kernels (:mod:`sideslip.estimators.small_linalg`,
+:mod:`sideslip.estimators.sigma_points`), checked against a textbook Kalman filter written out
+by hand (tests/test_kalman.py). The functions never modify their arguments.
 
 References
 ----------
