@@ -1,71 +1,23 @@
 """The robust filter's reported beta_std: the budget (:func:`beta_variance`) and its pieces.
 
-The budget
-----------
 beta_std^2 = beta_noise_scale^2 (sigma_rest^2 - D) + beta_friction_scale^2 sigma_mu^2 + D +
-(consider beta)^2 + w (rate <d beta/dt>)^2 + (correction <c>)^2 + beta_std_floor^2 (the terms of
-``beta_terms``, a :class:`.robust_config.BetaTerms`; :func:`beta_variance`), with sigma_P^2 = d beta
-P d beta^T the propagated variance split into the part the friction state explains, sigma_mu^2
-(:func:`explained_variance`), and the rest, sigma_rest^2; d beta/dt = ay_model / Vx - r from the
-filter's own states (never the truth) through a causal low-pass of ``beta_rate_smoothing``
-(:func:`lowpass`); c the correction rate, how fast the measurements pull the reported beta away from
-the model's d beta/dt (:func:`correction_rate`), low-passed by ``beta_correction_smoothing``.
-Defaults with the pose 0.1, 1, no beta term, 0.06 s, 0.1 s, 0.8 s, 0.3 s, 0. The propagated P,
-driven by a Q budgeted for mismatched files, is several times the error where the model fits; the
-friction state's variance is its prior less what the data taught it, and is kept; the model's own
-error is a short timing error and, where the file is wrong, an error that the measurements keep
-correcting: a filter correcting at a rate c with a correction time constant T is about T c behind,
-and c averages out where the model fits (its corrections are the innovations' white noise), down to
-the noise its 0.3 s low-pass leaves, which on the grid is most of the term everywhere
-(docs/robust.md).
+(consider beta)^2 + w (rate <d beta/dt>)^2 + (correction <c>)^2 + beta_std_floor^2, with the
+terms of a :class:`.robust_config.BetaTerms`:
 
-The bank is budgeted as the mixture it is (``BetaTerms.by_hypothesis``, the robust default with
-the pose; the law of total variance over its two hypotheses, Bar-Shalom, Li and Kirubarajan
-2001, sec. 11.6): its sigma_P^2 holds the two filters' disagreement D = w (1 - w)
-(d beta . (x_a - x_f))^2 (w the adaptive hypothesis' probability, x_a - x_f the two filters'
-(Vx, Vy) difference), a spread between two estimates that is reported at full scale rather
-than scaled down with the Q-driven rest; and the timing term is the adaptive hypothesis' (its
-relaxation lengths follow a stiffness it is still learning), weighted by w, while the fixed
-twin, right where the file is, has none. Where the file is wrong, the twin is what the bank
-may trust in a first transient, before the adaptive filter has seen enough (a lane change
-with 15 % more mass than the file: the twin 0.25 deg off): D widens the band there. Where the
-file is right w is lower (mean 0.14-0.3 on the nominal steps and lane changes, 0.46-0.82 on
-the nominal slaloms, against 0.9-0.98 with the stiffness off; seeds 0-4), and so is the
-timing term.
+* sigma_P^2 = d beta P d beta^T, split into the part the friction state (or, without the pose,
+  the whole parameter block) explains, kept whole, and the rest, scaled down
+  (:func:`explained_variance`);
+* D = w (1 - w) (d beta . (x_a - x_f))^2, the bank's two hypotheses' disagreement, by the law of
+  total variance (Bar-Shalom, Li and Kirubarajan 2001, sec. 11.6), reported whole;
+* the timing term: d beta/dt = ay_model / Vx - r from the filter's own states through a causal
+  low-pass (:func:`lowpass`), weighted by the adaptive hypothesis' probability w;
+* the correction term: c, how fast the measurements pull beta away from the model's d beta/dt
+  (:func:`correction_rate`), an innovation-based model-error indicator (Mehra 1972) in beta's
+  units, low-passed.
 
-Without the pose the measurements hardly correct beta, so the correction term cannot see the
-error there: ``beta_terms_without_pose`` (robust default ``NO_POSE_BETA``: 0.025, 0.25 s, no
-correction term, one budget for the mixture, and the part of sigma_P that the whole parameter
-block explains at full scale in place of the friction part: without the pose the stiffness
-level stays uncertain, and so is beta). The terms are "consider" terms (Schmidt 1966): they
-widen the reported band without driving the gain. They are applied to the bank's mixed state
-(``model_bank``). On the robustness grid's 5 seeds all 121 cells are inside [85, 99] %
-coverage, and 120 and 119 of 121 on seeds 5-9 and 10-14; over the 15 seeds pooled, 121
-(docs/robust.md, "The bank budgeted by hypothesis").
-
-Three pieces need more than one line:
-
-* :func:`lowpass`: the causal first-order low-pass of the filter's d beta/dt that the timing
-  term uses. d beta/dt = ay_model / Vx - r is computed from the force states, which carry the
-  accelerometer's noise through the gain; squared, that noise is a positive bias that widened
-  the band on every steady turn (the sports car's steady circle at 6 m/s: median timing term
-  0.09 deg against a 0.02 deg error). A 0.1 s time constant removes it and keeps the transients
-  (the 0.15 s steer ramp of ISO 7401).
-* :func:`correction_rate`: how fast the measurements pull the estimate's beta away from what
-  its own model predicts, (beta_k - beta_(k-1)) / dt_k - d beta/dt. Where the model fits, the
-  corrections are the innovations' white noise and average out in a low-pass; where it does
-  not, they are systematic, and a filter that keeps correcting at a rate c with a correction
-  time constant T is about T c behind: the correction term of the budget, (T <c>)^2. It is a
-  model-error indicator of the innovation-based kind (Mehra 1972; Mohamed and Schwarz 1999
-  for INS/GNSS), in beta's own units, so the accelerometer noise of R does not swamp it.
-  Measured on the robustness grid, the white part that a 0.3 s low-pass leaves is most of the
-  term on every cell (docs/robust.md): it sizes the corrections more than their bias.
-* :func:`explained_variance`: the part of the propagated beta variance that the uncertainty of
-  one state explains, kept at full scale for the friction state while the rest of the
-  propagated variance is scaled down (``beta_noise_scale``): that scale stands for a process
-  noise budgeted for mismatched files, which overstates the body states' error where the
-  model fits, while the friction state's variance is its prior (a wet road halves mu) less
-  what the data have taught it.
+They are consider terms (Schmidt 1966): they widen the reported band without driving the gain,
+and are the filter's own quantities, so the band is available online. Design, defaults and
+their measurement: docs/robust.md, "The beta_std budget, and the bank budgeted by hypothesis".
 """
 
 from __future__ import annotations

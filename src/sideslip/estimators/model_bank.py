@@ -1,12 +1,9 @@
 """A bank of two filters: "the file is right" and "the file is wrong", weighted by the data.
 
-The adaptive filter (friction and stiffness scales as states, :mod:`.adaptive`) is what makes
-the robust estimator right on a car that does not match its parameter file. Where the file *is*
-right, the adaptation costs accuracy: its first excitations move k and mu by 5-10 % (they also
-absorb what the four-wheel model gets wrong), and beta follows. Measured on the robustness grid
-(seeds 0-1, docs/robust.md): the same filter with the parameters fixed at the file's values
-gives 0.011-0.027 deg on the nominal cells where the adaptive one gives 0.026-0.053 deg, and
-loses by a factor of 3-10 on every mismatched cell.
+The adaptive filter (:mod:`.adaptive`) is right on a car that does not match its parameter
+file; where the file *is* right, its first excitations move k and mu by 5-10 % and beta follows,
+while the same filter with the parameters fixed at the file's values is better there
+(docs/robust.md, "Two-filter bank").
 
 The two are run side by side on the same data (a multiple-model bank: Magill 1965;
 Bar-Shalom, Li and Kirubarajan 2001, sec. 11.6; the "autonomous multiple-model" estimator of
@@ -40,7 +37,7 @@ from sideslip._jit import njit
 Array = NDArray[np.float64]
 
 #: ln(2 pi), of the Gaussian predictive log-likelihood ln L = -(nu^T S^-1 nu + ln det S
-#: + m ln 2 pi) / 2 that both backends of the robust filter report for the bank.
+#: + m ln 2 pi) / 2 of each of the bank's filters.
 LN_2PI = math.log(2.0 * math.pi)
 
 

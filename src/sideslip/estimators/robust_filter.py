@@ -33,24 +33,10 @@ zeroed (Schmidt); the unscented update would give the same numbers at more cost.
 :func:`.ukf_sample.ukf_sample` under the EKF's driver (:mod:`.driver`); :meth:`RobustFilter.step`
 runs one sample of that loop, :meth:`RobustFilter.run` a log.
 
-Sensor faults
--------------
-The EKF's policies (:mod:`.paper_ekf`, "Measurement availability", "Innovation gate",
-"Gaps"): ``run`` masks the outputs the recording's ``gap`` / ``avail_*`` channels flag and
-holds the steer and ax, ay there; a masked output does not update (DROPOUT), no output at all
-is a prediction (GAP, ``valid = 0``) during which nothing is adapted; each output is gated at
-``gate_sigma`` (OUTLIER), the gate open while re-acquiring after a gap; after
-``max_blind_time`` (0.2 s in ``ROBUST_BASE``) without an accepted measurement the filter
-restarts with its learned parameters. Unlike the EKF, an output beyond the gate for longer than
-``max_outlier_time`` is used again instead of resetting the filter: this filter expects its
-model to be wrong (docs/robust.md, "Sensor faults").
-
-Low speed
----------
-The EKF's policy (:mod:`.paper_ekf`, ``EkfConfig.min_speed``/``speed_hysteresis``/
-``settle_time``): below 3 m/s of measured Vx the filter parks, reports the kinematic
-beta = atan(b tan(delta)/L) with ``valid = 0, reason = 1``, and restarts above 3.5 m/s. The
-adapted parameters and their covariance survive the parking; the pose follows the fixes.
+Sensor faults and low speed: the EKF's policies (:mod:`.filter_policy`; docs/estimator.md),
+except that an output beyond the gate for longer than ``max_outlier_time`` is used again instead
+of resetting the filter (this filter expects its model to be wrong), and that the adapted
+parameters survive a restart and parking (docs/robust.md, "Sensor faults").
 """
 
 from __future__ import annotations

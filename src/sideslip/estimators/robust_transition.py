@@ -8,7 +8,7 @@ h/2), on scalars held in registers, with the pose (psi, X, Y) integrated inside 
 steps and the tire constants of the point's parameters (mu, k_f, k_r, s_Iz). The steady force is
 the Magic Formula's or Dugoff's (:func:`.ekf_transition.dugoff`).
 
-Arithmetic that differs from :mod:`.robust_model` at round-off only:
+Arithmetic that differs from the numpy reference (tests/naive_robust_model.py) at round-off only:
 
 * tan(alpha) of a wheel is (tan(delta) - q) / (1 + tan(delta) q) (front) or -q (rear) with
   q = vy_w / vx_w, as in :mod:`.ekf_transition`; cos, sin and tan of the steer angle and the
