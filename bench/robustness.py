@@ -33,8 +33,9 @@ Usage::
 
 The structural grid (``--grid structural``): what the estimator is *not* told. The truth differs
 from what the estimator assumes in its sensors or its structure, while the estimator keeps the
-nominal vehicle file and the recording carries no ``metadata["noise"]`` (stripped: the estimator
-takes its defaults, as on a user's log). Cells (:data:`STRUCTURAL`): ``untold nominal`` (the
+nominal vehicle file and the recording carries no ``metadata["noise"]`` (stripped, as on a
+user's log): each estimator takes the noise the log itself shows
+(:func:`sideslip.sensor_noise.noise_from_log`), as :func:`sideslip.estimate` does. Cells (:data:`STRUCTURAL`): ``untold nominal`` (the
 reference: the default NoiseSpec, untold); each sensor's white noise (accel, gyro, steer, wheel
 speed, position, heading) x0.5, x2 and x4 of the default NoiseSpec; wheel-speed noise 0.5 % of
 the value instead of the absolute 0.05 rad/s; rear wheel speeds only; the IMU 0.5 m ahead of the
@@ -316,17 +317,17 @@ def source_hash(paths: tuple[str, ...], extra: str = "") -> str:
     return h.hexdigest()[:12]
 
 
-def _run_ekf(rec: Any, nominal: Any) -> Any:
+def _run_ekf(rec: Any, nominal: Any, noise: Any = None) -> Any:
     from sideslip.estimators import run_ekf
-    return run_ekf(rec, nominal)
+    return run_ekf(rec, nominal, noise)
 
 
 def robust_entry(make_config: Callable[[], Any], ukf: bool = False
                  ) -> tuple[Callable[[Any, Any], Any], Callable[[], str]]:
     """A registry entry for a UKF-based estimator with the config ``make_config()``."""
-    def run(rec: Any, nominal: Any) -> Any:
+    def run(rec: Any, nominal: Any, noise: Any = None) -> Any:
         from sideslip.estimators.robust_filter import run_robust, run_ukf
-        return (run_ukf if ukf else run_robust)(rec, nominal, config=make_config())
+        return (run_ukf if ukf else run_robust)(rec, nominal, noise, config=make_config())
 
     def version() -> str:
         return source_hash(ROBUST_SOURCES, repr(make_config()))
@@ -348,7 +349,8 @@ def _ukf() -> Any:
     return RobustConfig.ukf()
 
 
-#: name -> (run(recording, nominal vehicle) -> Estimates, version()); experiments may add
+#: name -> (run(recording, nominal vehicle, noise=None) -> Estimates, version()); experiments
+#: may add
 #: entries (e.g. ``robust_entry(lambda: RobustConfig.robust(...))``) before calling main().
 REGISTRY: dict[str, tuple[Callable[[Any, Any], Any], Callable[[], str]]] = {
     "ekf": (_run_ekf, lambda: source_hash(EKF_SOURCES)),
@@ -444,9 +446,13 @@ def run_one(job: tuple[str, str, str, int, tuple[tuple[str, str], ...], str]) ->
                 arrays[f"def_{name}"] = np.asarray(defined[name], dtype=bool)
         _save(tpath, **arrays)
     times = {}
+    noise = None
+    if mismatch in STRUCTURAL:  # as sideslip.estimate: the noise the log itself shows
+        from sideslip.sensor_noise import noise_from_log
+        noise = noise_from_log(rec).spec
     for name, version in todo:
         ts = time.perf_counter()
-        est = REGISTRY[name][0](rec, nominal)
+        est = REGISTRY[name][0](rec, nominal, noise)
         times[name] = time.perf_counter() - ts
         _save(cache_path(run, name, version),
               err=(np.asarray(est["beta"]) - truth_beta).astype(np.float32),
@@ -671,7 +677,8 @@ def main(argv: list[str] | None = None) -> int:
     versions = {n: REGISTRY[n][1]() for n in estimators}
     if structural:  # the estimators' results depend on the truth and the cells' definitions
         tver = source_hash((), tver + structural_version())
-        versions = {n: source_hash((), v + tver) for n, v in versions.items()}
+        versions = {n: source_hash(("sensor_noise.py",), v + tver)
+                    for n, v in versions.items()}
     runs = grid_runs(maneuvers, vehicles, mismatches, seeds)
     jobs = []
     for run in runs:

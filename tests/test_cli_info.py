@@ -207,12 +207,14 @@ def test_starter_map_marks_what_it_cannot_find(tmp_path: Path) -> None:
     cmap_path = tmp_path / "map.toml"
     assert runner.invoke(app, ["info", str(log), "--write-map", str(cmap_path)]).exit_code == 0
     text = cmap_path.read_text()
-    for channel in ("steer", "ax", "ay"):
+    for channel in ("steer", "ay"):
         assert f"# TODO: required, not found: {channel}" in text
+    assert "# not found: ax (longitudinal acceleration, m/s^2); derived from the speed" in text
+    assert "required, not found: ax" not in text
     assert "# TODO: required, not found: a speed" in text
     cmap = load_channel_map(cmap_path)
     assert list(cmap.channels) == ["yaw_rate"]
-    with pytest.raises(SideslipError, match=r"no \[channels.steer\] \(required: steer, ax, ay"):
+    with pytest.raises(SideslipError, match=r"no \[channels.steer\] \(required: steer, ay"):
         sideslip.read(log, channels=cmap_path)
 
 

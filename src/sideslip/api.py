@@ -13,8 +13,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sideslip.derived_channels import with_derived_ax
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
+from sideslip.estimators.filter_io import measured_vx, vx_source
 from sideslip.estimators.guard import Measured, guard_start, implausible, measured_for_guard
 from sideslip.estimators.paper_ekf import Reason
 from sideslip.methods import DEFAULT_METHOD, MIN_VALIDATED_RATE, REGISTRY
@@ -284,7 +286,8 @@ class _Job:
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
         params = load_vehicle(vehicle)
-        recording.require(REQUIRED_CHANNELS)
+        recording.require(ch for ch in REQUIRED_CHANNELS if ch != "ax")  # derivable
+        speed_source = vx_source(recording)
         from sideslip.estimators.kinematic import has_pose, kinematic_sideslip
         from sideslip.io.plausibility import warn_all
         from sideslip.io.validate import RepairWarning, check_time_base, prepare
@@ -302,6 +305,11 @@ class _Job:
                          "5 Hz on the simulated sine maneuvers; docs/accuracy.md, \"Log rate\")")
         recording, stuck = prepare(recording)
         found += stuck
+        if "ax" not in recording:
+            recording, note = with_derived_ax(
+                recording, measured_vx(recording, speed_source, params),
+                "rear wheel speeds" if speed_source == "wheels" else "vx channel")
+            found.append(note)
         warn_all(found, recording.source, RepairWarning)
         kinematic = kinematic_sideslip(recording) if has_pose(recording) else None
         log_noise = noise_from_log(recording)

@@ -21,7 +21,8 @@ need:
   then at least the quantisation noise q / sqrt(12) of its step q (Widrow & Kollar
   2008, ch. 4), which is the floor;
 * samples in a ``gap`` or with the channel's ``avail_*`` = 0 are left out, and the heading is
-  unwrapped before differencing.
+  unwrapped before differencing; a channel the recording's ``metadata["derived"]`` lists
+  (:mod:`sideslip.derived_channels`) is no sensor's and is left out too.
 
 What it cannot see: noise correlated over many samples (a low-pass filter in the sensor's ECU)
 looks smaller than it is at the filter's rate, and a constant bias not at all.
@@ -184,8 +185,9 @@ def noise_from_log(recording: Recording, base: NoiseSpec | None = None) -> LogNo
     base = base or NoiseSpec()
     levels: dict[str, float] = {}
     changes: dict[str, Any] = {}
+    derived = set(recording.metadata.get("derived", ()))  # not a sensor's own samples
     for name, channels in SPEC_CHANNELS.items():
-        present = [c for c in channels if c in recording]
+        present = [c for c in channels if c in recording and c not in derived]
         for c in present:
             levels[c] = _pieces_std(_usable(recording, c), ORDER.get(c, 2))
         found = [levels[c] for c in present if math.isfinite(levels[c])]

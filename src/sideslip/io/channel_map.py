@@ -44,7 +44,10 @@ DEFAULT_RATE = 100.0
 DEFAULT_MAX_GAP = 0.1
 
 #: Channels a map must give: the estimator's inputs (a speed is also needed, see SPEED_OPTIONS).
-REQUIRED: tuple[str, ...] = ("steer", "yaw_rate", "ax", "ay")
+REQUIRED: tuple[str, ...] = ("steer", "yaw_rate", "ay")
+#: Inputs a map may leave out: :func:`sideslip.estimate` derives them (ax from the speed,
+#: :mod:`sideslip.derived_channels`).
+DERIVABLE: tuple[str, ...] = ("ax",)
 #: Ways of giving the longitudinal speed: both rear wheel speeds, or vx.
 SPEED_OPTIONS: tuple[tuple[str, ...], ...] = (("omega_rl", "omega_rr"), ("vx",))
 

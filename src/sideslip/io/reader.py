@@ -31,6 +31,7 @@ import numpy as np
 
 from sideslip.errors import SideslipError
 from sideslip.io.channel_map import (
+    DERIVABLE,
     REQUIRED,
     SAE_FLIPPED,
     SPEED_OPTIONS,
@@ -210,7 +211,7 @@ def _assemble(path: Path, cmap: ChannelMap, signals: list[Signal],
                     dirt)
         converted.append(Signal(name=sig.name, t=sig.t, values=values, source=sig.source,
                                 max_gap=sig.max_gap, interpolation=sig.interpolation))
-    required = [*REQUIRED, *(n for opt in SPEED_OPTIONS for n in opt)]
+    required = [*REQUIRED, *DERIVABLE, *(n for opt in SPEED_OPTIONS for n in opt)]
     res = resample(converted, rate=cmap.rate, max_gap=cmap.max_gap, required=required,
                    where=str(path))
     channels = dict(res.channels)

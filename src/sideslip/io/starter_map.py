@@ -23,7 +23,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from sideslip.io.channel_map import DEFAULT_RATE, REQUIRED, SPEED_OPTIONS
+from sideslip.io.channel_map import DEFAULT_RATE, DERIVABLE, REQUIRED, SPEED_OPTIONS
 from sideslip.io.log_info import LogInfo, name_tokens, name_unit, time_column
 from sideslip.io.units import dimension
 from sideslip.physics.wheels import WHEELS
@@ -102,7 +102,7 @@ def starter_map(info: LogInfo) -> str:
 
 
 def _ordered(best: dict[str, Guess]) -> list[str]:
-    first = [*REQUIRED, "vx", *(f"omega_{w}" for w in WHEELS)]
+    first = [*REQUIRED, *DERIVABLE, "vx", *(f"omega_{w}" for w in WHEELS)]
     return [c for c in first if c in best] + [c for c in best if c not in first]
 
 
@@ -128,6 +128,11 @@ def _missing(best: dict[str, Guess]) -> list[str]:
                       f"{CHANNEL_UNITS[channel]}); give its source and unit:",
                       f"# [channels.{channel}]", '# source = "..."',
                       f'# unit = "{CHANNEL_UNITS[channel]}"']
+    for channel in DERIVABLE:
+        if channel not in best:
+            lines += ["", f"# not found: {channel} ({_MEANING[channel]}, "
+                      f"{CHANNEL_UNITS[channel]}); derived from the speed when absent, give its "
+                      "source if the log has one:", f"# [channels.{channel}]", '# source = "..."']
     if not any(all(c in best for c in option) for option in SPEED_OPTIONS):
         lines += ["", "# TODO: required, not found: a speed, vx [m/s] or both rear wheel speeds "
                   "omega_rl and omega_rr [rad/s]:", "# [channels.vx]", '# source = "..."',
