@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sideslip.derived_channels import with_derived_ax
+from sideslip.derived_channels import with_derived_ax, with_road_wheel_angle
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.filter_io import measured_vx, vx_source
@@ -286,14 +286,17 @@ class _Job:
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
         params = load_vehicle(vehicle)
-        recording.require(ch for ch in REQUIRED_CHANNELS if ch != "ax")  # derivable
         speed_source = vx_source(recording)
+        # derivable: ax from the speed, steer from the steering wheel (derived_channels)
+        recording, steer_note = with_road_wheel_angle(
+            recording, measured_vx(recording, speed_source, params))
+        recording.require(ch for ch in REQUIRED_CHANNELS if ch != "ax")
         from sideslip.estimators.kinematic import has_pose, kinematic_sideslip
         from sideslip.io.plausibility import warn_all
         from sideslip.io.validate import RepairWarning, check_time_base, prepare
 
         check_time_base(recording)
-        times, found = None, []
+        times, found = None, [steer_note] if steer_note else []
         if irregular(recording.t):  # estimated on a grid, mapped back (sideslip.timebase)
             times = recording.t
             recording, info = to_grid(recording)

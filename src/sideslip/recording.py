@@ -42,6 +42,7 @@ if TYPE_CHECKING:
 
 _BASE_UNITS: dict[str, str] = {
     "steer": "rad",
+    "steering_wheel": "rad",
     "yaw_rate": "rad/s",
     "ax": "m/s^2",
     "ay": "m/s^2",

@@ -28,6 +28,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
+from sideslip.derived_channels import SteeringRatio, check_steering_ratio
 from sideslip.errors import SideslipError
 from sideslip.io.dialect import DECIMALS, SEPARATORS
 from sideslip.io.units import factor
@@ -54,7 +55,7 @@ SPEED_OPTIONS: tuple[tuple[str, ...], ...] = (("omega_rl", "omega_rr"), ("vx",))
 #: Channels whose sign flips from SAE J670 (x forward, y right, z down) to ISO 8855 axes:
 #: the lateral (y) and vertical (z) components and the rotations about them.
 SAE_FLIPPED: frozenset[str] = frozenset(
-    {"steer", "yaw_rate", "ay", "vy", "pitch", "beta"}
+    {"steer", "steering_wheel", "yaw_rate", "ay", "vy", "pitch", "beta"}
     | {f"true_{n}" for n in ("steer", "yaw_rate", "ay", "vy", "pitch", "beta")}
 )
 
@@ -64,7 +65,7 @@ INTERPOLATIONS = ("linear", "previous")
 _INPUT_KEYS = ("time", "frame", "rate", "max_gap", "msg_paths", "msg_types", "time_column",
                "time_unit", "separator", "decimal", "dbc")
 _CHANNEL_KEYS = ("source", "unit", "scale", "group", "time", "max_gap", "interpolation",
-                 "channel")
+                 "channel", "steering_ratio")
 #: Map keys of a channel whose ChannelSpec field has another name.
 _FIELDS = {"channel": "can_channel"}
 #: Channels a map may not give because the reader makes them.
@@ -102,6 +103,9 @@ class ChannelSpec:
     can_channel : int, str or None
         CAN logs: the bus the frames come from (the map's ``channel``: python-can's channel of
         a frame, 1-based in Vector logs, ``can0`` in candump); None takes any bus.
+    steering_ratio : float, tuple of (speed, ratio) rows, or None
+        ``steering_wheel`` only: the steering ratio, a constant or a table over the speed
+        [m/s] (:mod:`sideslip.derived_channels`); :func:`sideslip.estimate` divides by it.
     """
 
     name: str
@@ -113,6 +117,7 @@ class ChannelSpec:
     max_gap: float | None = None
     interpolation: str = "linear"
     can_channel: int | str | None = None
+    steering_ratio: SteeringRatio | None = None
 
     @property
     def entry(self) -> str:
@@ -176,7 +181,8 @@ class ChannelMap:
 
     def require_estimator_inputs(self, offers: str) -> None:
         """Raise unless the map gives every estimator input; ``offers`` lists the log."""
-        missing = [n for n in REQUIRED if n not in self.channels]
+        given = set(self.channels) | ({"steer"} if "steering_wheel" in self.channels else set())
+        missing = [n for n in REQUIRED if n not in given]
         if not any(all(n in self.channels for n in opt) for opt in SPEED_OPTIONS):
             missing.append("omega_rl+omega_rr or vx")
         if missing:
@@ -355,12 +361,18 @@ def _channel(name: str, entry: Any, where: str) -> ChannelSpec:
                                     or not isinstance(can_channel, (int, str))):
         raise SideslipError(f"{where}: {label} channel must be a CAN bus number or name "
                             f"(1, \"can0\"), got {can_channel!r}")
+    ratio = entry.get("steering_ratio")
+    if ratio is not None:
+        if name != "steering_wheel":
+            raise SideslipError(f"{where}: {label}: steering_ratio belongs to "
+                                "[channels.steering_wheel] (the steering-wheel angle)")
+        ratio = check_steering_ratio(ratio, f"{where}: {label}")
     default_interp = "previous" if name.endswith("gnss_fresh") else "linear"
     interpolation = _choice(entry.get("interpolation", default_interp), INTERPOLATIONS, where,
                             f"{label} interpolation")
     return ChannelSpec(name=name, source=source.strip(), unit=unit, scale=float(scale),
                        group=group, time=time, max_gap=max_gap, interpolation=interpolation,
-                       can_channel=can_channel)
+                       can_channel=can_channel, steering_ratio=ratio)
 
 
 def _no_unknown(table: Mapping[str, Any], known: tuple[str, ...], where: str,

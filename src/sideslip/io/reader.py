@@ -211,7 +211,8 @@ def _assemble(path: Path, cmap: ChannelMap, signals: list[Signal],
                     dirt)
         converted.append(Signal(name=sig.name, t=sig.t, values=values, source=sig.source,
                                 max_gap=sig.max_gap, interpolation=sig.interpolation))
-    required = [*REQUIRED, *DERIVABLE, *(n for opt in SPEED_OPTIONS for n in opt)]
+    required = [*REQUIRED, "steering_wheel", *DERIVABLE,
+                *(n for opt in SPEED_OPTIONS for n in opt)]
     res = resample(converted, rate=cmap.rate, max_gap=cmap.max_gap, required=required,
                    where=str(path))
     channels = dict(res.channels)
@@ -234,6 +235,9 @@ def _assemble(path: Path, cmap: ChannelMap, signals: list[Signal],
     }
     if info.get("start_time"):
         metadata["start_time"] = info["start_time"]
+    wheel = cmap.channels.get("steering_wheel")
+    if wheel is not None and wheel.steering_ratio is not None:
+        metadata["steering_ratio"] = wheel.steering_ratio
     rec = Recording(t=t, channels=channels, metadata=metadata, source=str(path))
     return _checked(rec, raw_warnings)
 
