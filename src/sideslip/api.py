@@ -24,8 +24,10 @@ from sideslip.methods import METHODS as METHODS  # re-exported: sideslip.api.MET
 from sideslip.metrics import Metrics
 from sideslip.params.loader import load_vehicle, vehicle_from_dict
 from sideslip.params.noise import NoiseSpec
+from sideslip.params.sensors import Sensors, load_sensors
 from sideslip.params.vehicle import VehicleParams
 from sideslip.recording import REQUIRED_CHANNELS, Recording
+from sideslip.sensor_frame import to_model_frame
 from sideslip.sensor_noise import LogNoise, noise_from_log
 from sideslip.timebase import TimeMap, describe, irregular, nominal_rate, to_grid
 
@@ -66,14 +68,17 @@ def read(path: str | Path, channels: str | Path | None = None, *,
 
 def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
              vehicle: str | Path | VehicleParams = "punto",
-             method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None) -> Estimates:
+             method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None, *,
+             sensors: str | Path | Sensors | None = None) -> Estimates:
     """Estimate sideslip, tire forces and friction use from a recording.
 
     Parameters
     ----------
     recording : Recording, str, Path or pandas.DataFrame
-        Needs ``steer``, ``yaw_rate``, ``ax``, ``ay`` and a speed (``omega_rl``/``omega_rr`` or
-        ``vx``); ``beta_kinematic`` is added when it also has position and heading. A path is
+        Needs ``steer`` (or ``steering_wheel`` with a steering ratio), ``yaw_rate``, ``ay`` and
+        a speed (``omega_rl``/``omega_rr`` or ``vx``); ``ax`` is derived from the speed when
+        absent (:mod:`sideslip.derived_channels`); ``beta_kinematic`` is added when it also
+        has position and heading. A path is
         read with :func:`read` (canonical CSV/Parquet; other logs need ``read`` with a channel
         map), a DataFrame with :meth:`Recording.from_pandas` (a ``t`` column [s], one column
         a channel).
@@ -89,6 +94,10 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
         the paper's values for what the log cannot tell (biases, a sensor it does not have).
         ``metadata["noise"]`` records what was assumed and ``metadata["noise_from_log"]``
         what the log gave.
+    sensors : str, Path or Sensors, optional
+        A sensor description (:mod:`sideslip.params.sensors`): its noise levels replace the
+        log's own estimates (``noise`` given replaces both), its offsets are removed and the
+        accelerometers moved to the CG before the filter (:mod:`sideslip.sensor_frame`).
 
     Returns
     -------
@@ -113,7 +122,7 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
     --------
     estimate_to_file : the same estimates written to a file piece by piece (bounded memory).
     """
-    job = _Job.start(as_recording(recording), vehicle, method, noise)
+    job = _Job.start(as_recording(recording), vehicle, method, noise, sensors)
     est = job.finish(job.run_whole(), 0, guard_start())[0]
     return est if job.times is None else TimeMap(job.recording.t, job.times).map(est)
 
@@ -122,7 +131,7 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
                      out: str | Path,
                      vehicle: str | Path | VehicleParams = "punto", method: str = DEFAULT_METHOD,
                      noise: NoiseSpec | None = None, *, rows: int | None = None,
-                     time_offset: float = 0.0,
+                     sensors: str | Path | Sensors | None = None, time_offset: float = 0.0,
                      progress: Callable[[int], None] | None = None) -> WrittenEstimates:
     """Estimate as :func:`estimate` does and write the estimates to ``out``, piece by piece.
 
@@ -177,7 +186,7 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
         raise TypeError(f"progress must be a callable taking a sample count, got "
                         f"{type(progress).__name__}")
     writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
-    pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows)
+    pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows, sensors=sensors)
     with writer:
         for piece in pieces:
             writer.write(piece)
@@ -190,7 +199,8 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
 def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
                     vehicle: str | Path | VehicleParams = "punto",
                     method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None, *,
-                    rows: int | None = None) -> Iterator[Estimates]:
+                    rows: int | None = None,
+                    sensors: str | Path | Sensors | None = None) -> Iterator[Estimates]:
     """The estimates of :func:`estimate`, ``rows`` samples at a time, in bounded memory.
 
     The inputs are checked and prepared now (errors and warnings as for :func:`estimate`);
@@ -215,6 +225,8 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
     rows : int, optional
         Samples per piece (>= 1), default the method's (:data:`~sideslip.methods.REGISTRY`; see
         :func:`estimate_to_file` for the memory it takes).
+    sensors : str, Path or Sensors, optional
+        As for :func:`estimate`.
 
     Returns
     -------
@@ -233,7 +245,7 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
         rows = REGISTRY[method].rows if method in REGISTRY else 1
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
-    job = _Job.start(recording, vehicle, method, noise)
+    job = _Job.start(recording, vehicle, method, noise, sensors)
     mapper = None if job.times is None else TimeMap(job.recording.t, job.times)
 
     def pieces() -> Iterator[Estimates]:
@@ -277,10 +289,12 @@ class _Job:
     times: NDArray[np.float64] | None  # the input's own time stamps where it was irregular
     noise: NoiseSpec  # what the filter assumes: the caller's, else estimated from the log
     log_noise: LogNoise
+    sensors: Sensors | None = None  # the user's sensor description, if any
 
     @classmethod
     def start(cls, recording: Recording, vehicle: str | Path | VehicleParams,
-              method: str, noise: NoiseSpec | None) -> _Job:
+              method: str, noise: NoiseSpec | None,
+              sensors: str | Path | Sensors | None = None) -> _Job:
         """Check, prepare (warnings emitted), estimate the sensors' noise and compute the
         kinematic beta of the whole log."""
         if method not in REGISTRY:
@@ -315,10 +329,18 @@ class _Job:
             found.append(note)
         warn_all(found, recording.source, RepairWarning)
         kinematic = kinematic_sideslip(recording) if has_pose(recording) else None
-        log_noise = noise_from_log(recording)
+        log_noise = noise_from_log(recording)  # of the sensors as they are
+        assumed, described = log_noise.spec, None
+        if sensors is not None:
+            described = load_sensors(sensors)
+            recording, frame_notes = to_model_frame(recording, described,
+                                                    params.gravity)
+            warn_all(frame_notes, recording.source, RepairWarning)
+            found += frame_notes
+            assumed = described.noise(assumed)
         return cls(method, params, recording, found, kinematic,
                    measured_for_guard(recording, params), times,
-                   log_noise.spec if noise is None else noise, log_noise)
+                   assumed if noise is None else noise, log_noise, described)
 
     def run_whole(self) -> Estimates:
         """The method's estimates of the whole recording (one piece)."""
@@ -358,7 +380,8 @@ class _Job:
                 "source": self.recording.source, "warnings": self.found,
                 "reason_codes": codes, "noise": dataclasses.asdict(self.noise),
                 "noise_from_log": {**self.log_noise.as_dict(),
-                                   "used": self.noise == self.log_noise.spec}}
+                                   "used": self.noise == self.log_noise.spec},
+                **({"sensors": dataclasses.asdict(self.sensors)} if self.sensors else {})}
         return Estimates(columns=est.columns, metadata=meta, extras=est.extras), carry
 
 

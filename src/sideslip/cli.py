@@ -218,6 +218,9 @@ def estimate(
     channels: Path | None = typer.Option(None, "--channels",
                                          help="Channel map TOML (docs/logs.md; `sideslip info "
                                          "LOG --write-map` writes a starter)."),
+    sensors: Path | None = typer.Option(None, "--sensors",
+                                        help="Sensors TOML: noise levels, offsets, IMU position "
+                                        "(default: the noise the log shows; docs/logs.md)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar, warnings or summary."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary (rows, valid rows, "
                                  "method, vehicle, warnings) as JSON on stdout."),
@@ -239,7 +242,7 @@ def estimate(
     with stdin_log(log) as source, stdout_output(out) as target:
         rec = _read_log(source, channels, quiet)
         # streamed: the estimates are written piece by piece, never held for the whole log
-        run = partial(estimate_to_file, out=target,
+        run = partial(estimate_to_file, out=target, sensors=sensors,
                       time_offset=float(rec.metadata.get("time_offset", 0.0)))
         with _numba_without_blas():
             written = _run_estimate(run, rec, vehicle, method.value, quiet, streamed=True)
