@@ -116,3 +116,27 @@ def test_a_log_with_a_speed_channel_and_no_pose() -> None:
     assert found.vx_std == pytest.approx(0.03, rel=0.1)
     assert "position_std" not in found.estimated and "wheel_speed_std" not in found.estimated
     assert found.spec.position_std == NoiseSpec().position_std
+
+
+@pytest.mark.filterwarnings("ignore::sideslip.io.plausibility.PlausibilityWarning")
+def test_a_slower_sensor_is_estimated_at_its_own_rate(tmp_path) -> None:
+    # ay logged at 50 Hz with 0.5 m/s^2 of white noise, the rest at 100 Hz, read onto a 100 Hz
+    # grid: the grid's midpoints of ay are the means of two readings, so half its second
+    # differences vanish
+    import pandas as pd
+
+    rng = np.random.default_rng(4)
+    t = np.arange(0.0, 30.0, 0.01)
+    slow = np.arange(t.size) % 2 == 0
+    ay = np.where(slow, np.sin(t) + 0.5 * rng.standard_normal(t.size), np.nan)
+    pd.DataFrame({"t": t, "steer": 0.01 * np.sin(t), "yaw_rate": 0.01 * rng.standard_normal(t.size),
+                  "ay": ay, "vx": np.full(t.size, 15.0)}).to_csv(tmp_path / "log.csv",
+                                                                 index=False)
+    cmap = tmp_path / "map.toml"
+    cmap.write_text("[input]\nrate = 100.0\n" + "".join(
+        f'[channels.{c}]\nsource = "{c}"\n' for c in ("steer", "yaw_rate", "ay", "vx")))
+    rec = sideslip.read(tmp_path / "log.csv", channels=cmap)
+    assert noise_from_log(rec).channels["ay"] == pytest.approx(0.5, rel=0.1)
+    # on the grid alone the same channel looks far quieter than it is
+    grid_only = sideslip.Recording(t=rec.t, channels=dict(rec.channels))
+    assert noise_from_log(grid_only).channels["ay"] < 0.3

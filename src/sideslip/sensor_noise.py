@@ -20,6 +20,9 @@ need:
 * a quantised channel whose steps exceed its noise shows mostly zero differences; its noise is
   then at least the quantisation noise q / sqrt(12) of its step q (Widrow & Kollar
   2008, ch. 4), which is the floor;
+* a channel a reader resampled onto the estimator's grid is estimated at its own rate, on the
+  samples the log holds (the reader stores the level), since interpolated samples are not
+  independent: a 50 Hz sensor on a 100 Hz grid would look almost noiseless;
 * samples in a ``gap`` or with the channel's ``avail_*`` = 0 are left out, and the heading is
   unwrapped before differencing; a channel the recording's ``metadata["derived"]`` lists
   (:mod:`sideslip.derived_channels`) is no sensor's and is left out too.
@@ -50,6 +53,10 @@ SPEC_CHANNELS: dict[str, tuple[str, ...]] = {
     "position_std": ("pos_x", "pos_y"),
     "heading_std": ("heading",),
 }
+#: Every channel whose noise is estimated (the readers also estimate it at each channel's own
+#: rate, before resampling: ``metadata["input"][channel]["noise_std"]``).
+NOISE_CHANNELS: frozenset[str] = frozenset(
+    {c for chans in SPEC_CHANNELS.values() for c in chans} | {"vx"})
 #: Difference order per channel: 2 for the sensors, 3 for the pose, an integral of the motion
 #: whose second difference at a 10 Hz fix rate still holds a dt^2 x 10 m/s^2 = 0.1 m of motion.
 ORDER: dict[str, int] = {"pos_x": 3, "pos_y": 3, "heading": 3}
@@ -137,6 +144,17 @@ def _pieces_std(x: NDArray[np.float64], order: int) -> float:
     return math.sqrt(var / n) if n else math.nan
 
 
+def _channel_std(recording: Recording, channel: str) -> float:
+    """The channel's level: at its own rate where a reader resampled it (the samples a linear
+    interpolation adds between two readings are their mean, whose second difference vanishes:
+    on the grid a 50 Hz sensor read at 100 Hz would look almost noiseless), else on the
+    recording's samples."""
+    source = recording.metadata.get("input", {}).get(channel, {}).get("noise_std")
+    if isinstance(source, float) and math.isfinite(source):
+        return source
+    return _pieces_std(_usable(recording, channel), ORDER.get(channel, 2))
+
+
 @dataclass(frozen=True, slots=True)
 class LogNoise:
     """The noise levels estimated from a log (:func:`noise_from_log`).
@@ -189,11 +207,11 @@ def noise_from_log(recording: Recording, base: NoiseSpec | None = None) -> LogNo
     for name, channels in SPEC_CHANNELS.items():
         present = [c for c in channels if c in recording and c not in derived]
         for c in present:
-            levels[c] = _pieces_std(_usable(recording, c), ORDER.get(c, 2))
+            levels[c] = _channel_std(recording, c)
         found = [levels[c] for c in present if math.isfinite(levels[c])]
         if found:
             changes[name] = math.sqrt(sum(s * s for s in found) / len(found))
     vx_std = math.nan
     if "vx" in recording:
-        vx_std = levels["vx"] = _pieces_std(_usable(recording, "vx"), 2)
+        vx_std = levels["vx"] = _channel_std(recording, "vx")
     return LogNoise(replace(base, **changes), levels, tuple(changes), vx_std)

@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.recording import SENSOR_FLAGS
+from sideslip.sensor_noise import NOISE_CHANNELS, ORDER, white_noise_std
 from sideslip.timebase import WRAPPING, gap_mask, gap_threshold
 
 
@@ -142,6 +143,8 @@ def resample(signals: Sequence[Signal], *, rate: float, max_gap: float,
             "rate_hz": float(1.0 / np.median(np.diff(t))) if t.size > 1 else 0.0,
             "gap_threshold_s": threshold, "gap_samples": int(gaps.sum()),
         }
+        if name in NOISE_CHANNELS:  # at the sensor's own rate: interpolation would hide it
+            info[name]["noise_std"] = white_noise_std(v, ORDER.get(name, 2))
     for flag, mask in flags.items():
         channels[flag] = (mask if flag == "gap" else ~mask).astype(float)
     return Resampled(t=grid, channels=channels, info=info)
