@@ -17,6 +17,7 @@ _EXPORTS = {
     "estimate_to_file": "sideslip.api",
     "evaluate": "sideslip.api",
     "batch": "sideslip.scale.batch_run",
+    "identify": "sideslip.identification",
     "METHODS": "sideslip.methods",
     "DEFAULT_METHOD": "sideslip.methods",
     "load_vehicle": "sideslip.params.loader",
@@ -48,6 +49,7 @@ __all__ = [
     "estimate",
     "estimate_to_file",
     "evaluate",
+    "identify",
     "load_vehicle",
     "read",
     "simulate",
@@ -57,6 +59,7 @@ if TYPE_CHECKING:
     from sideslip.api import estimate, estimate_to_file, evaluate, read, simulate
     from sideslip.errors import SideslipError
     from sideslip.estimates import Estimates
+    from sideslip.identification import identify
     from sideslip.methods import DEFAULT_METHOD, METHODS
     from sideslip.metrics import Metrics
     from sideslip.params.loader import available_presets, load_vehicle

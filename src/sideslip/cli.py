@@ -324,6 +324,46 @@ def report(
         typer.echo(f"wrote {out}")
 
 
+@app.command()
+@_one_line_errors
+def identify(
+    log: Path = typer.Argument(..., help="Input log (as for `estimate`)."),
+    vehicle: str = typer.Option("punto", help="The start: preset name or vehicle TOML file."),
+    out: Path = typer.Option(Path("identified.toml"), help="The identified vehicle TOML."),
+    channels: Path | None = typer.Option(None, "--channels",
+                                         help="Channel map TOML (docs/logs.md)."),
+    quiet: bool = typer.Option(False, "--quiet", help="No summary."),
+) -> None:
+    """Fit cornering stiffness, relaxation length and steer offset to a log (docs/identify.md)."""
+    import math
+
+    from sideslip.identification import PARAMETERS
+    from sideslip.identification import identify as fit
+    from sideslip.io.atomic import write_atomic
+    from sideslip.params.loader import load_vehicle
+
+    if out.suffix.lower() != ".toml":
+        raise SideslipError(f"{out}: the identified vehicle file must end in .toml")
+    rec = _read_log(log, channels, quiet)
+    with _numba_without_blas():
+        found = fit(rec, load_vehicle(vehicle))
+    text = found.to_toml()
+
+    def write(path: Path) -> None:
+        path.write_text(text, encoding="utf-8")
+
+    write_atomic(out, write)
+    if quiet:
+        return
+    for name in PARAMETERS:
+        value, std = found.values[name], found.std[name]
+        shown = (f"{math.degrees(value):+.3f} +- {math.degrees(2 * std):.3f} deg"
+                 if name == "steer_offset" else f"{value:.4g} +- {2 * std:.2g}")
+        typer.echo(f"{name}: {shown}" + ("" if found.determined[name] else
+                                          f"  (not identified: {found.reasons[name]})"))
+    typer.echo(f"wrote {out}")
+
+
 def _read_log(log: Path, channels: Path | None, quiet: bool) -> Any:
     """Read through the channel map; plausibility warnings as ``warning:`` lines on stderr."""
     import warnings

@@ -1,0 +1,107 @@
+"""sideslip identify: the prediction-error fit of stiffness, relaxation length and steer offset,
+against the own simulator's truth (its Magic Formula tires, not the EKF's Dugoff)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import sideslip
+from cli_runner import cli_runner
+from sideslip.cli import app
+from sideslip.identification import identify, innovation_cost
+from sideslip.params import NoiseSpec, load_vehicle
+
+PUNTO = load_vehicle("punto")
+runner = cli_runner()
+
+
+def _off(vehicle: sideslip.VehicleParams, front: float, rear: float) -> sideslip.VehicleParams:
+    t = vehicle.tires
+    return dataclasses.replace(vehicle, tires=dataclasses.replace(
+        t, cornering_stiffness_front=front * t.cornering_stiffness_front,
+        cornering_stiffness_rear=rear * t.cornering_stiffness_rear))
+
+
+def test_innovation_cost_by_hand() -> None:
+    s = np.diag([1.0, 4.0, 1.0, 1.0])
+    nu = np.array([1.0, 2.0, 0.5, 0.0])
+    used = np.array([[True, True, True, True], [True, True, False, False],
+                     [False, False, False, False]])
+    est = SimpleNamespace(extras={"innovations": np.stack([nu, nu, nu]),
+                                  "innovation_cov": np.stack([s, s, s]), "used": used})
+    j, m = innovation_cost(est)
+    # sample 0: 1 + 1 + 0.25 + 0 and ln 4; sample 1 (r, Vx only): 1 + 1 and ln 4; sample 2 out
+    assert m == 2
+    assert j == pytest.approx(0.5 * (2.25 + math.log(4.0) + 2.0 + math.log(4.0)))
+
+
+@pytest.fixture(scope="module")
+def lane_change() -> sideslip.Recording:
+    return sideslip.simulate("lane-change", seed=0)
+
+
+def test_stiffness_recovered_from_a_start_30_percent_off(lane_change) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        found = identify(lane_change, _off(PUNTO, 1.3, 0.7))
+    t = PUNTO.tires
+    assert found.determined["cornering_stiffness_front"]
+    assert found.determined["cornering_stiffness_rear"]
+    # the truth's Magic Formula stiffness at the static load is the file's (docs/simulator.md)
+    assert found.values["cornering_stiffness_front"] == pytest.approx(
+        t.cornering_stiffness_front, rel=0.05)
+    assert found.values["cornering_stiffness_rear"] == pytest.approx(
+        t.cornering_stiffness_rear, rel=0.05)
+    assert found.cost < found.cost_given
+    # a lane change at 15 m/s says little about the relaxation length: refused, kept
+    assert not found.determined["relaxation_length"]
+    assert "does not determine it" in found.reasons["relaxation_length"]
+    assert found.vehicle.tires.relaxation_length == t.relaxation_length
+    # the identified file estimates a run it was not fitted on (another seed) better
+    held_out = sideslip.simulate("lane-change", seed=7)
+    truth = held_out["true_beta"]
+
+    def rmse(vehicle: sideslip.VehicleParams) -> float:
+        e = sideslip.estimate(held_out, vehicle=vehicle, method="ekf")
+        return float(np.sqrt(np.mean((e["beta"][e.valid] - truth[e.valid]) ** 2)))
+
+    assert rmse(found.vehicle) < 0.7 * rmse(_off(PUNTO, 1.3, 0.7))
+
+
+def test_a_steering_offset_is_found() -> None:
+    bias = math.radians(0.5)
+    rec = sideslip.simulate("slalom", seed=1, noise=dataclasses.replace(NoiseSpec(),
+                                                                        steer_bias=bias))
+    found = identify(rec, PUNTO)
+    assert found.determined["steer_offset"]
+    assert found.steer_offset == pytest.approx(bias, abs=math.radians(0.05))
+
+
+def test_a_straight_drive_determines_no_stiffness() -> None:
+    rec = sideslip.simulate("step", seed=0, amplitude_deg=0.01)  # 0.01 deg: a straight
+    found = identify(rec, PUNTO)
+    assert not found.determined["cornering_stiffness_front"]
+    assert not found.determined["cornering_stiffness_rear"]
+    assert found.vehicle.tires == PUNTO.tires
+
+
+def test_cli_writes_a_vehicle_file_that_loads(tmp_path: Path, lane_change) -> None:
+    log = tmp_path / "log.csv"
+    lane_change.without_truth().to_pandas().to_csv(log, index=False)
+    out = tmp_path / "car.toml"
+    result = runner.invoke(app, ["identify", str(log), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "cornering_stiffness_front:" in result.output
+    assert "relaxation_length:" in result.output and "not identified" in result.output
+    car = load_vehicle(out)
+    assert car.tires.cornering_stiffness_front == pytest.approx(
+        PUNTO.tires.cornering_stiffness_front, rel=0.05)
+    bad = runner.invoke(app, ["identify", str(log), "--out", str(tmp_path / "car.json")])
+    assert bad.exit_code == 2 and "must end in .toml" in bad.output
