@@ -62,9 +62,9 @@ def simulator(seeds: int) -> None:
                 found = sideslip.identify(rec, start)
                 took = time.perf_counter() - t0
                 cells = []
-                for key, ref in (("cornering_stiffness_front", file.tires.cornering_stiffness_front),
-                                 ("cornering_stiffness_rear", file.tires.cornering_stiffness_rear),
-                                 ("relaxation_length", file.tires.relaxation_length)):
+                for key in ("cornering_stiffness_front", "cornering_stiffness_rear",
+                            "relaxation_length"):
+                    ref = getattr(file.tires, key)
                     mark = "" if found.determined[key] else " (not det.)"
                     cells.append(f"{found.values[key] / ref:.3f}{mark}")
                 if found.determined["cornering_stiffness_front"] and \

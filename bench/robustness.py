@@ -35,8 +35,9 @@ The structural grid (``--grid structural``): what the estimator is *not* told. T
 from what the estimator assumes in its sensors or its structure, while the estimator keeps the
 nominal vehicle file and the recording carries no ``metadata["noise"]`` (stripped, as on a
 user's log): each estimator takes the noise the log itself shows
-(:func:`sideslip.sensor_noise.noise_from_log`), as :func:`sideslip.estimate` does. Cells (:data:`STRUCTURAL`): ``untold nominal`` (the
-reference: the default NoiseSpec, untold); each sensor's white noise (accel, gyro, steer, wheel
+(:func:`sideslip.sensor_noise.noise_from_log`), as :func:`sideslip.estimate` does. Cells
+(:data:`STRUCTURAL`): ``untold nominal`` (the reference: the default NoiseSpec, untold); each
+sensor's white noise (accel, gyro, steer, wheel
 speed, position, heading) x0.5, x2 and x4 of the default NoiseSpec; wheel-speed noise 0.5 % of
 the value instead of the absolute 0.05 rad/s; rear wheel speeds only; the IMU 0.5 m ahead of the
 CG with gravity through roll and pitch; a steering offset of 0.5 deg; a yaw-rate bias of

@@ -17,6 +17,7 @@ _EXPORTS = {
     "estimate_to_file": "sideslip.api",
     "evaluate": "sideslip.api",
     "batch": "sideslip.scale.batch_run",
+    "campaign": "sideslip.scale.campaign",
     "identify": "sideslip.identification",
     "METHODS": "sideslip.methods",
     "DEFAULT_METHOD": "sideslip.methods",
@@ -46,6 +47,7 @@ __all__ = [
     "__version__",
     "available_presets",
     "batch",
+    "campaign",
     "estimate",
     "estimate_to_file",
     "evaluate",
@@ -67,6 +69,7 @@ if TYPE_CHECKING:
     from sideslip.params.vehicle import BodyParams, TireParams, VehicleParams
     from sideslip.recording import Recording
     from sideslip.scale.batch_run import batch
+    from sideslip.scale.campaign import campaign
 
 
 def __getattr__(name: str) -> Any:

@@ -479,6 +479,39 @@ def batch(
 
 @app.command()
 @_one_line_errors
+def campaign(
+    config: Path = typer.Argument(..., help="Campaign TOML (docs/scale.md, \"Campaigns\")."),
+    out: Path = typer.Option(Path("campaign"), help="Output folder: campaign.parquet."),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Address of a running Dask "
+                                         "scheduler; default: a local cluster."),
+    workers: int | None = typer.Option(None, "--workers", help="Worker processes of the local "
+                                       "cluster (default: one per CPU); 0 runs here, serially."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Simulate and estimate a Monte Carlo campaign on Dask; one tidy table of scores."""
+    from sideslip.scale.batch_run import check_cluster, connect
+    from sideslip.scale.campaign import TABLE_NAME, load_campaign, summary
+    from sideslip.scale.campaign import campaign as run_campaign
+
+    plan = load_campaign(config)
+    local = workers == 0
+    if not local:
+        check_cluster(scheduler, workers)
+    with contextlib.ExitStack() as stack:
+        client = None if local else stack.enter_context(connect(scheduler, workers))
+        frame = run_campaign(plan, client=client, out=out)
+    table = summary(frame)
+    if as_json:
+        _print_json(table.to_dict(orient="records"))
+    else:
+        typer.echo(table.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    failed = int((frame["error"] != "").sum())
+    typer.echo(f"wrote {out / TABLE_NAME}: {len(plan.runs())} runs, {len(frame)} rows"
+               + (f", {failed} failed" if failed else ""), err=as_json)
+
+
+@app.command()
+@_one_line_errors
 def evaluate(
     log: Path = typer.Argument(..., help="Recording with true_* channels."),
     estimates: Path = typer.Argument(..., help="Estimates file of that recording."),
