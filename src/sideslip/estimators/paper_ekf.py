@@ -1,81 +1,15 @@
-"""The paper's extended Kalman filter (Sec. 2.4): online ``step`` and batch ``run``.
+"""The paper's extended Kalman filter (Sec. 2.4): :class:`PaperEKF`, ``step`` and ``run``.
 
-The filter follows the paper's design exactly: state, input and output of Eqs 16-18, the
-four-wheel model with Dugoff tires and relaxation (Eqs 2-10) as process model
-(:mod:`sideslip.estimators.paper_model`), loads from the measured accelerations (Eq 1) as
-inputs, the time and measurement updates of Eqs 12-13 (Joseph form) and Q, R from
-:mod:`.tuning`. Around it: which measurements a sample has, an innovation gate, and the
-low-speed, gap and failure logic below. The filter is written once, as compiled kernels: one
-sample (:func:`.ekf_sample.ekf_sample`, over :mod:`.ekf_transition`, :mod:`.small_linalg` and
-the policy of :mod:`.filter_policy`) under the batch driver (:mod:`.driver`), with its
-parameters from :func:`.ekf_params.ekf_parameters`; :class:`PaperEKF` configures it, steps it
-one sample at a time (:meth:`PaperEKF.step`) and runs it over a recording
-(:meth:`PaperEKF.run`, :meth:`PaperEKF.run_pieces`).
-
-Measurement availability
-------------------------
-Every sample carries a mask ``available`` (4,) of the outputs [r, Vx, ax, ay] that hold a real
-measurement. Only available outputs enter the update (the rows of H, R and the innovation are
-taken for them); with none available the sample is a prediction only. Masked measurements are
-never used as measurements; where parking or a restart needs a value (r, Vx, Fx_front = m ax)
-the prior state's own value stands in. ``run`` builds the mask from the recording's optional
-channels ``gap`` (1: no real data at this sample, everything masked) and ``avail_yaw_rate``,
-``avail_vx``, ``avail_ax``, ``avail_ay`` (0: that sensor's sample is unusable, e.g. stuck or
-dropped), and holds the inputs (steer during gaps, ax/ay where masked) at their last available
-value, so that no invented acceleration reaches the loads of Eq 1.
-
-Innovation gate
----------------
-Each available output i is tested on its own before the update: if
-|nu_i| / sqrt(S_ii) > ``gate_sigma`` (S = H P^- H^T + R) the output is rejected for that sample
-and the sample's reason is ``OUTLIER`` (it stays valid). A scalar test per output rather than one
-chi-square test of the whole vector, so that a spike on one sensor does not discard the other
-three. The default 5 sigma: for a consistent filter a Gaussian innovation exceeds it with
-probability 5.7e-7, i.e. at 4 outputs x 100 Hz one false rejection per ~1.2 h of driving (and
-at 4 sigma, 6.3e-5, one every 40 s), while a +50 deg/s gyro spike is 50 sigma and a 10 m/s^2
-accelerometer spike 10 sigma. A rejected sample's loads (Eq 1, inputs) still use its
-accelerations, because the prediction precedes the test; a one-sample load error only changes
-the saturated part of the tire model for 1/rate s.
-
-Policy for persistent rejection: rejections of one output on consecutive samples (samples where
-it is masked neither count nor break the run) that last longer than ``max_outlier_time`` mean
-that the filter, not the sensor, is wrong (a diverged state would otherwise reject the truth
-forever). The filter then resets from the current sample (reason ``RESET``, ``valid = 0``,
-settling again). A sensor known to be broken must be masked through ``avail_*``, not gated.
-
-Gaps
-----
-A sample with no available output (``gap``, or every ``avail_*`` 0) is a prediction only, with
-``valid = 0`` and reason ``GAP``. The inputs of a gap are unknown (held at their last value), so
-its prediction uses the process noise ``gap_force_noise`` mu Fz per sqrt(s) on each tire force
-instead of ``tire_force_noise`` (20x). Even so a held steer angle makes the prediction biased
-(half a second of a 0.5 Hz, 3 deg sine steer puts r off by ~14 deg/s, 15 sigma): gating the first
-measurements against it would reject the truth. So after a gap the filter *re-acquires*: for as
-long as the gap lasted (at most ``settle_time``) the gate is open and samples are ``valid = 0``
-with reason ``SETTLING``; a one-sample dropout costs one sample. After more than
-``max_blind_time`` without any accepted measurement the open-loop prediction is not trusted at
-all: the filter parks (as at low speed) and restarts from the next measured Vx above
-``min_speed + speed_hysteresis``, settling again.
-
-Low speed
----------
-Slip angles and beta are 0/0 at standstill and the relaxation rate |Vx|/sigma vanishes, so the
-filter only runs above ``min_speed`` (measured Vx). Below it ("parked") the state is the
-steady no-slip kinematic one (r from the gyro, Vx measured, Vy = Vx b tan(delta)/L, tire forces
-0, Fx_front = m ax), beta is reported as atan(b tan(delta)/L), samples are flagged
-``valid = 0`` and the covariance is the initial one. The filter restarts from the current sample
-once the speed exceeds ``min_speed + speed_hysteresis`` and reports ``valid = 1`` after
-``settle_time``. Reversing (negative wheel speeds) is "parked" too. With Vx masked the running
-filter decides on its own Vx; a parked one stays parked.
-
-Reason codes
-------------
-The ``reason`` column holds a :class:`Reason` (an int). One code per sample, the first that
-applies of: GAP, LOW_SPEED, RESET, SETTLING (these are the ``valid = 0`` ones), OUTLIER,
-DROPOUT, OK; :func:`sideslip.estimate` then sets IMPLAUSIBLE (``valid = 0``) on a valid sample
-that its physical plausibility guard rejects (:mod:`.guard`).
-``Estimates.metadata["reason_codes"]`` maps code to name and :func:`reason_names` gives the
-name per sample.
+State, input and output of Eqs 16-18; the four-wheel model with Dugoff tires and relaxation
+(Eqs 2-10, :mod:`.paper_model`) as process model, the loads of Eq 1 from the measured
+accelerations as inputs; the time and measurement updates of Eqs 12-13 (Joseph form), Q and R
+from :mod:`.tuning`. The filter is one compiled sample kernel (:func:`.ekf_sample.ekf_sample`)
+under the batch driver (:mod:`.driver`), with its parameters from
+:func:`.ekf_params.ekf_parameters`; :class:`PaperEKF` configures it, steps it and runs it.
+Around the updates: the mask of available outputs, the per-output innovation gate, gaps and
+re-acquisition, parking at low speed and one :class:`Reason` per sample (:mod:`.filter_policy`).
+Design, figures and tests: docs/estimator.md ("Measurement availability, gating, gaps",
+"Reason codes", "Low speed").
 """
 
 from __future__ import annotations
@@ -177,11 +111,9 @@ class StepInfo:
     innovation : ndarray, shape (4,)
         z - h(x^-) for the outputs used in the update; 0 for masked and rejected ones.
     innovation_cov : ndarray, shape (4, 4)
-        S = H P^- H^T + R on the rows and columns of the used outputs, R elsewhere (so
-        ``innovation @ inv(innovation_cov) @ innovation == nis``).
+        S = H P^- H^T + R on the rows and columns of the used outputs, R elsewhere.
     nis : float
-        nu^T S^-1 nu over the used outputs (chi-square with ``used.sum()`` dof); 0 where none
-        was used.
+        nu^T S^-1 nu over the used outputs (chi-square, ``used.sum()`` dof); 0 if none.
     valid : bool
         The estimate is trustworthy.
     reason : Reason
@@ -205,8 +137,7 @@ class StepInfo:
 
 
 def _own(a: Any, dtype: type) -> NDArray[Any]:
-    """A writable, C-contiguous copy: one compiled signature whatever the caller passes (a
-    Recording's arrays are read-only, a different numba type)."""
+    """A writable, C-contiguous copy (one compiled signature: read-only arrays type apart)."""
     return np.array(a, dtype=dtype, order="C", copy=True)
 
 
@@ -222,7 +153,7 @@ class PaperEKF:
     config : EkfConfig
         Low-speed handling, gating, discretisation, process-noise budget.
     vx_source : {"wheels", "vx"}
-        Whether measured Vx comes from the rear wheel speeds (Eq 5) or a direct channel (sets R).
+        Measured Vx from the rear wheel speeds (Eq 5) or a ``vx`` channel (sets its R).
 
     Examples
     --------
@@ -317,8 +248,7 @@ class PaperEKF:
     # --- the filter, one sample at a time ---------------------------------------------------
     def _one(self, mode: EkfMode, x: Any, p: Any, outlier_time: Any, u: Any, z: Any, dt: float,
              available: Any) -> tuple[EkfState, StepInfo]:
-        """One sample through the batch loop (the code :meth:`run` runs) from a copy of the
-        carry: the caller's arrays are never written."""
+        """One sample through :meth:`run`'s loop, from a copy of the carry."""
         avail = np.ones(N_OUTPUTS, dtype=bool) if available is None else \
             np.asarray(available, dtype=bool)
         if avail.shape != (N_OUTPUTS,):
@@ -338,49 +268,37 @@ class PaperEKF:
         return state, info
 
     def start(self, u: Array, z: Array, available: Any = None) -> tuple[EkfState, Reason, bool]:
-        """State, reason and validity of the first sample of a run.
-
-        Running from the sample if its Vx is available and >= ``min_speed`` (settling),
-        parked otherwise (reason LOW_SPEED, or GAP when nothing is available).
-        """
+        """State, reason and validity of a run's first sample (:func:`.ekf_sample.initialise`
+        if its Vx is available and >= ``min_speed``, else parked: LOW_SPEED, or GAP)."""
         state, info = self._one(EkfMode.before_start(), *FilterState.zeros(), u, z, 0.0,
                                 available)
         return state, info.reason, info.valid
 
     def initial_state(self, u: Array, z: Array) -> EkfState:
-        """State from one sample: running if its Vx >= ``min_speed``, parked otherwise.
-
-        Running: r from the gyro, Vx measured, Vy = r (b - m a Vx^2 / (L C_r)) (the linear
-        single-track model's steady state at the measured yaw rate, 0 when driving straight),
-        each Fy from the Dugoff tire at that state and load, Fx_front = m ax; covariance P_0.
-        Parked: the kinematic state (module docstring, "Low speed").
-        """
+        """:meth:`start`'s state (initial state and P_0: docs/estimator.md, "Covariance and
+        tuning")."""
         return self.start(u, z)[0]
 
     def step(self, state: EkfState, u: Array, z: Array, dt: float,
              available: Any = None) -> tuple[EkfState, StepInfo]:
         """Advance the filter by one sample: predict over ``dt`` with ``u``, update with ``z``.
 
-        Pure: ``state`` is not modified; a new :class:`EkfState` is returned. The sample runs
-        through the same compiled loop as :meth:`run`, so stepping a recording gives exactly
-        :meth:`run`'s numbers.
+        Pure (a new :class:`EkfState`); the same compiled loop as :meth:`run`, so stepping a
+        recording gives exactly :meth:`run`'s numbers.
 
         Parameters
         ----------
         state : EkfState
             State after the previous sample.
         u : ndarray, shape (5,)
-            Input over the interval ending at this sample (:meth:`inputs`), held (paper Eq 12):
-            :meth:`run` passes the mean of the interval's two samples (:func:`interval_mean`).
-            Build it from the last *available* accelerations when ax or ay is masked.
+            Input held over the interval ending at this sample (:meth:`inputs`, Eq 12;
+            :meth:`run` passes :func:`interval_mean`), from the last available ax, ay.
         z : ndarray, shape (4,)
-            Measurement of this sample (:meth:`measurements`); masked entries are ignored (they
-            may be NaN).
+            Measurement of this sample (:meth:`measurements`); masked entries may be NaN.
         dt : float
             Time since the previous sample [s], > 0.
         available : array_like of bool, shape (4,), optional
-            Which outputs [r, Vx, ax, ay] hold a real measurement (module docstring); default
-            all.
+            Which outputs [r, Vx, ax, ay] hold a real measurement; default all.
 
         Returns
         -------
@@ -392,21 +310,14 @@ class PaperEKF:
 
     # --- batch ------------------------------------------------------------------------------
     def run(self, recording: Recording) -> Estimates:
-        """Filter a whole recording; returns an :class:`Estimates`.
-
-        Uses the channels steer, yaw_rate, ax, ay and either omega_rl, omega_rr (Vx by Eq 5) or
-        vx, and the optional ``gap`` and ``avail_*`` channels (module docstring). The first
-        sample initialises the filter (:meth:`start`).
-        """
+        """Filter a whole recording: steer, yaw_rate, ax, ay, omega_rl and omega_rr (Vx by
+        Eq 5) or vx, and the optional ``gap``, ``avail_*`` (:func:`availability`)."""
         return next(self.run_pieces(recording, rows=max(len(recording), 1)))
 
     def run_pieces(self, recording: Recording, *, rows: int = 65_536) -> Iterator[Estimates]:
-        """Filter a recording piece by piece: yields the estimates of ``rows`` samples at a time.
-
-        The filter carries over from one piece to the next (:func:`.driver.run_pieces`), so the
-        pieces, concatenated, are exactly the estimates of :meth:`run` (same numbers, not just
-        close), while only one piece's results are held at a time: a long log can be estimated
-        and written in bounded memory. Pieces are never stored with the full covariance extras.
+        """:meth:`run` ``rows`` samples at a time, the carry handed on (:func:`.driver.run_pieces`):
+        the pieces, concatenated, are exactly :meth:`run`'s estimates; a piece shorter than the
+        log has no covariance extras.
 
         Parameters
         ----------
@@ -435,9 +346,8 @@ class PaperEKF:
 
     def filter_inputs(self, recording: Recording
                        ) -> tuple[Array, Array, Array, Array, BoolArray]:
-        """Time, the inputs over each sample interval (n, 5; :func:`interval_mean`), the inputs
-        at each sample (n, 5; for the reported loads and slip angles), measurements (n, 4)
-        and availability (n, 4) of a recording."""
+        """t, u over each interval (n, 5), u at each sample (n, 5), z (n, 4) and the
+        availability (n, 4) of a recording (:mod:`.filter_io`)."""
         vx = measured_vx(recording, self._vx_source, self._vehicle)
         avail = availability(recording)
         steer, ax, ay = recording["steer"], recording["ax"], recording["ay"]
@@ -457,15 +367,13 @@ def run_ekf(recording: Recording, vehicle: VehicleParams | str,
     Parameters
     ----------
     recording : Recording
-        Needs steer, yaw_rate, ax, ay and rear wheel speeds (or vx); optional ``gap`` and
-        ``avail_*`` channels mask outputs (:mod:`.paper_ekf`).
+        The channels of :meth:`PaperEKF.run`.
     vehicle : VehicleParams or str
         The vehicle (preset name or TOML path accepted).
     noise : NoiseSpec, optional
-        Sensor specification for R; the paper's values if omitted. The filter never reads a
-        recording's metadata for it (a simulated log's noise is not what a user's log can
-        tell); :func:`sideslip.estimate` passes the noise the log itself shows
-        (:func:`sideslip.sensor_noise.noise_from_log`).
+        Sensor specification for R; the paper's values if omitted, never the recording's
+        metadata (:func:`sideslip.estimate` passes
+        :func:`sideslip.sensor_noise.noise_from_log`).
     config : EkfConfig, optional
         Defaults to ``EkfConfig()``.
     """
@@ -475,7 +383,5 @@ def run_ekf(recording: Recording, vehicle: VehicleParams | str,
 def run_ekf_pieces(recording: Recording, vehicle: VehicleParams | str,
                    noise: NoiseSpec | None = None, config: EkfConfig | None = None, *,
                    rows: int = 65_536) -> Iterator[Estimates]:
-    """:func:`run_ekf` a piece of ``rows`` samples at a time (:meth:`PaperEKF.run_pieces`):
-    the same arguments and defaults; the pieces, concatenated, are exactly :func:`run_ekf`'s
-    estimates."""
+    """:func:`run_ekf` ``rows`` samples at a time (:meth:`PaperEKF.run_pieces`)."""
     return PaperEKF(vehicle, noise or NoiseSpec(), config).run_pieces(recording, rows=rows)
