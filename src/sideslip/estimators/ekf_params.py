@@ -1,11 +1,11 @@
 """The EKF's settings and the typed parameters its kernels take.
 
 :class:`EkfConfig` is what a user sets; :func:`ekf_parameters` resolves it, the vehicle and the
-sensor specification into an :class:`EkfParams`, the NamedTuple of scalars and small tuples the
-compiled kernels read (:mod:`.ekf_sample`): the model constants
-(:class:`.paper_model.ModelParams`), the
-per-sample policy (:class:`PolicyParams`, shared by every filter's policy kernels,
-:mod:`.filter_policy`), and Q, R, P_0 (:mod:`.tuning`; R and P_0 are diagonal).
+sensor specification into an :class:`EkfParams` for the kernels (:mod:`.ekf_sample`): the model
+constants (:class:`.paper_model.ModelParams`), the per-sample policy (:class:`PolicyParams`,
+:mod:`.filter_policy`), and Q, R, P_0 (:mod:`.tuning`; R and P_0 diagonal). What the settings
+do and why their defaults: docs/estimator.md ("Covariance and tuning", "Measurement
+availability, gating, gaps", "Low speed").
 """
 
 from __future__ import annotations
@@ -128,24 +128,9 @@ class EkfConfig:
 
 
 class PolicyParams(NamedTuple):
-    """The per-sample policy's settings (:mod:`.filter_policy`; :class:`EkfConfig`).
-
-    Parameters
-    ----------
-    min_speed : float
-        Measured Vx below which a running filter parks [m/s].
-    restart_speed : float
-        Measured Vx above which a parked filter restarts, ``min_speed + speed_hysteresis``
-        [m/s].
-    settle_time : float
-        Time after a (re)start with ``valid = 0`` [s].
-    gate_sigma : float
-        Innovation gate [-]; 0: no gate.
-    max_outlier_time : float
-        Rejections of one output lasting longer than this reset the filter [s].
-    max_blind_time : float
-        Prediction without an accepted measurement for longer than this parks the filter [s].
-    """
+    """The per-sample policy's settings (:mod:`.filter_policy`): the :class:`EkfConfig`
+    fields of the same names [m/s, s, -], and ``restart_speed`` = ``min_speed +
+    speed_hysteresis`` [m/s]."""
 
     min_speed: float
     restart_speed: float
@@ -165,14 +150,11 @@ class EkfParams(NamedTuple):
     max_substep : float
         Longest sub-step h_max [s]: min(``max_substep``, ``substep_stability`` / omega_max).
     q_const : tuple of 8 float
-        Constant process-noise intensities per state (:func:`.tuning.process_noise_intensity`);
-        the Fy entries are unused.
+        Process-noise intensities (:func:`.tuning.process_noise_intensity`; Fy entries unused).
     q_load, q_load_gap : float
         Fy intensity per Fz^2 [1/s], while measuring and during a gap (``gap_force_noise``).
-    r_diag : tuple of 4 float
-        diag R [(rad/s)^2, (m/s)^2, (m/s^2)^2, (m/s^2)^2].
-    p0_diag : tuple of 8 float
-        diag P_0.
+    r_diag, p0_diag : tuple of 4, 8 float
+        diag R, diag P_0 (SI units squared).
     low_speed_beta_std : float
         beta_std of a parked sample [rad].
     """
@@ -205,8 +187,7 @@ def vx_std(vehicle: VehicleParams, noise: NoiseSpec, config: EkfConfig, vx_sourc
 
 
 class NoiseMatrices(NamedTuple):
-    """R (4, 4), P_0 (8, 8) and the process-noise intensities (q_const (8,), q_load) of the EKF
-    (:mod:`.tuning`)."""
+    """R (4, 4), P_0 (8, 8) and Q's intensities (q_const (8,), q_load) (:mod:`.tuning`)."""
 
     r: np.ndarray
     p0: np.ndarray

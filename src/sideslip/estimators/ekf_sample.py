@@ -1,14 +1,11 @@
-"""One sample of the paper's EKF as a kernel: (carry, the sample's inputs, parameters) -> the new
-carry and the sample's outputs; and its batch loop (:func:`.driver.scan`).
+"""One sample of the paper's EKF as a kernel, :func:`ekf_sample`, and its batch loop
+:data:`ekf_loop` (:func:`.driver.scan`).
 
-The carry is an :class:`EkfMode` (scalars: the mode and timers, returned anew by every sample)
-and a :class:`FilterState` (the arrays x, P and the outlier runs, updated in place: nothing is
-allocated per sample). A sample (:func:`ekf_sample`) fills the masked measurements from the
-prior, applies the speed policy (parking, restart: :mod:`.filter_policy`), predicts
-(:func:`.ekf_transition.predict`), gates each output, updates on the used ones
-(:func:`.small_linalg.joseph_update4`), checks for NaN/inf, advances the timers and writes its
-row of the :class:`EkfOutputs`. The first sample of a run (the mode's time NaN) initialises the
-filter. The rules are :mod:`.paper_ekf`'s module docstring.
+The carry is an :class:`EkfMode` (scalars, returned anew) and a :class:`FilterState` (arrays,
+updated in place). A sample fills the masked measurements from the prior, applies the speed
+policy (:mod:`.filter_policy`), predicts (:func:`.ekf_transition.predict`, Eq 12), gates each
+output, updates on the used ones (:func:`.small_linalg.joseph_update4`, Eq 13), checks for
+NaN/inf and writes its row of the :class:`EkfOutputs`. The rules: docs/estimator.md.
 """
 
 from __future__ import annotations
@@ -70,9 +67,9 @@ class EkfMode(NamedTuple):
     reacquire : float
         Re-acquisition time left after a gap [s].
     last_dt : float
-        The last sample interval predicted over [s] (-1: none) ...
+        The last sample interval predicted over [s] (-1: none).
     nsub : int
-        ... and its number of sub-steps.
+        Sub-steps of ``last_dt``.
     """
 
     t: float
@@ -104,9 +101,8 @@ class FilterState(NamedTuple):
 
 
 class EkfInputs(NamedTuple):
-    """A piece's inputs, one row a sample: time t (n,) [s], u (n, 5) over each interval,
-    z (n, 4) and the availability mask (n, 4) (:mod:`.paper_ekf`, "Measurement
-    availability")."""
+    """A piece's inputs, one row a sample: t (n,) [s], u (n, 5) over each interval, z (n, 4),
+    the availability mask (n, 4)."""
 
     t: Array
     u: Array
@@ -167,9 +163,7 @@ class EkfOutputs(NamedTuple):
 
 
 class EkfWork(NamedTuple):
-    """Work arrays of a sample, allocated once per run (:meth:`empty`): the transition's, the
-    filled measurements ``zf``, y, H P, S, nu, the factor of S and its inverse pivots, the
-    gain, and the outputs used and rejected."""
+    """Work arrays of a sample, allocated once per run (:meth:`empty`)."""
 
     tr: TransitionWork
     zf: Array
@@ -204,8 +198,8 @@ def _reset_covariance(prm: EkfParams, p: Array) -> None:
 
 @kernel
 def park(u: Array, zf: Array, prm: EkfParams, st: FilterState) -> None:
-    """The parked state into ``st``: r from the gyro, Vx measured, Vy = Vx b tan(delta)/L,
-    tire forces 0, Fx_front = m ax; P = P_0 (``zf``: [r, Vx, ax, ay])."""
+    """The parked state into ``st`` (``zf``: [r, Vx, ax, ay]): r, Vx measured,
+    Vy = Vx b tan(delta)/L, tire forces 0, Fx_front = m ax; P = P_0."""
     mp = prm.model
     x = st.x
     x[0] = zf[0]
@@ -219,12 +213,12 @@ def park(u: Array, zf: Array, prm: EkfParams, st: FilterState) -> None:
 
 @kernel
 def initialise(u: Array, zf: Array, prm: EkfParams, st: FilterState, tr: TransitionWork) -> bool:
-    """The filter (re)started from one sample into ``st``; returns whether it runs (Vx >=
-    ``min_speed``), else :func:`park`.
+    """The filter (re)started from one sample into ``st``; False (and :func:`park`) below
+    ``min_speed``.
 
-    r from the gyro, Vx measured, Vy = r (b - m a Vx^2 / (L 2 C_r)) (the linear single-track
-    model's steady state at the measured yaw rate), each Fy the Dugoff force at that state and
-    load, Fx_front = m ax; P = P_0.
+    r, Vx measured, Vy = r (b - m a Vx^2 / (L C_r)) with the rear axle's C_r = 2 C_alpha,r
+    (the linear single-track steady state at the measured yaw rate), each Fy the Dugoff force
+    at that state and load, Fx_front = m ax; P = P_0.
     """
     if not zf[1] >= prm.policy.min_speed:
         park(u, zf, prm, st)
@@ -311,8 +305,8 @@ def _store_update(k: int, reason: int, valid: bool, nis: float, prm: EkfParams, 
 @kernel
 def _first(k: int, inp: EkfInputs, prm: EkfParams, st: FilterState, wk: EkfWork,
            out: EkfOutputs) -> EkfMode:
-    """The first sample of a run: running from it if its Vx is available and >= ``min_speed``
-    (settling), parked otherwise (LOW_SPEED, or GAP when nothing is available)."""
+    """The first sample of a run: :func:`initialise` if its Vx is available, else parked;
+    reason SETTLING, LOW_SPEED, or GAP when nothing is available."""
     any_av = False
     for i in range(4):
         wk.zf[i] = inp.z[k, i]
@@ -333,8 +327,8 @@ def _first(k: int, inp: EkfInputs, prm: EkfParams, st: FilterState, wk: EkfWork,
 @kernel
 def _restart(k: int, reason: int, mode: EkfMode, inp: EkfInputs, prm: EkfParams,
              st: FilterState, wk: EkfWork, out: EkfOutputs) -> EkfMode:
-    """A sample that parks (``reason`` LOW_SPEED, GAP or OUTLIER), restarts (SETTLING) or
-    resets (RESET) the filter instead of updating it."""
+    """A sample that parks (``reason`` LOW_SPEED, GAP, OUTLIER) or restarts (SETTLING,
+    RESET) the filter instead of updating it."""
     u = inp.u[k]
     if reason == SETTLING or reason == RESET:
         active = initialise(u, wk.zf, prm, st, wk.tr)
@@ -349,8 +343,8 @@ def _restart(k: int, reason: int, mode: EkfMode, inp: EkfInputs, prm: EkfParams,
 
 @inline_kernel
 def _filled(k: int, inp: EkfInputs, prm: EkfParams, x: Array, zf: Array) -> tuple[bool, bool]:
-    """Sample k's measurements into ``zf``, masked ones replaced by the prior's r, Vx,
-    Fx_front/m (ay: 0; only parking and restarts read them); (any, all) available."""
+    """Sample k's measurements into ``zf``, masked ones from the prior (r, Vx, Fx_front/m,
+    ay 0; only parking and restarts read them); returns (any, all) available."""
     any_av = False
     all_av = True
     for i in range(4):
@@ -366,12 +360,8 @@ def _filled(k: int, inp: EkfInputs, prm: EkfParams, x: Array, zf: Array) -> tupl
 @inline_kernel
 def ekf_sample(mode: EkfMode, st: FilterState, k: int, inp: EkfInputs, prm: EkfParams,
                wk: EkfWork, out: EkfOutputs) -> EkfMode:
-    """Sample ``k`` of a piece: the carry (``mode``, ``st``) after the previous sample ->
-    the carry after this one (``st`` in place, the new mode returned), row k of ``out``.
-
-    Predict over the interval with the interval's input, gate, update on the used outputs,
-    and the policy around it (module docstring; :mod:`.paper_ekf`).
-    """
+    """Sample ``k`` of a piece: the carry after sample k - 1 -> the carry after k (``st`` in
+    place, the mode returned), row k of ``out`` (module docstring)."""
     t_prev = inp.t[k - 1] if k > 0 else mode.t
     if math.isnan(t_prev):
         return _first(k, inp, prm, st, wk, out)

@@ -1,22 +1,14 @@
 """Kernels of the paper's process and measurement models: the sub-stepped transition with its
-exact Jacobian, and the measurement rows.
+exact Jacobian (Eq 14), and the measurement rows (Eq 18).
 
-The discretisation is the one of docs/estimator.md ("Discretisation",
-:mod:`sideslip.estimators.paper_model`): each of the n sub-steps h = dt/n is a Strang splitting
-B(h/2) F(h) B(h/2) of the body states (forces frozen, :func:`kick_state`) and the tire forces
-(body frozen, exact solution of the relaxation Eq 10 with the Dugoff force as its target,
-:func:`relax_state`). Each part returns the non-zero entries of its Jacobian J; the covariance
-is propagated factor by factor, P <- J P J^T, on the rows and columns J changes
-(:func:`kick_covariance`, :func:`relax_covariance`; P kept exactly symmetric: upper triangles
-computed and mirrored), so A is never formed in the filter; :func:`transition_jacobian` forms it
-(A <- J A) for :func:`transition`, which with :func:`measurement` gives the model to numpy
-callers (the tests' finite differences, other filter libraries).
-
-Arithmetic that differs from the textbook form at round-off only: tan(alpha) of a wheel is
-(tan(delta) - q) / (1 + tan(delta) q) (front) or -q (rear) with q = vy_w / vx_w, the tangent of
-alpha = delta - atan(q) (Eq 3), so a sub-step's only transcendental is exp(-|Vx| h / sigma);
-cos/sin of the steer angle are computed once per sample; the accelerations use G with its rows
-over m, m, Iz (:func:`force_matrix`).
+Each sub-step is the splitting of :mod:`.paper_model` (docs/estimator.md, "Discretisation"):
+a body kick (:func:`kick_state`), the exact relaxation of Eq 10 (:func:`relax_state`), a body
+kick. Each part returns the non-zero entries of its Jacobian J, and P <- J P J^T is applied part
+by part on the rows and columns J changes (:func:`kick_covariance`, :func:`relax_covariance`;
+upper triangles mirrored, so P stays exactly symmetric): the filter never forms A.
+:func:`transition` and :func:`measurement` give the model and its Jacobians to numpy callers.
+Round-off-level rewrites: tan(alpha) = (tan(delta) - q) / (1 + tan(delta) q) (front) or -q
+(rear), q = vy_w / vx_w (Eq 3), so a sub-step's only transcendental is exp(-|Vx| h / sigma).
 """
 
 from __future__ import annotations
@@ -128,13 +120,9 @@ def slip_tangents(x: Array, tan_steer: float, mp: ModelParams, tan_a: Array,
 
 @inline_kernel
 def kick_state(x: Array, tau: float, g: Array, e: Array) -> tuple[float, float, float, float]:
-    """Body states r, Vx, Vy over ``tau`` [s] with the forces frozen, in place, and the
-    Jacobian J = I + E of that map.
-
-    r grows linearly, so the velocities use the interval's mean yaw rate r_m. E is non-zero in
-    the rows r, Vx, Vy only: its force columns go into ``e[:, 3:]``, its four body entries
-    (E[Vx, r], E[Vx, Vy], E[Vy, r], E[Vy, Vx]) are returned. ``g``: :func:`force_matrix`.
-    """
+    """Body states r, Vx, Vy over ``tau`` [s] with the forces frozen (r linear, Vx, Vy with the
+    mean yaw rate), in place, and its Jacobian J = I + E: E's force columns into ``e[:, 3:]``,
+    its body entries (E[Vx, r], E[Vx, Vy], E[Vy, r], E[Vy, Vx]) returned."""
     r, vx, vy = x[0], x[1], x[2]
     mz = 0.0
     fxb = 0.0
@@ -159,11 +147,8 @@ def kick_state(x: Array, tau: float, g: Array, e: Array) -> tuple[float, float, 
 @inline_kernel
 def kick_covariance(p: Array, e: Array, e10: float, e12: float, e20: float, e21: float,
                     w: Array) -> None:
-    """P <- J P J^T for a body kick (:func:`kick_state`'s E), P symmetric (8, 8), in place.
-
-    J P J^T = P + W + W^T + W E^T with W = E P (3 x 8, into ``w``): only the rows and columns
-    r, Vx, Vy change, and W E^T is needed on its upper triangle only.
-    """
+    """P <- J P J^T = P + W + W^T + W E^T, W = E P (into ``w``), for a body kick
+    (:func:`kick_state`'s E), P symmetric (8, 8), in place."""
     _kick_product(p, e, e10, e12, e20, e21, w)  # P symmetric: its rows are read, contiguous
     for a in range(3):  # the 3 x 3 block: P + W + W^T + W E^T
         for b in range(a, 3):
@@ -239,12 +224,8 @@ def relax_state(x: Array, tan_steer: float, u: Array, h: float, mp: ModelParams,
 
 @inline_kernel
 def relax_covariance(p: Array, e: float, cf: Array, pa: Array) -> None:
-    """P <- J P J^T for a force relaxation (:func:`relax_state`'s e, cf), P symmetric, in place.
-
-    With V = J P (rows Fy_i change) the new P is V J^T; V's block Fy x (r, Vx, Vy) is the new
-    P's block (r, Vx, Vy) x Fy transposed (``pa`` (3, 4)), so the Fy x Fy block is
-    e V + V[:, :3] cf^T on its upper triangle, and the column Fx_front is V's.
-    """
+    """P <- J P J^T for a force relaxation (:func:`relax_state`'s e, cf), P symmetric, in place:
+    with V = J P, the Fy x Fy block is e V + V[:, :3] cf^T, the rest V's (``pa``: work)."""
     for i in range(4):
         c0, c1, c2 = cf[i, 0], cf[i, 1], cf[i, 2]
         for a in range(3):
@@ -286,12 +267,9 @@ def substeps(dt: float, h_max: float) -> int:
 @inline_kernel
 def predict(x: Array, p: Array, u: Array, dt: float, nsub: int, q_load: float,
             mp: ModelParams, q_const: tuple[float, ...], wk: TransitionWork) -> None:
-    """The time update over ``dt`` [s] in ``nsub`` sub-steps, in place: x <- f(x, u),
-    P <- A P A^T + Q dt with Q = diag(q_const), its Fy entries q_load Fz_i^2 (:mod:`.tuning`).
-
-    ``wk.g`` holds :func:`force_matrix` for the sample's steer angle on return (the measurement
-    rows use it).
-    """
+    """The time update (Eq 12) over ``dt`` [s] in ``nsub`` sub-steps, in place: x <- f(x, u),
+    P <- A P A^T + Q dt, Q = diag(q_const) with Fy entries q_load Fz_i^2 (:mod:`.tuning`);
+    ``wk.g`` holds the sample's :func:`force_matrix` on return."""
     h = dt / nsub
     steer = u[0]
     cd, sd = math.cos(steer), math.sin(steer)
@@ -336,9 +314,8 @@ def transition_jacobian(x: Array, u: Array, dt: float, nsub: int, mp: ModelParam
 
 @inline_kernel
 def measurement_rows(x: Array, p: Array, g: Array, y: Array, hp: Array) -> None:
-    """The predicted outputs y = h(x) = [r, Vx, ax, ay] (Eq 18) into ``y`` (4,) and H P into
-    ``hp`` (4, 8): H has the unit rows r, Vx and the rows ax, ay = g[0], g[1] over the five
-    forces (``g``: :func:`force_matrix`), exact (linear in the forces)."""
+    """y = h(x) = [r, Vx, ax, ay] (Eq 18) into ``y`` (4,) and H P into ``hp`` (4, 8); H has
+    unit rows r, Vx and rows ax, ay = g[0], g[1] on the forces (:func:`force_matrix`)."""
     yax = 0.0
     yay = 0.0
     for k in range(5):
@@ -363,8 +340,7 @@ def measurement_rows(x: Array, p: Array, g: Array, y: Array, hp: Array) -> None:
 
 @inline_kernel
 def innovation_covariance(hp: Array, g: Array, r_diag: tuple[float, ...], s: Array) -> None:
-    """S = (H P) H^T + R (4, 4) into ``s``, on its upper triangle, mirrored: S[i, j] for j < 2
-    (and by symmetry i < 2) is an entry of H P, the three others are dot products."""
+    """S = (H P) H^T + R (4, 4) into ``s`` (upper triangle, mirrored)."""
     for i in range(4):
         for j in range(i, 4):
             if j < 2:
@@ -412,11 +388,8 @@ def transition(x: Array, u: Array, dt: float, model: PaperModel,
 
 
 def measurement(x: Array, u: Array, model: PaperModel) -> tuple[Array, Array]:
-    """Measurement model y = h(x, u) = [r, Vx, ax, ay] (paper Eq 18) and its Jacobian H (4, 8).
-
-    ax, ay are the body-axis resultant force over the mass (Eq 2) from the force states; linear
-    in them for a given steer angle, so H is exact (:func:`measurement_rows` with P = I).
-    """
+    """Measurement model y = h(x, u) = [r, Vx, ax, ay] (paper Eq 18) and its exact Jacobian
+    H (4, 8) (:func:`measurement_rows` with P = I)."""
     steer = float(u[0])
     g = np.empty((3, 5))
     force_matrix(math.cos(steer), math.sin(steer), model_parameters(model), g)

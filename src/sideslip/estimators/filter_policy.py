@@ -1,11 +1,9 @@
-"""The per-sample policy every filter applies around its predict and update: parking at low
-speed with hysteresis, the innovation gate and its outlier timers, settling and re-acquisition,
-and the reason codes.
-
-The rules are those of :mod:`.paper_ekf`'s module docstring; the kernels here hold them once,
-for a filter's sample kernel to call (:mod:`.ekf_sample`), with their settings in a
-:class:`.ekf_params.PolicyParams`. :class:`Reason` is the ``reason`` column's code; the kernels
-use it through the plain ints below (numba reads module constants at compile time).
+"""The per-sample policy every filter's sample kernel applies around its predict and update:
+parking at low speed with hysteresis, the per-output innovation gate and its outlier runs,
+settling and re-acquisition after a gap, and the reason codes (:class:`Reason`; the kernels use
+the plain ints below, which numba reads at compile time). Settings: a
+:class:`.ekf_params.PolicyParams`. The rules and their figures: docs/estimator.md,
+"Measurement availability, gating, gaps", "Reason codes", "Low speed".
 """
 
 from __future__ import annotations
@@ -26,15 +24,12 @@ if TYPE_CHECKING:
 
 
 class Reason(IntEnum):
-    """Why a sample is (in)valid: the ``reason`` column of the estimates (:mod:`.paper_ekf`).
+    """Why a sample is (in)valid: the ``reason`` column of the estimates.
 
-    ``valid = 0``: GAP (no measurement at all in this sample: prediction only, or parked),
-    LOW_SPEED (parked below ``min_speed``), RESET (numerical failure or persistent rejection:
-    restarted from this sample), SETTLING (within ``settle_time`` of a (re)start).
-    ``valid = 1``: OUTLIER (at least one output rejected by the gate), DROPOUT (at least one
-    output masked by an ``avail_*`` channel), OK. IMPLAUSIBLE (``valid = 0``) is set on a valid
-    sample that the measurements forbid by :func:`sideslip.estimate`'s guard
-    (:mod:`.guard`), whatever the method; the filters never set it.
+    In order of precedence, ``valid = 0``: GAP, LOW_SPEED, RESET, SETTLING; ``valid = 1``:
+    OUTLIER, DROPOUT, OK (meanings: docs/estimator.md, "Reason codes"). IMPLAUSIBLE
+    (``valid = 0``) is set by :func:`sideslip.estimate`'s guard (:mod:`.guard`), never by a
+    filter.
     """
 
     OK = 0
@@ -82,13 +77,11 @@ def sample_reason(any_available: bool, settled: bool, rejected: bool,
 @inline_kernel
 def speed_action(active: bool, any_available: bool, vx_available: bool, vx: float,
                  policy: PolicyParams) -> int:
-    """What a sample does before its predict, from the measured ``vx`` [m/s] (the prior's own
-    Vx where masked): :data:`RUN`; SETTLING, restart from this sample (a parked filter whose
-    measured Vx is above ``restart_speed``); LOW_SPEED or GAP (nothing available), park.
+    """What a sample does before its predict, from ``vx`` [m/s] (the prior's Vx where
+    masked): :data:`RUN`; SETTLING, restart here; LOW_SPEED or GAP (nothing available), park.
 
-    A running filter parks below ``min_speed`` (also on a NaN speed), a parked one restarts
-    only above ``restart_speed`` and only on a measured Vx: the hysteresis that keeps a speed
-    hovering at ``min_speed`` from chattering.
+    A running filter parks below ``min_speed`` (also on a NaN speed); a parked one restarts
+    only on a measured Vx of at least ``restart_speed``.
     """
     if active:
         if vx >= policy.min_speed:
@@ -102,21 +95,18 @@ def speed_action(active: bool, any_available: bool, vx_available: bool, vx: floa
 def gate(nu: NDArray[np.float64], s: NDArray[np.float64], avail: NDArray[np.bool_], k: int,
          gate_open: bool, dt: float, policy: PolicyParams, outlier_time: NDArray[np.float64],
          used: NDArray[np.bool_], rejected: NDArray[np.bool_]) -> tuple[int, bool, bool]:
-    """The innovation gate of one sample, per output, and the outlier runs.
+    """The innovation gate of sample ``k``, per output, and the outlier runs.
 
-    Output i (of 4, a compile-time size: :mod:`.small_linalg`) of sample ``k``
-    (``avail[k, i]``) is rejected when |nu_i| > gate_sigma
-    sqrt(S_ii), unless the gate is open (re-acquiring) or ``gate_sigma`` is 0; the rest of the
-    available outputs are ``used``. ``outlier_time`` (4,) [s] grows by ``dt`` on a rejection
-    and restarts on a use (a masked output neither counts nor breaks a run).
+    Available output i is rejected when |nu_i| > gate_sigma sqrt(S_ii), unless ``gate_open``
+    or ``gate_sigma`` is 0; the other available ones are ``used``. ``outlier_time`` (4,) [s]
+    grows by ``dt`` on a rejection, is 0 after a use, and stays on a masked sample.
 
     Returns
     -------
     n_used : int
     any_rejected : bool
     persistent : bool
-        An output's run of rejections is longer than ``max_outlier_time``: the filter, not the
-        sensor, is wrong, and restarts.
+        An output's run of rejections is longer than ``max_outlier_time`` (the filter resets).
     """
     g = policy.gate_sigma
     n_used = 0
@@ -143,12 +133,9 @@ def gate(nu: NDArray[np.float64], s: NDArray[np.float64], avail: NDArray[np.bool
 @inline_kernel
 def advance_timers(age: float, reacquire: float, dt: float, any_available: bool,
                    reacquiring: bool, settle_time: float) -> tuple[float, float, bool]:
-    """(age, reacquire, settled) after an updated sample of ``dt`` [s].
-
-    A gap adds its length to the re-acquisition time (at most ``settle_time``), a measured
-    sample takes ``dt`` off it; the sample is settled once the filter has run ``settle_time``
-    and is not re-acquiring.
-    """
+    """(age, reacquire, settled) after an updated sample of ``dt`` [s]: a gap adds ``dt`` to
+    the re-acquisition time (at most ``settle_time``), a measured sample takes it off; settled
+    once the filter has run ``settle_time`` and is not re-acquiring."""
     age += dt
     if not any_available:
         reacquire = reacquire + dt if reacquire + dt < settle_time else settle_time
@@ -159,17 +146,15 @@ def advance_timers(age: float, reacquire: float, dt: float, any_available: bool,
 
 @inline_kernel
 def clear_timers(outlier_time: NDArray[np.float64]) -> tuple[float, float, float]:
-    """A (re)started or parked filter's timers: the outlier runs (in place) and (age, blind,
-    reacquire), all 0."""
+    """Zero the outlier runs (in place); returns (age, blind, reacquire) = 0."""
     for i in range(outlier_time.shape[0]):
         outlier_time[i] = 0.0
     return 0.0, 0.0, 0.0
 
 
 def reason_names(estimates: Estimates) -> NDArray[np.str_]:
-    """The reason name (``"ok"``, ``"outlier"``, ...) of every sample of ``estimates``: from
-    their ``metadata["reason_codes"]`` (the robust filter's has ``"nis_alarm"`` too), else
-    :data:`REASON_CODES`; ``"unknown"`` for a code neither lists."""
+    """The reason name (``"ok"``, ...) of every sample: from ``metadata["reason_codes"]``,
+    else :data:`REASON_CODES`; ``"unknown"`` for a code not listed."""
     given = estimates.metadata.get("reason_codes")
     codes = {int(k): str(v) for k, v in given.items()} if given else REASON_CODES
     reason = np.asarray(estimates["reason"], dtype=np.int64)

@@ -16,36 +16,16 @@ Continuous-time model (Eq 2 with Eq 10 as the force dynamics)::
     dFx_front/dt = 0 (+ white noise: a random walk)
 
 with the body force and moment of :func:`sideslip.physics.body_forces` for wheel forces
-Fx = [Fx_front/2, Fx_front/2, 0, 0] (rear Fx = 0 as in the paper) and Fy from the state, and the
-pure-lateral Dugoff force (sigma_x = 0, :func:`sideslip.physics.dugoff_lateral`). The outputs
-are y = [r, Vx, Fx_body/m, Fy_body/m]: an ideal accelerometer at the CG reads the resultant force
-over the mass.
+Fx = [Fx_front/2, Fx_front/2, 0, 0] and Fy from the state, the pure-lateral Dugoff force
+(sigma_x = 0, :func:`sideslip.physics.dugoff_lateral`), and outputs y = [r, Vx, Fx_body/m,
+Fy_body/m] (an ideal accelerometer at the CG).
 
-Discretisation
---------------
-One sample interval dt is split into n equal sub-steps h = dt/n with
-h <= min(max_substep, stability / omega_max) (:func:`substep_count`). Each sub-step is a Strang
-splitting of the model into its two parts, body B(h/2) F(h) B(h/2):
-
-* F(h), the force states by the *exact* solution of Eq 10 with the body state (so Fy_ss and Vx)
-  frozen (:func:`sideslip.physics.relaxation_step`):
-  Fy+ = Fy_ss + (Fy - Fy_ss) e, e = exp(-|Vx| h / sigma). The factor e lies in (0, 1] for
-  every h, so the stiff relaxation (|Vx|/sigma = 50 /s at 15 m/s) can never oscillate or
-  diverge, whatever the rate (explicit Euler's factor 1 - |Vx| h/sigma is -1.5 at 20 Hz, 15 m/s);
-* B(h/2), the body states r, Vx, Vy with the forces frozen: r grows linearly, and Vx, Vy use
-  the mean yaw rate of the interval.
-
-The symmetric splitting is second order in h. The only explicit coupling left is the slow
-exchange between body velocities and forces, an oscillator of natural frequency at most
-omega_max with omega_max^2 = sum C_i / (m sigma) + sum x_i^2 C_i / (Iz sigma) (the trace bound of
-M^-1 K of the linearised (Vy, r) system; 32 rad/s for the Punto, independent of speed). Like
-Stormer-Verlet it is stable for h omega_max < 2; the default bound h omega_max <= 0.5 keeps it
-accurate. The Jacobian A is the exact derivative of this discrete map (the product of the
-Jacobians of every part of every sub-step), so the covariance propagates with the transition
-actually used. The map, its Jacobian and the measurement rows are kernels
-(:mod:`.ekf_transition`, with :func:`.ekf_transition.transition` and
-:func:`.ekf_transition.measurement` for numpy callers); they read the constants as a
-:class:`ModelParams`.
+Discretisation (kernels in :mod:`.ekf_transition`): n equal sub-steps h = dt/n <=
+min(max_substep, stability / omega_max) (:func:`substep_count`), each a Strang splitting
+B(h/2) F(h) B(h/2) of the body (forces frozen) and the exact solution of Eq 10 (body frozen),
+with omega_max^2 = sum C_i / (m sigma) + sum x_i^2 C_i / (Iz sigma), the trace bound of
+M^-1 K of the linearised (Vy, r) system. Why, its order and its stability: docs/estimator.md,
+"Discretisation".
 """
 
 from __future__ import annotations
@@ -129,13 +109,10 @@ class PaperModel:
 
 
 class ModelParams(NamedTuple):
-    """The constants of a :class:`PaperModel` as the kernels read them (:func:`model_parameters`):
-    scalars and 4-tuples, fl, fr, rl, rr (scalars in a NamedTuple cost nothing per kernel call).
-
-    Beyond :class:`PaperModel`'s fields (same names and units): ``inv_mass`` and
-    ``inv_yaw_inertia`` (1/m, 1/Iz), ``cg_to_rear_axle`` and ``wheelbase`` (b, L [m]),
-    ``rear_axle_stiffness`` (2 C_alpha,rear [N/rad], for the initial Vy); ``steered`` as bools.
-    """
+    """A :class:`PaperModel`'s constants as the kernels read them (:func:`model_parameters`):
+    scalars and 4-tuples (fl, fr, rl, rr), same names and units, ``steered`` as bools, plus
+    1/m, 1/Iz (``inv_mass``, ``inv_yaw_inertia``), b, L [m] and ``rear_axle_stiffness``
+    2 C_alpha,rear [N/rad] (the initial Vy)."""
 
     mass: float
     inv_mass: float
@@ -176,20 +153,15 @@ def model_parameters(model: PaperModel) -> ModelParams:
 
 def substep_count(dt: float, model: PaperModel, max_substep: float,
                   stability: float = 0.5) -> int:
-    """Number of sub-steps n for a sample interval ``dt`` [s].
-
-    h = dt / n <= min(max_substep, stability / omega_max); see the module docstring.
-    """
+    """Number of sub-steps n of a sample interval ``dt`` [s]: h = dt / n <= min(max_substep,
+    stability / omega_max)."""
     h_max = min(max_substep, stability / model.omega_max)
     return max(1, math.ceil(dt / h_max - 1e-9))
 
 
 def force_matrix(steer: float, model: PaperModel) -> Array:
-    """G (3, 5) with [Fx_body, Fy_body, Mz] = G @ [Fy_fl, Fy_fr, Fy_rl, Fy_rr, Fx_front].
-
-    Eq 2 written out (:mod:`sideslip.physics.four_wheel`) is linear in the tire forces for a
-    given steer angle; Fx_front acts half on each front wheel.
-    """
+    """G (3, 5) with [Fx_body, Fy_body, Mz] = G @ [Fy_fl, Fy_fr, Fy_rl, Fy_rr, Fx_front]: Eq 2
+    (:mod:`sideslip.physics.four_wheel`), linear in the forces for a given steer angle."""
     cd, sd = math.cos(steer), math.sin(steer)
     c = np.array([cd, cd, 1.0, 1.0])
     s = np.array([sd, sd, 0.0, 0.0])

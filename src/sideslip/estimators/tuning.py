@@ -1,39 +1,15 @@
-"""Q and R of the paper's EKF: R from the sensor specification, Q from a model-error budget.
+"""Q, R and P_0 of the paper's EKF: R from the sensor specification, Q from a model-error budget.
 
-Measurement noise R (diagonal, y = [r, Vx, ax, ay])
----------------------------------------------------
-* r: the gyro's white noise, ``gyro_std^2``.
-* Vx: Eq 5 averages two rear wheel speeds with independent noise ``wheel_speed_std`` [rad/s],
-  so std(Vx) = R_w wheel_speed_std / sqrt(2); when the log has a ``vx`` channel instead of wheel
-  speeds the caller passes that channel's std.
-* ax, ay: the accelerometer's ``accel_std^2``.
+* R = diag(gyro_std^2, std(Vx)^2, accel_std^2, accel_std^2) for y = [r, Vx, ax, ay], each plus
+  a model-output floor squared; std(Vx) = R_w wheel_speed_std / sqrt(2) for the mean of the two
+  rear wheels (Eq 5), or a ``vx`` channel's std.
+* Q_k = diag(q) dt with q = ``yaw_accel_noise``^2 (r), ``body_accel_noise``^2 (Vx, Vy),
+  (``tire_force_noise`` mu Fz_i)^2 (Fy_i, at the input's load) and (m ``longitudinal_jerk``)^2
+  (Fx_front, a random walk).
+* P_0 = diag(std^2), std: r's and Vx's as in R (sensor and floor in quadrature),
+  ``init_vy_std``, ``init_fy_std`` per Fy, max(m accel_std, ``init_fx_std``) for Fx_front.
 
-Each is added to a small model-output floor (``*_floor^2``): a noiseless log still gets a
-positive-definite R, and the floor stands for what the four-wheel model cannot reproduce even
-with perfect forces (rolling-radius error of the wheels, body roll seen by the accelerometer).
-
-Process noise Q (continuous-time intensities, Q_k = diag(q) dt)
----------------------------------------------------------------
-The model's error lives mostly in the tire forces (Dugoff with a constant C_alpha vs a real tire
-whose stiffness depends on load, combined slip, camber, ...):
-
-* Fy_i: white noise of std ``tire_force_noise * mu * Fz_i`` per sqrt(s), a fraction of the
-  tire's grip at its current load (the input), so a loaded tire gets more freedom than an
-  unloaded one, and a lifted one none.
-* Fx_front: a random walk for a force the model does not predict at all (driver's throttle and
-  brake): ``mass * longitudinal_jerk`` N per sqrt(s), i.e. the longitudinal acceleration is
-  expected to wander by ``longitudinal_jerk`` m/s^2 in one second.
-* r, Vx, Vy: small accelerations the rigid-body equations miss (road bank and grade, aero yaw
-  moment): ``yaw_accel_noise`` rad/s^2 and ``body_accel_noise`` m/s^2 per sqrt(s).
-
-Q_k = Q_c dt is the first-order discretisation. It is exact for the random walks and slightly
-conservative for the force states, whose own decay over dt (<= 1) would shrink the noise.
-
-Initial covariance P_0 (diagonal)
----------------------------------
-r and Vx start from their measurements (std: that sensor's R, at least a floor), Vy from the
-kinematic relation with ``init_vy_std``, the forces from the tire model at that state
-(``init_fy_std``) and Fx_front = m ax (std m accel_std, at least ``init_fx_std``).
+The budget and its reasoning: docs/estimator.md, "Covariance and tuning".
 """
 
 from __future__ import annotations
@@ -79,7 +55,7 @@ def measurement_noise(noise: NoiseSpec, vx_std: float, *, yaw_rate_floor: float,
 def process_noise_intensity(vehicle: VehicleParams, *, yaw_accel_noise: float,
                             body_accel_noise: float, longitudinal_jerk: float,
                             tire_force_noise: float) -> tuple[Array, float]:
-    """Continuous-time process-noise intensities, split into a constant and a load part.
+    """Continuous-time process-noise intensities (module docstring): a constant and a load part.
 
     Returns
     -------
