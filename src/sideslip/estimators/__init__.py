@@ -1,11 +1,8 @@
 """Estimators: the filters' compiled kernels and the filters over them.
 
 The paper's EKF (Sec. 2.4): :class:`PaperEKF` with :class:`EkfConfig`, the immutable
-:class:`EkfState`, named indices :class:`State`, and the batch shortcuts :func:`run_ekf`
-and :func:`run_ekf_pieces`. Its kernels: the model (:mod:`.ekf_transition`), the small linear
-algebra (:mod:`.small_linalg`), the per-sample policy (:mod:`.filter_policy`), one sample
-(:mod:`.ekf_sample`) and the batch driver (:mod:`.driver`), with typed parameters
-(:mod:`.ekf_params`).
+:class:`EkfState`, named indices :class:`State`, and the batch shortcuts :func:`run_ekf` and
+:func:`run_ekf_pieces`. Which module holds which kernel: docs/estimator.md.
 """
 
 from sideslip.estimators.paper_ekf import (

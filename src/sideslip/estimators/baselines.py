@@ -46,10 +46,8 @@ def beta_linear_from_steer(steer: ArrayLike, speed: ArrayLike,
 
 def beta_linear_from_yaw_rate(yaw_rate: ArrayLike, speed: ArrayLike,
                               vehicle: VehicleParams) -> NDArray[np.float64]:
-    """Steady-state beta of the linear single-track model from yaw rate and speed [rad].
-
-    Uses the guarded speed (:func:`sideslip.physics.guard_speed`) in the 1/V term.
-    """
+    """Steady-state beta of the linear single-track model from yaw rate and speed [rad], with
+    the guarded speed (:func:`sideslip.physics.guard_speed`) in the 1/V term."""
     v = np.abs(np.asarray(speed, dtype=float))
     return _beta_numerator(v, vehicle) * np.asarray(yaw_rate, dtype=float) / guard_speed(v)
 

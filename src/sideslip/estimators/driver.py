@@ -3,11 +3,10 @@
 (:func:`run_pieces`).
 
 A filter is a sample kernel ``sample(mode, state, k, inputs, params, work, out) -> mode``: the
-carry after sample k - 1 (``mode``, a NamedTuple of scalars returned anew, and ``state``, a
-NamedTuple of arrays updated in place) -> the carry after sample k, with row k of the outputs
-``out`` written (the shape of dynamax's ``_step(carry, t)`` under ``lax.scan``). ``inputs`` and
-``out`` are NamedTuples of arrays with one row per sample, ``params`` the filter's typed
-parameters and ``work`` its work arrays, allocated once per run.
+carry after sample k - 1 (``mode``, scalars returned anew; ``state``, arrays updated in place)
+-> the carry after sample k, with row k of ``out`` written (dynamax's ``_step(carry, t)`` under
+``lax.scan``). ``inputs`` and ``out`` hold one row per sample, ``params`` are the filter's
+typed parameters, ``work`` its work arrays. docs/estimator.md has the layout.
 """
 
 from __future__ import annotations
@@ -28,14 +27,12 @@ T = TypeVar("T")
 
 
 def borrowed(arrays: T) -> T:
-    """``arrays`` (a NamedTuple or tuple of arrays, nested) with every array a view that
-    carries no reference count, valid while the caller holds the arrays.
+    """``arrays`` (a nested NamedTuple or tuple of arrays) as views that carry no reference
+    count, valid while the caller holds the arrays; the identity in Python.
 
-    An inlined sample kernel binds its NamedTuple arguments anew every sample, and numba counts
-    a reference to each of their arrays each time (an atomic operation per array, twice: ~40 %
-    of the EKF's time with its 36 arrays), which its reference-count pruning cannot remove
-    from a kernel of this size. The views make those operations no-ops that LLVM removes.
-    In Python (``NUMBA_DISABLE_JIT=1``) the identity.
+    numba counts a reference to each array every time an inlined sample binds its NamedTuples
+    (~40 % of the EKF's run time with its 36 arrays, docs/estimator.md); on these views the
+    counting is a no-op LLVM removes.
     """
     return arrays
 
@@ -79,10 +76,9 @@ def scan(sample: Callable[..., Any], *, nogil: bool = False) -> Callable[..., An
     """The compiled loop of a sample kernel: ``loop(n, mode, state, inputs, params, work, out)``
     runs samples 0 .. n - 1 and returns the mode after the last.
 
-    The loop is a copy of one template whose global ``_sample`` is ``sample``, so numba
-    inlines an ``inline="always"`` sample into it (one function per filter, no call per
-    sample) and caches it under the sample's name. ``nogil``: the loop releases the GIL, so
-    that loops can run on threads at once (the robust bank's two filters).
+    A copy of one template whose global ``_sample`` is ``sample``, so numba inlines the sample
+    (no call per sample) and caches the loop under its name. ``nogil``: the loop releases the
+    GIL (the robust bank runs two on threads).
     """
     name = f"scan_{sample.__name__}"
     loop = pytypes.FunctionType(_loop.__code__, {**_loop.__globals__, "_sample": sample}, name)
@@ -94,30 +90,12 @@ def scan(sample: Callable[..., Any], *, nogil: bool = False) -> Callable[..., An
 def run_pieces(loop: Callable[..., Any], mode: Any, state: Any, inputs: NamedTuple,
                params: Any, work: Any, outputs: Callable[[int], Any],
                rows: int) -> Iterator[tuple[slice, Any]]:
-    """Run a log through ``loop`` (:func:`scan`) ``rows`` samples at a time.
+    """Run a log through ``loop`` (:func:`scan`) ``rows`` samples at a time, each piece
+    starting from the carry the last left: exactly one run, one piece's outputs held at a time.
 
-    The carry (``mode``, ``state``) after one piece is the carry the next starts from, so the
-    pieces are exactly one run over the whole log; only one piece's outputs are held at a time.
-
-    Parameters
-    ----------
-    loop : callable
-        A loop of :func:`scan`.
-    mode, state : NamedTuple
-        The carry before the first sample.
-    inputs : NamedTuple of ndarray
-        One row per sample of the log; sliced per piece.
-    params, work : NamedTuple
-        Passed through.
-    outputs : callable
-        ``outputs(m)``: fresh outputs for a piece of ``m`` samples.
-    rows : int
-        Samples per piece, >= 1.
-
-    Yields
-    ------
-    slice, outputs
-        The samples of the piece and their outputs.
+    ``mode``, ``state``: the carry before the first sample; ``inputs``: one row per sample,
+    sliced per piece; ``params``, ``work``: passed through; ``outputs(m)``: fresh outputs for
+    a piece of m samples; ``rows`` >= 1. Yields (slice, outputs) per piece.
     """
     n = len(inputs[0])
     for start in range(0, n, rows):
@@ -140,8 +118,7 @@ BACKENDS: tuple[str, ...] = ("auto", "numba")
 
 
 def piece_backend(backend_name: str, rows: int) -> str:
-    """What runs the robust filter's loop (:func:`backend`), with a clear error for a
-    ``backend_name`` or piece size ``rows`` it cannot use."""
+    """:func:`backend`, or a clear error for a ``backend_name`` or ``rows`` it cannot use."""
     if backend_name not in BACKENDS:
         raise SideslipError(f"backend must be one of {', '.join(BACKENDS)}, got "
                             f"{backend_name!r}")

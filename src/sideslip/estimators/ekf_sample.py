@@ -52,25 +52,10 @@ _CROSS_J = tuple(j for _, j in CROSS_PAIRS)
 
 
 class EkfMode(NamedTuple):
-    """The scalar part of the carry: the filter's mode after a sample.
-
-    Parameters
-    ----------
-    t : float
-        Time of that sample [s]; NaN: none yet (the next sample starts the filter).
-    active : bool
-        False while parked.
-    age : float
-        Time since the filter (re)started [s].
-    blind : float
-        Time since the last accepted measurement [s].
-    reacquire : float
-        Re-acquisition time left after a gap [s].
-    last_dt : float
-        The last sample interval predicted over [s] (-1: none).
-    nsub : int
-        Sub-steps of ``last_dt``.
-    """
+    """The scalar part of the carry after a sample: its time ``t`` [s] (NaN: none yet, the
+    next sample starts the filter), ``active`` (False while parked), ``age``, ``blind`` and
+    ``reacquire`` (as in :class:`.paper_ekf.EkfState`) [s], and the last interval predicted
+    over, ``last_dt`` [s] (-1: none), with its ``nsub`` sub-steps."""
 
     t: float
     active: bool
@@ -111,29 +96,11 @@ class EkfInputs(NamedTuple):
 
 
 class EkfOutputs(NamedTuple):
-    """A piece's per-sample results (one row a sample, :meth:`empty`).
-
-    Parameters
-    ----------
-    x : ndarray, shape (n, 8)
-        State mean.
-    std : ndarray, shape (n, 8)
-        sqrt of the diagonal of P.
-    cross : ndarray, shape (n, 3)
-        The off-diagonal entries of P of :data:`.state.CROSS_PAIRS`.
-    innovation : ndarray, shape (n, 4)
-        z - h(x^-) of the used outputs, 0 elsewhere.
-    nis : ndarray, shape (n,)
-    valid : ndarray of bool, shape (n,)
-    reason : ndarray of int8, shape (n,)
-    active : ndarray of bool, shape (n,)
-    used, rejected : ndarray of bool, shape (n, 4)
-        Outputs used in the update, rejected by the gate.
-    covariance : ndarray, shape (n, 8, 8) or (0, 8, 8)
-        P, when stored.
-    innovation_cov : ndarray, shape (n, 4, 4) or (0, 4, 4)
-        S on the used rows and columns, R elsewhere, when stored.
-    """
+    """A piece's per-sample results, one row a sample (:meth:`empty`): ``x`` (n, 8), ``std``
+    (n, 8; sqrt diag P), ``cross`` (n, 3; P at :data:`.state.CROSS_PAIRS`), ``active``, and
+    ``innovation``, ``nis``, ``valid``, ``reason``, ``used``, ``rejected`` as in
+    :class:`.paper_ekf.StepInfo`; ``covariance`` (n, 8, 8) and ``innovation_cov`` (n, 4, 4)
+    have 0 rows when not stored."""
 
     x: Array
     std: Array

@@ -26,23 +26,9 @@ Array = NDArray[np.float64]
 
 
 class TransitionWork(NamedTuple):
-    """Work arrays of the transition kernels, allocated once per run (:meth:`empty`).
-
-    Parameters
-    ----------
-    g : ndarray, shape (3, 5)
-        :func:`force_matrix` of the sample's steer angle.
-    e_kick, w : ndarray, shape (3, 8)
-        A body kick's E (force columns) and E P (:func:`kick_covariance`).
-    cf : ndarray, shape (4, 3)
-        A relaxation's Jacobian entries (:func:`relax_state`).
-    pa : ndarray, shape (3, 4)
-        Work of :func:`relax_covariance`.
-    tan_a : ndarray, shape (4,)
-        tan(alpha) per wheel.
-    dalpha : ndarray, shape (4, 3)
-        d alpha / d(r, Vx, Vy) per wheel.
-    """
+    """Work arrays of the transition kernels, allocated once per run (:meth:`empty`): ``g``
+    (:func:`force_matrix`), a kick's ``e_kick`` and ``w`` (E, E P), a relaxation's ``cf`` and
+    ``pa``, and per wheel ``tan_a`` (tan alpha) and ``dalpha`` (d alpha / d(r, Vx, Vy))."""
 
     g: Array
     e_kick: Array

@@ -1,9 +1,7 @@
-"""The filters' inputs and outputs: a recording's channels as the arrays a filter runs on (the
-source of Vx and the measured Vx, the availability mask, inputs held over masked samples and
-averaged over each sample interval), and a filter's per-sample arrays as
-:class:`~sideslip.estimates.Estimates` columns (beta, the states and their std, slip angles,
-friction use: :func:`estimate_columns`, for every filter; the EKF's estimates,
-:func:`ekf_estimates`; the sigma-point filter's, :func:`robust_estimates`).
+"""Every filter's inputs and outputs, written once: a recording as the arrays a filter runs on
+(Vx source, availability mask, held inputs, interval means), and a filter's per-sample arrays
+as :class:`~sideslip.estimates.Estimates` (:func:`estimate_columns`, :func:`ekf_estimates`,
+:func:`robust_estimates`). The columns: docs/estimator.md, "Outputs".
 """
 
 from __future__ import annotations
@@ -90,15 +88,12 @@ def availability(recording: Recording) -> BoolArray:
 
 
 def interval_mean(values: Array) -> Array:
-    """The input over each sample interval (t_(k-1), t_k]: (v_(k-1) + v_k) / 2, the first
-    sample's own value for the first (n,).
+    """The input over each sample interval (t_(k-1), t_k]: (v_(k-1) + v_k) / 2 (n,), the
+    first sample's own value for the first.
 
-    The time update integrates the model over the interval with the input held; a
-    point-sampled input held from the interval's end leads the car by half a sample, which an
-    adaptive filter explains with wrong stiffness scales (at 10 Hz the robust default's beta
-    error quadrupled). The interval's mean (the trapezoid of a first-order hold, Franklin,
-    Powell and Workman, *Digital Control of Dynamic Systems*, 3rd ed., 1998, sec. 6.3.2)
-    has no lead.
+    The trapezoid of a first-order hold (Franklin, Powell and Workman, *Digital Control of
+    Dynamic Systems*, 3rd ed., 1998, sec. 6.3.2): unlike the end value it does not lead the
+    car by half a sample (docs/estimator.md, "Discretisation").
     """
     out = np.array(values, dtype=float)
     if out.size > 1:
@@ -134,10 +129,8 @@ def measurement_vector(yaw_rate: Any, vx: Any, ax: Any, ay: Any) -> Array:
 def robust_inputs(recording: Recording, vehicle: VehicleParams, source: str,
                   pose: bool) -> RobustInputs:
     """What the robust filter reads of ``recording``: t, u over each interval and at each
-    sample, z, the pose fixes (``pose``; else None) and the availability (n, 4) of
-    [r, Vx, ax, ay] (:func:`availability`), Vx from ``source``. As in the EKF, the steer is
-    held at its last value through a ``gap`` and ax, ay where masked, so that no invented
-    acceleration reaches the loads; a masked measurement is held too (it is not used as one)."""
+    sample, z, the pose fixes (``pose``; else None) and the availability (n, 4), Vx from
+    ``source``; the steer held through a ``gap``, ax, ay and the measurements where masked."""
     vx = measured_vx(recording, source, vehicle)
     track = pose_track(recording) if pose else None
     avail = availability(recording)
@@ -222,13 +215,9 @@ def estimate_columns(t: Array, u: Array, xs: Array, std: Array, fy_cross: Array,
 
 def ekf_estimates(t: Array, u: Array, out: EkfOutputs, vehicle: VehicleParams,
                   noise: NoiseSpec, config: EkfConfig, source: str, backend: str) -> Estimates:
-    """The :class:`~sideslip.estimates.Estimates` of a piece of the EKF: time ``t`` (n,) [s],
-    the inputs at each sample ``u`` (n, 5) (the reported loads and slip angles), the piece's
-    :class:`.ekf_sample.EkfOutputs`, and what the metadata names (Vx ``source``, ``backend``).
-
-    beta = atan2(Vy, Vx) with beta_std from P's (Vx, Vy) block while running, the kinematic
-    atan(b tan(delta)/L) with ``low_speed_beta_std`` while parked.
-    """
+    """The :class:`~sideslip.estimates.Estimates` of a piece of the EKF from ``t`` (n,) [s],
+    the inputs at each sample ``u`` (n, 5) and the piece's :class:`.ekf_sample.EkfOutputs`;
+    beta_std linearised from P's (Vx, Vy) block, ``low_speed_beta_std`` while parked."""
     cfg = config
     active = out.active
     xs, std = out.x, out.std
@@ -259,11 +248,10 @@ def robust_estimates(run: FilterRun, t_prev: float | None, carry: BudgetCarry, *
                      vehicle: VehicleParams, noise: NoiseSpec, config: RobustConfig,
                      model: RobustModel, terms: BetaTerms,
                      weights: SigmaWeights) -> tuple[Estimates, BudgetCarry]:
-    """The :class:`~sideslip.estimates.Estimates` of a pass (or piece) of the robust filter
-    (``config``, ``model``, reporting with the beta_std ``terms``: :mod:`.beta_budget`) and
-    what the budget carries to the next piece (``t_prev``: the previous piece's last time,
-    None for the first; ``carry``: :data:`.beta_budget.BUDGET_START` for the first).
-    """
+    """The :class:`~sideslip.estimates.Estimates` of a piece of the robust filter, beta_std
+    from :mod:`.beta_budget` with ``terms``, and the budget's carry to the next piece
+    (``t_prev``: the previous piece's last time, None for the first; ``carry``:
+    :data:`.beta_budget.BUDGET_START` for the first)."""
     veh, cfg, lay = vehicle, config, model.layout
     t, u, xs, ps, active = run.t, run.u, run.xs, run.ps, run.active
     std = np.sqrt(np.maximum(np.einsum("nii->ni", ps), 0.0))

@@ -1,41 +1,21 @@
 """Lateral forces and friction use mu_y = F_y / F_z (paper Eq 21) per tire and per axle, with
-honest standard deviations: the output columns every estimator shares.
+their standard deviations: the columns every estimator shares.
 
-How well each is known
-----------------------
-The sensors determine the *axle* lateral forces: with ay and the yaw acceleration they fix
-F_y,front + F_y,rear and a F_y,front - b F_y,rear. How one axle's force is split between its
-left and right tire they hardly see (the split moves the yaw moment only through the steer
-angle times the half track), so the split is the tire model's: a tire model whose cornering
-stiffness does not depend on the load (the paper's Dugoff tire in its linear range) gives the
-inner and outer tire the same force, a fully load-proportional one (a tire at its friction
-limit) forces in proportion to the loads, and real tires lie in between (cornering stiffness
-grows less than linearly with the load: Pacejka 2012, sec. 4.3.2). The per-tire force
-therefore carries a model error the filter's covariance does not hold.
+* Axle force: the sum of its two tires, variance from the filter's covariance.
+* Tire force: the filter's variance plus the left/right split's consider term (Schmidt 1966).
+  To first order in the load transfer, a tire force growing as F_z^p gives tire i the share
+  1/2 + p (F_z,i / F_z,axle - 1/2) of its axle's force; with the model's own exponent p_m and
+  the real tire's p uniform over :data:`TIRE_LOAD_EXPONENT` (Pacejka 2012, sec. 4.3.2),
 
-To first order in the lateral load transfer, a tire whose force grows as F_z^p gives tire i
-the share 1/2 + p (F_z,i / F_z,axle - 1/2) of its axle's force. The model's split has its own
-exponent p_m (0 for the paper's constant stiffness, the load exponent for the robust model's
-degressive one); the real tire's p is taken as uniform over :data:`TIRE_LOAD_EXPONENT`, 0.4 to
-1: 0.38-0.72 is the local exponent of published passenger-car Magic Formula sets at their
-nominal load (Pacejka 2012, sec. 4.3.2; :mod:`.robust_model`), and near the friction limit the
-force tends to mu F_z, exponent 1. The split's error is reported as a "consider" term (Schmidt
-1966) of standard deviation
+      sigma_split,i = |F_y,axle| |F_z,i / F_z,axle - 1/2| sqrt(E[(p - p_m)^2]),
 
-    sigma_split,i = |F_y,axle| |F_z,i / F_z,axle - 1/2| sqrt(E[(p - p_m)^2]),
+  equal and opposite on the two tires of an axle, so that it cancels in the axle sum.
+* Loads: the accelerometer's noise through Eq 1, d F_z,i / d a_x = -+ m h / (2 L) and
+  d F_z,i / d a_y = -+ m h b / (E L) (front; a / (E L) rear); the axle load moves with a_x only.
+* mu_y: sigma_mu^2 = (sigma_Fy / F_z)^2 + (mu sigma_Fz / F_z)^2, force and load errors
+  independent.
 
-equal and opposite on the two tires of an axle, so that it cancels in the axle sum.
-
-The loads come from the measured accelerations by Eq 1, so they carry the accelerometer's
-noise: d F_z,i / d a_x = -+ m h / (2 L) and d F_z,i / d a_y = -+ m h b / (E L) (front;
-a / (E L) rear). The axle load depends on a_x only (the lateral transfer moves load between
-the tires of an axle, not between the axles), which is why the axle mu_y is the better known.
-Eq 1's own model error (roll dynamics, the roll-stiffness distribution it ignores) is not in
-the band; docs/accuracy.md gives the coverage measured against the truth simulator.
-
-The standard deviation of a ratio is propagated to first order,
-sigma_mu^2 = (sigma_Fy / F_z)^2 + (mu sigma_Fz / F_z)^2, the force and load errors taken as
-independent.
+Why, and the coverage measured against the truth: docs/accuracy.md, "Friction use".
 
 References
 ----------
@@ -85,9 +65,8 @@ def load_sensitivity(vehicle: VehicleParams) -> tuple[Array, Array]:
 
 
 def split_error_factor(model_exponent: float) -> float:
-    """sqrt(E[(p - p_m)^2]) [-] for p uniform over :data:`TIRE_LOAD_EXPONENT`: the error of
-    the model's left/right split in units of the load-proportional split's distance from the
-    even one (module docstring).
+    """sqrt(E[(p - p_m)^2]) [-] for p uniform over :data:`TIRE_LOAD_EXPONENT` (module
+    docstring).
 
     Parameters
     ----------
@@ -134,11 +113,9 @@ def friction_use(fy: Array, fy_var: Array, fy_cross: Array, fz: Array,
     Returns
     -------
     dict of str to ndarray, shape (n,)
-        ``mu_y_<w>`` and :data:`FRICTION_USE_COLUMNS`: ``fy_<w>_std`` [N] (the filter's
-        variance and the split's consider term: the per-tire force as well as it is known),
-        ``mu_y_<w>_std`` [-], ``fy_front``,
-        ``fy_rear`` [N], ``fy_front_std``, ``fy_rear_std`` [N], ``mu_y_front``, ``mu_y_rear``,
-        ``mu_y_front_std``, ``mu_y_rear_std`` [-] (module docstring).
+        ``mu_y_<w>`` [-] and :data:`FRICTION_USE_COLUMNS`: ``fy_<w>_std``, ``fy_front``,
+        ``fy_rear``, ``fy_front_std``, ``fy_rear_std`` [N]; ``mu_y_<w>_std``,
+        ``mu_y_front``, ``mu_y_rear``, ``mu_y_front_std``, ``mu_y_rear_std`` [-].
     """
     d_ax, d_ay = load_sensitivity(vehicle)
     fz_var = (d_ax**2 + d_ay**2) * accel_std**2  # (4,)

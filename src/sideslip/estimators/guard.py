@@ -1,46 +1,20 @@
-"""A physical plausibility guard on every method's estimates: beta the measurements forbid is
-never marked valid.
+"""A physical plausibility guard on every method's estimates: a valid sample whose beta the
+measurements forbid is set ``valid = 0``, reason ``IMPLAUSIBLE`` (:class:`.filter_policy.Reason`).
 
-A filter can be wrong in ways its own covariance does not show (a measurement it trusted that
-was not what it seemed, a model far from the car). Whatever the method, an estimate is then
-checked against what the measured yaw rate, accelerations and speed allow, with physical
-bounds that hold for any car on any road and are not fitted to an estimator. A valid sample
-that breaks one of them is set ``valid = 0`` with reason ``IMPLAUSIBLE``
-(:class:`sideslip.estimators.paper_ekf.Reason`).
+The checks use model-free bounds, not fitted to an estimator, above :data:`MIN_SPEED`:
 
-Checks
-------
-========================  ====================================================================
-speed                     the estimate's Vx differs from the measured speed by more than
-                          :data:`SPEED_TOLERANCE` of it (and :data:`SPEED_FLOOR`): Vx is
-                          measured; a filter that left it has lost the state.
-kinematics                beta has moved away from where the planar kinematics
-                          d beta / dt = (a_y cos beta - a_x sin beta) / V - r (exact for a rigid
-                          body in the plane; model-free) carry it from the reference, a
-                          plausible sample :data:`WINDOW` to :data:`REFERENCE_AGE` back, by
-                          more than :data:`BASE_TOLERANCE` + (:data:`BANK_ACCEL` / V +
-                          :data:`GYRO_BIAS`) x its age: what the kinematics' inputs can miss,
-                          a road bank or body roll in the accelerometer (g sin 6 deg), a
-                          0.5 deg/s gyro bias, and on top the noise and an IMU off the CG in a
-                          yaw transient (0.4 deg over 0.2 s at 0.5 m and 2 rad/s^2). The
-                          reference is the newest plausible sample at least WINDOW old, so an
-                          estimate that left the kinematics stays flagged until it is back,
-                          for up to REFERENCE_AGE (then a new reference is taken). A sample the
-                          estimator marks not valid, or one with a measurement masked
-                          (``gap``, ``avail_*``), starts the reference afresh.
-rear slip                 |tan beta - b r / V| > 3 mu_g F_zr / C_r (r, V measured): the rear
-                          tires' slip angle beyond the brush model's full-sliding angle
-                          (Pacejka 2012, sec. 3.2.2) at a generous friction mu_g =
-                          :data:`FRICTION_MARGIN` mu of the file, the file's stiffness and
-                          static load. Tires past that angle slide and carry mu F_z, which the
-                          measured |a_y| then shows: the check is off where |a_y|, low-passed
-                          over WINDOW so that its noise does not switch it, exceeds
-                          :data:`SLIDING_FRICTION` g, a slide on a road of that friction
-                          (packed snow, the lowest the estimators' tire models represent; a
-                          slide on ice at lower |a_y| is beyond them, and flagged).
-========================  ====================================================================
+* speed (Vx measured): |Vx - V| > max(:data:`SPEED_FLOOR`, :data:`SPEED_TOLERANCE` V);
+* kinematics (every measurement available): beta has left the planar kinematics
+  d beta / dt = (a_y cos beta - a_x sin beta) / V - r carried from a reference by more than
+  :data:`BASE_TOLERANCE` + (:data:`BANK_ACCEL` / V + :data:`GYRO_BIAS`) x the reference's age.
+  The reference is a plausible sample :data:`WINDOW` to 2 WINDOW old, renewed every WINDOW
+  while the estimate is plausible and kept for up to :data:`REFERENCE_AGE` while it is not; a
+  sample that is not valid or has a measurement masked drops it;
+* rear slip (every measurement available): |tan beta - b r / V| > 3 mu_g F_zr / C_r, the
+  brush model's full-sliding angle (Pacejka 2012, sec. 3.2.2) at mu_g = :data:`FRICTION_MARGIN`
+  times the file's mu, unless |a_y| low-passed over WINDOW exceeds :data:`SLIDING_FRICTION` g.
 
-Nothing is judged below the estimators' 3 m/s parking speed (no sample is valid there).
+Why these bounds and what they catch: docs/estimator.md, "Reason codes".
 
 References
 ----------
@@ -71,11 +45,9 @@ FRICTION_MARGIN = 1.5
 #: Friction [-] of the slowest slide the rear-slip bound allows.
 SLIDING_FRICTION = 0.3
 #: The kinematic check: the youngest age of its reference and the low-pass of |a_y| [s]; the
-#: oldest reference [s] (at 15 m/s its tolerance is 11 deg there: still far below the tens of
-#: degrees of a lost filter, while the sensors' errors carried any longer would make it
-#: uninformative); and the tolerance: a constant [rad], a lateral acceleration the
-#: accelerometer may carry that is not the body's [m/s^2] (g sin 6 deg) and a gyro bias
-#: [rad/s].
+#: oldest reference [s] (at 15 m/s the tolerance is 11 deg there, far below a lost filter's
+#: tens of degrees); and the tolerance: a constant [rad], a lateral acceleration that is not the
+#: body's (a road bank or roll, g sin 6 deg) [m/s^2] and a gyro bias [rad/s].
 WINDOW = 0.2
 REFERENCE_AGE = 2.0
 BASE_TOLERANCE = math.radians(2.0)
@@ -119,7 +91,7 @@ def guard_start() -> Array:
 def measured_for_guard(recording: Recording, vehicle: VehicleParams) -> Measured:
     """The guard's measurements of a recording: the gyro, the accelerometer, the speed the
     estimators measure (the rear wheels by Eq 5, else ``vx``) and their availability
-    (:func:`.paper_ekf.availability`)."""
+    (:func:`.filter_io.availability`)."""
     from sideslip.estimators.paper_ekf import availability, vx_source
 
     if vx_source(recording) == "wheels":
@@ -181,9 +153,8 @@ def implausible(t: Array, beta: Array, vx: Array, valid: BoolArray, measured: Me
 def _judge(t: Array, beta: Array, vx: Array, valid: BoolArray, r: Array, ax: Array, ay: Array,
            speed: Array, avail: BoolArray, limits: Array, state: Array,
            bad: BoolArray) -> None:  # pragma: no cover - compiled; run as Python by the tests
-    """The checks of the module docstring, sample by sample (the reference depends on the
-    verdicts before it); ``state`` (:func:`guard_start` slots) updated in place, ``bad``
-    filled."""
+    """The checks of the module docstring, sample by sample; ``state`` (the slots of
+    :func:`guard_start`) updated in place, ``bad`` filled."""
     slip_limit, rear_arm, sliding_ay = limits[0], limits[1], limits[2]
     for k in range(t.shape[0]):
         dt = t[k] - state[G_T] if not math.isnan(state[G_T]) else 0.0

@@ -1,31 +1,16 @@
 """Model-free sideslip from position and heading (paper Eqs 19-20).
 
-beta_kinematic = nu - psi, with the track angle nu = atan2(dY/dt, dX/dt) from the derivative of
-the CG position (local east/north) and the heading psi from the ``heading`` channel or, failing
-that, the yaw of the orientation quaternion (as the paper does).
-
-Differentiation
----------------
-The position is differentiated with a Savitzky-Golay filter (cubic, window 1.0 s by default;
-Savitzky and Golay 1964; :func:`savgol_interior`, equal to scipy.signal.savgol_filter away from
-the ends). The window is centred, so the derivative
-has no lag inside the record (it is an offline, zero-phase estimate; an online version would lag
-by half a window, 0.5 s). The heading is smoothed by the same filter (order 0) so that both
-angles see the same bandwidth; it is unwrapped first and the difference wrapped to (-pi, pi].
-The window trades noise against bias: on paper-sine (punto, seed 0, 2 cm / 0.1 deg noise,
-100 Hz) the kinematic beta RMSE against the truth is 0.38 / 0.20 / 0.094 / 0.091 deg for cubic
-windows of 0.3 / 0.5 / 0.8 / 1.0 s, and 0.18 / 0.25 / 0.58 deg for quadratic windows of
-0.3 / 0.5 / 0.8 s (the quadratic's bias grows with the window). A longer window flattens
-faster maneuvers; the baseline is the model-free reference, not the estimator.
-
-Validity
---------
-The track angle is undefined at standstill: samples whose ground speed from the derivative is
-below ``min_speed`` (default 2 m/s), and the first and last half window, are flagged invalid.
-So is every sample whose window holds a step of the pose that no car makes between two fixes,
-the heading turning faster than ``max_yaw_rate`` (3 rad/s) or the position moving faster
-than ``max_speed`` (100 m/s): a re-initialised INS, a GNSS jump or two logs joined; the
-window's polynomial would spread the step over a whole window of beta.
+beta_kinematic = nu - psi: the track angle nu = atan2(dY/dt, dX/dt) of the CG position (local
+east/north) less the heading psi (the ``heading`` channel, else the yaw of the orientation
+quaternion, as the paper does). The position is differentiated, and the unwrapped heading
+smoothed, by one centred Savitzky-Golay filter (Savitzky and Golay 1964; cubic, 1.0 s:
+:func:`savgol_interior`), so the estimate is offline and zero-phase; the difference is wrapped
+to (-pi, pi]. Not valid: a ground speed below ``min_speed``, the first and last half window,
+and every window that holds a step of the pose (the heading turning faster than
+``max_yaw_rate`` or the position moving faster than ``max_speed`` between two fixes: a
+re-initialised INS, a GNSS jump, two logs joined), which the polynomial would spread over a
+window of beta. The window's noise/bias trade-off, measured: docs/accuracy.md, "Reading the
+table".
 """
 
 from __future__ import annotations
@@ -77,12 +62,9 @@ def wrap_angle(angle: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def savgol_interior(x: NDArray[np.float64], window: int, polyorder: int, deriv: int = 0,
                     delta: float = 1.0) -> NDArray[np.float64]:
-    """Savitzky-Golay smoothing / derivative of ``x``, valid at least half a window from the ends.
-
-    Equal to ``scipy.signal.savgol_filter(x, window, polyorder, deriv, delta)`` away from the
-    ends (the least-squares polynomial of the centred window, evaluated at its centre); the first
-    and last ``window // 2`` samples are not (they are zero-padded here), and the callers flag
-    them invalid. Written with numpy because importing ``scipy.signal`` costs ~2 s at start-up.
+    """Savitzky-Golay smoothing / derivative of ``x``: ``scipy.signal.savgol_filter(x, window,
+    polyorder, deriv, delta)`` except on the first and last ``window // 2`` samples
+    (zero-padded; the callers flag them). numpy, as ``scipy.signal`` costs ~2 s to import.
     """
     half = window // 2
     z = np.arange(-half, half + 1, dtype=float)
@@ -115,7 +97,8 @@ def kinematic_sideslip(
     beta : ndarray, shape (n,)
         Kinematic sideslip [rad]; 0 where invalid.
     valid : ndarray of bool, shape (n,)
-        False at standstill / below ``min_speed`` and within half a window of the ends.
+        False below ``min_speed``, near the ends and near a step of the pose (module
+        docstring).
     """
     cfg = config or KinematicConfig()
     if not has_pose(recording):

@@ -1,21 +1,17 @@
-"""Kernels of the small linear algebra of a Kalman update: L D L^T factor and solve, the
-Joseph-form update on the used outputs, and the NaN/inf check.
+"""Kernels of the small linear algebra of a Kalman update (Eq 13): L D L^T factor and solve,
+the Joseph-form update on the used outputs, and the NaN/inf check.
 
-Written for the paper's sizes, n = 8 states and m = 4 outputs, as compile-time constants (the
-same loops over sizes read from the arrays' shapes ran at half the EKF's speed: LLVM no longer
-unrolls them), the solve held in registers (:func:`ldl_solve4`), and the structure of the
-update exploited rather than generic matrix products:
+The sizes, n = 8 states and m = 4 outputs, are compile-time constants, and the update uses its
+structure instead of generic products:
 
-* S is factored as L D L^T (no square roots, one division per pivot: the factorisation is on the
-  critical path of the update); a non-positive pivot is a failed update, which a filter answers
-  with a reset (:mod:`.filter_policy`);
-* unused outputs (masked or rejected) are handled without gathering: their rows of H P and their
-  innovations are zeroed and their rows/columns of S replaced by the identity, so S^-1 [H P | nu]
-  is zero there, K has a zero column and the update is exactly the one on the used rows;
-* the Joseph form P = (I - K H) P^- (I - K H)^T + K R K^T is computed as M + N K^T with
-  M = P^- - K (H P^-) and N = K R - M H^T, where N is evaluated as K S - (H P^-)^T (the same
-  matrix for any K, S = H P^- H^T + R): neither M nor N is stored, only the upper triangle of P
-  is computed and mirrored, so P stays exactly symmetric.
+* S = L D L^T (no square roots); a non-positive pivot is a failed update (the filter resets);
+* unused outputs (masked or rejected) get zero rows of H P and nu and identity rows and columns
+  of S, so the update is exactly the one on the used rows, without gathering them;
+* P = (I - K H) P^- (I - K H)^T + K R K^T is computed as M + N K^T, M = P^- - K H P^-,
+  N = K R - M H^T = K S - (H P^-)^T, neither stored, on the upper triangle, mirrored.
+
+What each choice gains: docs/performance.md, "The compiled EKF loop"; the sizes:
+docs/estimator.md.
 """
 
 from __future__ import annotations
@@ -36,9 +32,8 @@ N, M = N_STATES, N_OUTPUTS
 
 @inline_kernel
 def ldl(a: Array, dinv: Array) -> bool:
-    """S = L D L^T of the symmetric ``a`` (4, 4) in place: unit lower L below the diagonal,
-    L_ij D_j above it (at [j, i]); 1 / D into ``dinv`` (4,). False on a non-positive (or NaN)
-    pivot, which is then taken as 1."""
+    """S = L D L^T of the symmetric ``a`` (4, 4) in place (L below the diagonal, L_ij D_j at
+    [j, i]), 1 / D into ``dinv``; False on a non-positive or NaN pivot (then taken as 1)."""
     ok = True
     for i in range(M):
         for j in range(i):
@@ -61,8 +56,8 @@ def ldl(a: Array, dinv: Array) -> bool:
 def ldl_solve4(lo: tuple[float, float, float, float, float, float],
                di: tuple[float, float, float, float], b0: float, b1: float, b2: float,
                b3: float) -> tuple[float, float, float, float]:
-    """S^-1 b for a 4 x 4 S = L D L^T (:func:`ldl`): ``lo`` = L's (1,0), (2,0), (2,1), (3,0),
-    (3,1), (3,2), ``di`` = 1 / D. L y = b, then L^T x = D^-1 y, all in registers."""
+    """S^-1 b for S = L D L^T (:func:`ldl`), in registers: ``lo`` = L's (1,0), (2,0), (2,1),
+    (3,0), (3,1), (3,2), ``di`` = 1 / D."""
     l10, l20, l21, l30, l31, l32 = lo
     y1 = b1 - l10 * b0
     y2 = b2 - (l20 * b0 + l21 * y1)
@@ -77,30 +72,11 @@ def ldl_solve4(lo: tuple[float, float, float, float, float, float],
 @inline_kernel
 def joseph_update4(x: Array, p: Array, hp: Array, s: Array, nu: Array, used: NDArray[np.bool_],
                    kg: Array, work: Array, dinv: Array) -> tuple[bool, float]:
-    """The Kalman update with 4 outputs on the ``used`` ones, in place (module docstring).
-
-    Parameters
-    ----------
-    x, p : ndarray, shapes (8,), (8, 8)
-        Prior mean and (symmetric) covariance; the posterior on return.
-    hp : ndarray, shape (4, 8)
-        H P^-.
-    s : ndarray, shape (4, 4)
-        S = H P^- H^T + R.
-    nu : ndarray, shape (4,)
-        Innovations z - h(x^-).
-    used : ndarray of bool, shape (4,)
-        The outputs that update.
-    kg, work, dinv : ndarray, shapes (8, 4), (4, 4), (4,)
-        Work: the gain, the factor of S and its inverse pivots.
-
-    Returns
-    -------
-    ok : bool
-        False when S on the used rows is not positive definite (x, P unchanged).
-    nis : float
-        nu^T S^-1 nu over the used outputs.
-    """
+    """The Kalman update on the ``used`` outputs, in place (module docstring): prior ``x``
+    (8,), ``p`` (8, 8) -> posterior, from H P^- ``hp`` (4, 8), S ``s`` (4, 4) and the
+    innovations ``nu`` (4,); ``kg``, ``work``, ``dinv`` are work arrays (8, 4), (4, 4), (4,).
+    Returns (ok, nis): ok False, x and P unchanged, when S on the used rows is not positive
+    definite; nis = nu^T S^-1 nu over the used outputs."""
     n = N
     for i in range(M):
         for j in range(M):
@@ -147,9 +123,8 @@ def joseph_update4(x: Array, p: Array, hp: Array, s: Array, nu: Array, used: NDA
 
 @inline_kernel
 def finite_n(nis: float, x: Array, p: Array, n: int) -> bool:
-    """Whether ``nis``, ``x`` (n,) and the symmetric ``p`` (n, n) are all finite: the upper
-    triangle suffices; one sum per row (independent chains, not one long one) carries any
-    NaN/inf (entries are far below overflow)."""
+    """Whether ``nis``, ``x`` (n,) and the symmetric ``p`` (n, n) are all finite: one sum per
+    row of the upper triangle carries any NaN/inf (the entries are far below overflow)."""
     chk = nis
     for i in range(n):
         row = x[i]

@@ -1,7 +1,5 @@
-"""Named indices of the paper's state, input and output vectors (Eqs 16-18).
-
-Every array of the estimator is indexed through these enums, never through bare integers:
-``x[State.VY]``, ``u[Input.FZ_RL]``, ``y[Output.AY]``.
+"""Named indices of the paper's state, input and output vectors (Eqs 16-18): ``x[State.VY]``,
+``u[Input.FZ_RL]``, ``y[Output.AY]``, never bare integers.
 """
 
 from __future__ import annotations
@@ -43,8 +41,8 @@ class Input(IntEnum):
 class Output(IntEnum):
     """Output vector y = [r, Vx, ax, ay] (paper Eq 18).
 
-    r from the gyro [rad/s], Vx from the rear wheel speeds (Eq 5) [m/s], ax and ay from the
-    accelerometer [m/s^2].
+    r from the gyro [rad/s], Vx from the rear wheel speeds (Eq 5) or a ``vx`` channel [m/s],
+    ax and ay from the accelerometer [m/s^2].
     """
 
     YAW_RATE = 0
