@@ -300,11 +300,13 @@ class _Job:
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
         params = load_vehicle(vehicle)
-        speed_source = vx_source(recording)
         # derivable: ax from the speed, steer from the steering wheel (derived_channels)
+        wheel = "steering_wheel" in recording
+        recording.require(ch for ch in REQUIRED_CHANNELS
+                          if ch != "ax" and not (ch == "steer" and wheel))
+        speed_source = vx_source(recording)
         recording, steer_note = with_road_wheel_angle(
             recording, measured_vx(recording, speed_source, params))
-        recording.require(ch for ch in REQUIRED_CHANNELS if ch != "ax")
         from sideslip.estimators.kinematic import has_pose, kinematic_sideslip
         from sideslip.io.plausibility import warn_all
         from sideslip.io.validate import RepairWarning, check_time_base, prepare
