@@ -7,7 +7,6 @@ import dataclasses
 import math
 import warnings
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -34,9 +33,7 @@ def test_innovation_cost_by_hand() -> None:
     nu = np.array([1.0, 2.0, 0.5, 0.0])
     used = np.array([[True, True, True, True], [True, True, False, False],
                      [False, False, False, False]])
-    est = SimpleNamespace(extras={"innovations": np.stack([nu, nu, nu]),
-                                  "innovation_cov": np.stack([s, s, s]), "used": used})
-    j, m = innovation_cost(est)
+    j, m = innovation_cost(np.stack([nu, nu, nu]), np.stack([s, s, s]), used)
     # sample 0: 1 + 1 + 0.25 + 0 and ln 4; sample 1 (r, Vx only): 1 + 1 and ln 4; sample 2 out
     assert m == 2
     assert j == pytest.approx(0.5 * (2.25 + math.log(4.0) + 2.0 + math.log(4.0)))
@@ -105,3 +102,13 @@ def test_cli_writes_a_vehicle_file_that_loads(tmp_path: Path, lane_change) -> No
         PUNTO.tires.cornering_stiffness_front, rel=0.05)
     bad = runner.invoke(app, ["identify", str(log), "--out", str(tmp_path / "car.json")])
     assert bad.exit_code == 2 and "must end in .toml" in bad.output
+
+
+def test_the_innovations_are_the_runs(lane_change) -> None:
+    from sideslip.estimators import PaperEKF, run_ekf
+
+    est = run_ekf(lane_change, PUNTO)
+    nu, s, used = PaperEKF(PUNTO).innovations(lane_change)
+    np.testing.assert_array_equal(nu, est.extras["innovations"])
+    np.testing.assert_array_equal(s, est.extras["innovation_cov"])
+    np.testing.assert_array_equal(used, est.extras["used"])

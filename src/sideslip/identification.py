@@ -33,7 +33,6 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -136,17 +135,17 @@ def _quote(text: str) -> str:
     return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
-def innovation_cost(estimates: Any) -> tuple[float, int]:
-    """J (module docstring) of one EKF run's innovations and the samples in it.
+def innovation_cost(nu: Array, s: Array, used: NDArray[np.bool_]) -> tuple[float, int]:
+    """J (module docstring) of one EKF run's innovations ``nu`` (n, 4), their covariances ``s``
+    (n, 4, 4) and the outputs each sample ``used`` (n, 4); and the samples in it.
 
     Outputs a sample did not use (masked or gated) are left out of its term: their rows of S
     are replaced by the identity and their innovations by 0, which leaves nu_u^T S_uu^-1 nu_u
     and ln det S_uu of the used block.
     """
-    extras = estimates.extras
-    nu = np.asarray(extras["innovations"], dtype=np.float64)
-    s = np.asarray(extras["innovation_cov"], dtype=np.float64)
-    used = np.asarray(extras["used"], dtype=bool)
+    nu = np.asarray(nu, dtype=np.float64)
+    s = np.asarray(s, dtype=np.float64)
+    used = np.asarray(used, dtype=bool)
     rows = used.any(axis=1) & np.isfinite(nu).all(axis=1) & np.isfinite(s).all(axis=(1, 2))
     nu, s, used = nu[rows], s[rows], used[rows]
     both = used[:, :, None] & used[:, None, :]
@@ -197,12 +196,12 @@ def identify(recording: Recording, vehicle: VehicleParams, *, noise: NoiseSpec |
     -------
     Identified
     """
-    from sideslip.estimators import EkfConfig, run_ekf
+    from sideslip.estimators import EkfConfig, PaperEKF
     from sideslip.sensor_noise import noise_from_log
 
     recording.require(("steer", "yaw_rate", "ax", "ay"))
     spec = noise_from_log(recording).spec if noise is None else noise
-    config = EkfConfig(full_covariance_max_samples=max(len(recording), 1))
+    config = EkfConfig()
     tires = vehicle.tires
     start = (tires.cornering_stiffness_front, tires.cornering_stiffness_rear,
              tires.relaxation_length)
@@ -222,7 +221,7 @@ def identify(recording: Recording, vehicle: VehicleParams, *, noise: NoiseSpec |
         evaluations += 1
         veh, offset = fitted(theta)
         rec = recording.with_channels({"steer": steer - offset})
-        j, m = innovation_cost(run_ekf(rec, veh, spec, config))
+        j, m = innovation_cost(*PaperEKF(veh, spec, config).innovations(rec))
         return j / max(m, 1)
 
     j0 = cost(np.zeros(4))
@@ -241,11 +240,11 @@ def identify(recording: Recording, vehicle: VehicleParams, *, noise: NoiseSpec |
             reasons[PARAMETERS[i]] = why
         free = []
     x, fun, std_free = np.zeros(4), j0, np.zeros(0)
-    samples = innovation_cost(run_ekf(recording, vehicle, spec, config))[1]
+    samples = innovation_cost(*PaperEKF(vehicle, spec, config).innovations(recording))[1]
     while free:
         x, fun = _search(cost, free, max_iterations)
-        samples = innovation_cost(run_ekf(recording.with_channels(
-            {"steer": steer - fitted(x)[1]}), fitted(x)[0], spec, config))[1]
+        samples = innovation_cost(*PaperEKF(fitted(x)[0], spec, config).innovations(
+            recording.with_channels({"steer": steer - fitted(x)[1]})))[1]
         hess = _hessian(partial(_embedded, cost, free), x[free],
                         np.asarray(_STEP)[free]) * samples
         dropped = _undetermined(x, free, hess, reasons)

@@ -344,6 +344,22 @@ class PaperEKF:
             yield ekf_estimates(t[sl], u_point[sl], out, self._vehicle, self._noise,
                                 self._config, source, backend())
 
+    def innovations(self, recording: Recording) -> tuple[Array, Array, BoolArray]:
+        """The innovations nu (n, 4), their covariances S (n, 4, 4) and the outputs each sample
+        used (n, 4) of one run over ``recording``, without the estimates (what a
+        prediction-error fit needs, :mod:`sideslip.identification`)."""
+        recording.require(("steer", "yaw_rate", "ax", "ay"))
+        if vx_source(recording) != self._vx_source:
+            return PaperEKF(self._vehicle, self._noise, self._config,
+                            vx_source=vx_source(recording)).innovations(recording)
+        t, u_all, _, z_all, avail = self.filter_inputs(recording)
+        inputs = EkfInputs(_own(t, np.float64), _own(u_all, np.float64),
+                           _own(z_all, np.float64), _own(avail, np.bool_))
+        out = EkfOutputs.empty(t.size, True)
+        ekf_loop(t.size, EkfMode.before_start(), FilterState.zeros(), inputs, self._params,
+                 EkfWork.empty(), out)
+        return out.innovation, out.innovation_cov, out.used
+
     def filter_inputs(self, recording: Recording
                        ) -> tuple[Array, Array, Array, Array, BoolArray]:
         """t, u over each interval (n, 5), u at each sample (n, 5), z (n, 4) and the
