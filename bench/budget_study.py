@@ -81,7 +81,12 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
         explained_variance_block,
         lowpass,
     )
-    from sideslip.estimators.robust_filter import RobustConfig, RobustFilter
+    from sideslip.estimators.robust_config import (
+        BETA_CORRECTION_SMOOTHING,
+        BETA_RATE_SMOOTHING,
+        RobustConfig,
+    )
+    from sideslip.estimators.robust_filter import RobustFilter
     from sideslip.estimators.state import Input, Output, State
     from sideslip.params.loader import load_vehicle
     from sideslip.params.noise import NoiseSpec
@@ -89,7 +94,7 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
     maneuver, vname, mismatch, seed = run
     nominal = load_vehicle(vname)
     rec = sideslip.simulate(maneuver, vehicle=rb.truth_vehicle(nominal, mismatch), seed=seed)
-    cfg = RobustConfig.robust()
+    cfg = RobustConfig()
     # the benchmark's robust estimate (run_robust), and the layout and held steer it used
     flt = RobustFilter(nominal, NoiseSpec(), cfg).for_recording(rec)
     est = flt.run(rec, backend="numba")
@@ -108,8 +113,8 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
              F=explained_variance(jac, ps[:, body, lay.log_mu], ps[:, lay.log_mu, lay.log_mu]),
              B=explained_variance_block(jac, ps[:, body, lay.params], ps[:, lay.params,
                                                                           lay.params]),
-             lraw=lowpass(raw, t, cfg.beta_rate_smoothing, math.nan, math.nan),
-             lcorr=lowpass(corr, t, cfg.beta_correction_smoothing, math.nan, math.nan),
+             lraw=lowpass(raw, t, BETA_RATE_SMOOTHING, math.nan, math.nan),
+             lcorr=lowpass(corr, t, BETA_CORRECTION_SMOOTHING, math.nan, math.nan),
              corr=corr, nu_ay=x["innovations"][:, Output.AY], s_ay=s_diag[:, Output.AY],
              nu_r=x["innovations"][:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE],
              w=w, D=bank_spread(w, jac, x["bank_difference"]))

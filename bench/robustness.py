@@ -335,12 +335,12 @@ def robust_entry(make_config: Callable[[], Any], ukf: bool = False
 
 def _robust_default() -> Any:
     from sideslip.estimators.robust_filter import RobustConfig
-    return RobustConfig.robust()
+    return RobustConfig()
 
 
 def _robust_nognss() -> Any:
     from sideslip.estimators.robust_filter import RobustConfig
-    return RobustConfig.robust(use_gnss=False)
+    return RobustConfig(use_gnss=False)
 
 
 def _ukf() -> Any:
@@ -349,7 +349,7 @@ def _ukf() -> Any:
 
 
 #: name -> (run(recording, nominal vehicle) -> Estimates, version()); experiments may add
-#: entries (e.g. ``robust_entry(lambda: RobustConfig.robust(...))``) before calling main().
+#: entries (e.g. ``robust_entry(lambda: RobustConfig(...))``) before calling main().
 REGISTRY: dict[str, tuple[Callable[[Any, Any], Any], Callable[[], str]]] = {
     "ekf": (_run_ekf, lambda: source_hash(EKF_SOURCES)),
     "robust": robust_entry(_robust_default),

@@ -233,7 +233,7 @@ def bench_sigma_point_numpy(method: str, seconds: float = 20.0) -> tuple[float, 
 
     rec = sideslip.simulate("slalom", "punto", seed=0).without_truth()
     rec = rec.slice(rec.t[0], rec.t[0] + seconds)
-    cfg = RobustConfig.ukf() if method == "ukf" else RobustConfig.robust()
+    cfg = RobustConfig.ukf() if method == "ukf" else RobustConfig()
     f = RobustFilter("punto", config=cfg).for_recording(rec)
     inp = f.loop_inputs(rec)
     naive = NaiveRobust(f)

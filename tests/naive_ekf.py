@@ -20,6 +20,12 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators import EkfConfig, EkfState, PaperEKF, Reason, StepInfo, kalman
+from sideslip.estimators.ekf_params import (
+    GAP_FORCE_NOISE,
+    MAX_OUTLIER_TIME,
+    SETTLE_TIME,
+    SPEED_HYSTERESIS,
+)
 from sideslip.estimators.ekf_sample import EkfOutputs
 from sideslip.estimators.filter_io import ekf_estimates, vx_source
 from sideslip.estimators.filter_policy import sample_reason
@@ -173,7 +179,7 @@ class NaiveEKF:
         self._r = self._ekf.measurement_cov
         self._p0 = self._ekf.initial_cov
         self._q_const, self._q_load = self._ekf.process_noise_intensity
-        self._q_load_gap = (self._config.gap_force_noise * self._vehicle.tires.friction) ** 2
+        self._q_load_gap = (GAP_FORCE_NOISE * self._vehicle.tires.friction) ** 2
 
     def substeps(self, dt: float) -> int:
         return self._ekf.substeps(dt)
@@ -242,7 +248,7 @@ class NaiveEKF:
             reason = Reason.GAP
         else:
             reason = Reason.SETTLING if state.active else Reason.LOW_SPEED
-        valid = state.active and self._config.settle_time <= 0.0 and bool(available.any())
+        valid = state.active and SETTLE_TIME <= 0.0 and bool(available.any())
         return state, reason, valid
 
     def step(self, state: EkfState, u: Array, z: Array, dt: float,
@@ -260,7 +266,7 @@ class NaiveEKF:
                 return self._parked(u, z), self._no_update(
                     Reason.LOW_SPEED if any_avail else Reason.GAP)
         else:
-            if avail[Output.VX] and vx_meas >= cfg.min_speed + cfg.speed_hysteresis:
+            if avail[Output.VX] and vx_meas >= cfg.min_speed + SPEED_HYSTERESIS:
                 return self.initial_state(u, z), self._no_update(Reason.SETTLING)
             return self._parked(u, z), self._no_update(
                 Reason.LOW_SPEED if any_avail else Reason.GAP)
@@ -284,7 +290,7 @@ class NaiveEKF:
         outlier_time = tuple(t + dt if rej else (0.0 if use else t)
                              for t, rej, use in zip(state.outlier_time, rejected, used,
                                                     strict=True))
-        if max(outlier_time) > cfg.max_outlier_time:
+        if max(outlier_time) > MAX_OUTLIER_TIME:
             return self.initial_state(u, z), self._no_update(Reason.RESET)
         if used.any():
             try:
@@ -307,10 +313,10 @@ class NaiveEKF:
             return self.initial_state(u, z), self._no_update(Reason.RESET)
         age = state.age + dt
         if not any_avail:
-            reacquire = min(state.reacquire + dt, cfg.settle_time)
+            reacquire = min(state.reacquire + dt, SETTLE_TIME)
         else:
             reacquire = state.reacquire - dt if state.reacquire - dt > 1e-9 else 0.0
-        settled = age >= cfg.settle_time and not reacquiring
+        settled = age >= SETTLE_TIME and not reacquiring
         reason = sample_reason(any_avail, settled, bool(rejected.any()), bool(avail.all()))
         valid = settled and any_avail
         info = StepInfo(innovation=innovation, innovation_cov=s_out, nis=nis, valid=valid,

@@ -19,13 +19,27 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimators import kalman
 from sideslip.estimators.adaptive import Excitation, excitation, parameter_noise, parameter_prior
-from sideslip.estimators.ekf_params import noise_matrices
+from sideslip.estimators.ekf_params import (
+    MAX_OUTLIER_TIME,
+    MAX_SUBSTEP,
+    SETTLE_TIME,
+    SPEED_HYSTERESIS,
+    SUBSTEP_STABILITY,
+    noise_matrices,
+)
 from sideslip.estimators.filter_policy import sample_reason
 from sideslip.estimators.gnss import PoseTrack, pose_innovation, pose_measurement, pose_noise
 from sideslip.estimators.kinematic import wrap_angle
 from sideslip.estimators.model_bank import LN_2PI
 from sideslip.estimators.paper_model import force_matrix
-from sideslip.estimators.robust_config import RobustReason
+from sideslip.estimators.robust_config import (
+    INFLATION_MAX,
+    INIT_HEADING_STD,
+    INIT_POSITION_STD,
+    NIS_QUANTILE,
+    STALE_FIX_AGE,
+    RobustReason,
+)
 from sideslip.estimators.robust_filter import RobustFilter
 from sideslip.estimators.robust_model import (
     steady_forces,
@@ -74,14 +88,11 @@ class NaiveRobust:
         """Q_k (n, n) at the prior state ``x`` and the excitation outcome.
 
         Nothing is excited while the filter is not ``settled`` (the sample ends within
-        ``settle_time`` of a (re)start): its state is then still the first measurements',
+        ``SETTLE_TIME`` of a (re)start): its state is then still the first measurements',
         whose yaw-rate noise times the speed can pass the lateral-acceleration gate."""
         lay, cfg = self._layout, self._config
         q = np.zeros(lay.n)
         q[:N_STATES] = np.diag(process_noise(self._q_const, self._q_load, u[FZ], dt))
-        if cfg.lateral_model_error > 0.0:
-            lat = cfg.lateral_model_error * float(x[State.YAW_RATE] * x[State.VX])
-            q[State.VY] += lat * lat * dt
         if lay.has_pose:
             q[lay.heading] = cfg.heading_noise**2 * dt
             q[lay.pos_x] = q[lay.pos_y] = cfg.position_noise**2 * dt
@@ -132,8 +143,7 @@ class NaiveRobust:
                 idx = [lay.heading, lay.pos_x, lay.pos_y]
                 if previous is not None:
                     x[idx] = previous.x[idx]
-                extra = np.array([cfg.init_heading_std, cfg.init_position_std,
-                                  cfg.init_position_std])
+                extra = np.array([INIT_HEADING_STD, INIT_POSITION_STD, INIT_POSITION_STD])
                 p[idx, idx] = self._pose_std**2 + extra**2
         if lay.adaptive:
             ps = lay.params
@@ -153,19 +163,19 @@ class NaiveRobust:
         """Set the heading and/or the position states to the fix, in place, with the initial
         pose variance and no correlation with the other states: the pose block starts afresh
         on this fix (at a (re)start, and where the pose's reference jumped). A held fix is up
-        to ``stale_fix_age`` old: the car has turned and moved on since, by r and Vx of ``z``
+        to ``STALE_FIX_AGE`` old: the car has turned and moved on since, by r and Vx of ``z``
         times that age."""
-        lay, cfg = self._layout, self._config
-        age = cfg.stale_fix_age
+        lay = self._layout
+        age = STALE_FIX_AGE
         std = self._pose_std
         parts = []
         if heading:
-            extra = cfg.init_heading_std**2
+            extra = INIT_HEADING_STD**2
             if not pose.heading:
                 extra += (float(z[Output.YAW_RATE]) * age) ** 2
             parts.append((lay.heading, 0, std[0] ** 2 + extra))
         if position:
-            extra = cfg.init_position_std**2
+            extra = INIT_POSITION_STD**2
             if not pose.position:
                 extra += (float(z[Output.VX]) * age) ** 2
             parts += [(lay.pos_x, 1, std[1] ** 2 + extra), (lay.pos_y, 2, std[2] ** 2 + extra)]
@@ -206,7 +216,7 @@ class NaiveRobust:
             else:
                 times[c] = dt if beyond and step else 0.0
         rejected = [fresh and times[c] > 0.0 for c, fresh, _ in parts]
-        jumped = [r and times[c] > base.max_outlier_time for c, r in enumerate(rejected)]
+        jumped = [r and times[c] > MAX_OUTLIER_TIME for c, r in enumerate(rejected)]
         if jumped[0] or jumped[1]:
             self._anchor_pose(x_pred, p_pred, z, pose, heading=jumped[0], position=True)
             times[1] = 0.0
@@ -230,8 +240,7 @@ class NaiveRobust:
         """Sub-steps of the process model for a sample interval ``dt`` [s]."""
         n = self._substeps.get(dt)
         if n is None:
-            n = substep_count(dt, self._model, self._config.base.max_substep,
-                              self._config.base.substep_stability)
+            n = substep_count(dt, self._model, MAX_SUBSTEP, SUBSTEP_STABILITY)
             if len(self._substeps) < 64:
                 self._substeps[dt] = n
         return n
@@ -244,7 +253,7 @@ class NaiveRobust:
         pts = sigma_points(state.x, state.P, self._weights)
         moved = transition_batch(pts, u, dt, self._model, n_sub)
         x_pred, p_pred = unscented_moments(moved, self._weights)
-        settled = state.age + dt >= self._config.base.settle_time
+        settled = state.age + dt >= SETTLE_TIME
         q, exc = self.process_cov(state.x, u, dt, settled and adapt)
         return x_pred, kalman.symmetrise(p_pred + q), exc
 
@@ -258,7 +267,7 @@ class NaiveRobust:
         cfg = self._config
         base = cfg.base
         lay = self._layout
-        threshold = base.min_speed if state.active else base.min_speed + base.speed_hysteresis
+        threshold = base.min_speed if state.active else base.min_speed + SPEED_HYSTERESIS
         if not z[Output.VX] >= threshold:
             parked = self.initial_state(u, z, pose, previous=state)
             parked = dataclasses.replace(parked, active=False)
@@ -294,7 +303,7 @@ class NaiveRobust:
         # beyond the gate for longer than a sensor glitch lasts, the model (which this filter
         # expects to be wrong), not the sensor, is off: the output is used again (the NIS
         # monitor inflates P), until one of its samples passes the gate
-        rejected = beyond & (np.array(outlier_time) <= base.max_outlier_time)
+        rejected = beyond & (np.array(outlier_time) <= MAX_OUTLIER_TIME)
         used = avail & ~rejected
         nu_full = np.where(used, nu_raw, 0.0)
         h_veh, nu_veh = h_full[used], nu_full[used]
@@ -356,8 +365,8 @@ class NaiveRobust:
         if any_avail:
             reacquire = state.reacquire - dt if state.reacquire - dt > 1e-9 else 0.0
         else:
-            reacquire = min(state.reacquire + dt, base.settle_time)
-        settled = age >= base.settle_time and not reacquiring
+            reacquire = min(state.reacquire + dt, SETTLE_TIME)
+        settled = age >= SETTLE_TIME and not reacquiring
         valid = settled and any_avail
         reason = RobustReason(int(sample_reason(any_avail, settled, rejected_any,
                                                 bool(avail.all()))))
@@ -373,7 +382,7 @@ class NaiveRobust:
                 total_nis = float(wn.sum())
                 bound = self._chi2_bound(int(total_dof))
                 if total_nis > bound:
-                    factor = min(total_nis / total_dof, cfg.inflation_max)
+                    factor = min(total_nis / total_dof, INFLATION_MAX)
                     p = self._inflate(p, factor)
                     wn = np.zeros_like(wn)
                     wd = np.zeros_like(wd)
@@ -410,7 +419,7 @@ class NaiveRobust:
     def _chi2_bound(self, dof: int) -> float:
         b = self._bounds.get(dof)
         if b is None:
-            b = chi2_quantile(float(dof), self._config.nis_quantile)
+            b = chi2_quantile(float(dof), NIS_QUANTILE)
             self._bounds[dof] = b
         return b
 
@@ -444,7 +453,7 @@ class NaiveRobust:
             state = self.initial_state(u_all[0], z_all[0], pose_at(0))
             xs[0], ps[0], s_all[0], active[0] = state.x, state.P, self._r, state.active
             reason[0] = RobustReason.SETTLING if state.active else RobustReason.LOW_SPEED
-            valid[0] = state.active and self._config.base.settle_time <= 0.0
+            valid[0] = state.active and SETTLE_TIME <= 0.0
             k0 = 1
         else:
             k0 = 0

@@ -12,17 +12,23 @@ import pytest
 import sideslip
 from sideslip.estimates import Estimates
 from sideslip.estimators.beta_budget import (
+    beta_rate,
     correction_rate,
     explained_variance,
     explained_variance_block,
     lowpass,
 )
-from sideslip.estimators.robust_config import BetaTerms, RobustConfig
+from sideslip.estimators.robust_config import (
+    BETA_RATE_SMOOTHING,
+    BetaTerms,
+    PoseFree,
+    RobustConfig,
+)
 from sideslip.estimators.robust_filter import (
     RobustFilter,
     run_robust,
 )
-from sideslip.estimators.state import State
+from sideslip.estimators.state import Input, State
 from sideslip.params.loader import load_vehicle
 from sideslip.params.noise import NoiseSpec
 from vehicle_variants import stiffer
@@ -99,41 +105,44 @@ def _propagated_and_friction(est: Estimates, f: RobustFilter) -> tuple[np.ndarra
     return total, c**2 / p[:, mu, mu]
 
 
-@pytest.mark.parametrize("friction_scale", [0.1, 1.0])
-def test_reported_beta_std_assembles_the_propagated_parts(friction_scale: float) -> None:
+def test_reported_beta_std_assembles_the_propagated_parts() -> None:
     """With the timing and beta terms off, beta_std^2 is 0.1^2 (propagated - friction part)
-    + friction_scale^2 friction part, recomputed here from the reported covariance; with the
-    friction scale equal to the noise scale it is the plain 0.1 sigma_P."""
+    + the friction part at full scale, recomputed here from the reported covariance."""
     rec = sideslip.simulate("circle", vehicle=VEHICLE, seed=1)
-    cfg = RobustConfig.robust(beta_terms=BetaTerms(), beta_friction_scale=friction_scale)
+    cfg = RobustConfig(beta_terms=BetaTerms())
     est = run_robust(rec, VEHICLE, config=cfg)
     flt = RobustFilter(VEHICLE, config=cfg).for_recording(rec)
     total, friction = _propagated_and_friction(est, flt)
     on = est.valid
     assert np.all(friction[on] <= total[on] * (1 + 1e-9))
     assert np.max(friction[on] / total[on]) > 0.1  # the friction state matters somewhere
-    expect = np.sqrt(0.01 * (total - friction) + friction_scale**2 * friction)
+    expect = np.sqrt(0.01 * (total - friction) + friction)
     np.testing.assert_allclose(est["beta_std"][on], expect[on], rtol=1e-9)
-    if friction_scale == 0.1:
-        np.testing.assert_allclose(est["beta_std"][on], 0.1 * np.sqrt(total[on]), rtol=1e-9)
 
 
 def test_smoothed_timing_term_is_narrower_in_the_steady_turn_and_keeps_the_step() -> None:
-    """The low-pass removes the force states' noise from d beta/dt (steady part of the step
-    narrower) while the transient stays wide."""
+    """The low-pass (BETA_RATE_SMOOTHING) removes the force states' noise from d beta/dt
+    (steady part of the step narrower) while the transient stays wide: the band against the
+    same band with the unsmoothed d beta/dt in its timing term, both from the filter's own
+    states."""
     rec = sideslip.simulate("step", vehicle=VEHICLE, seed=2)
-    timing = BetaTerms(rate=0.25)
-    cfg = RobustConfig.robust(beta_terms=timing)
-    raw = run_robust(rec, VEHICLE, config=RobustConfig.robust(beta_terms=timing,
-                                                              beta_rate_smoothing=0.0))
-    smooth = run_robust(rec, VEHICLE, config=cfg)
+    cfg = RobustConfig(beta_terms=BetaTerms(rate=0.25))
+    flt = RobustFilter(VEHICLE, NoiseSpec(), cfg).for_recording(rec)
+    est = flt.run(rec)
+    steer = flt.loop_inputs(rec).u_point[:, Input.STEER]
+    rate = beta_rate(est.extras["augmented_state"], steer, flt.model.mass, cfg.base.min_speed)
+    rate_smooth = lowpass(rate, est.t, BETA_RATE_SMOOTHING, math.nan, math.nan)
+    smooth = np.asarray(est["beta_std"])
+    on = est.valid
+    assert np.all(smooth[on] ** 2 >= (0.25 * rate_smooth[on]) ** 2)  # the term is in the band
+    raw = np.sqrt(smooth**2 + 0.25**2 * (rate**2 - rate_smooth**2))
     t = rec.t
-    steady = raw.valid & (t > 3.0)
-    ramp = raw.valid & (t > 1.0) & (t < 1.4)
+    steady = on & (t > 3.0)
+    ramp = on & (t > 1.0) & (t < 1.4)
     # measured 0.74 (the interval-mean loads already halve the accelerometer noise's share)
-    assert np.median(smooth["beta_std"][steady]) < 0.8 * np.median(raw["beta_std"][steady])
-    assert np.max(smooth["beta_std"][ramp]) > 0.5 * np.max(raw["beta_std"][ramp])
-    assert np.median(smooth["beta_std"][ramp]) > 3 * np.median(smooth["beta_std"][steady])
+    assert np.median(smooth[steady]) < 0.8 * np.median(raw[steady])
+    assert np.max(smooth[ramp]) > 0.5 * np.max(raw[ramp])
+    assert np.median(smooth[ramp]) > 3 * np.median(smooth[steady])
 
 
 def test_correction_rate_by_hand() -> None:
@@ -163,7 +172,7 @@ def test_correction_term_grows_with_the_model_error() -> None:
     """With only the correction term on (and the scaled P), the band of a lane change is wider
     on a file whose tires are 1/0.7 too stiff than on the right file, as the error is
     (measured: mean std 0.086 vs 0.036 deg, RMSE 0.065 vs 0.016 deg)."""
-    only = RobustConfig.robust(beta_terms=BetaTerms(correction=0.8))
+    only = RobustConfig(beta_terms=BetaTerms(correction=0.8))
     right, wrong = _band("lane-change", 1.0, only), _band("lane-change", 0.7, only)
     assert wrong[1] > 2.0 * right[1]
     assert wrong[0] > 1.5 * right[0]
@@ -174,12 +183,12 @@ def test_band_follows_the_error_not_the_slip_rate() -> None:
     session-4 budget) made the band ~9x the error (mean std 0.24 deg, RMSE 0.026 deg); with the
     correction term it is ~3x and still covers; on a wrong file it still covers >= 85 %
     (measured 89 %)."""
-    old = RobustConfig.robust(beta_terms=BetaTerms(consider=0.025, rate=0.25))
+    old = RobustConfig(beta_terms=BetaTerms(consider=0.025, rate=0.25))
     std_old, rmse, _ = _band("slalom", 1.0, old)
-    std_new, rmse_new, cov = _band("slalom", 1.0, RobustConfig.robust())
+    std_new, rmse_new, cov = _band("slalom", 1.0, RobustConfig())
     assert rmse_new == rmse  # the budget does not touch the estimate
     assert std_new < 0.4 * std_old and cov > 0.9
-    assert _band("slalom", 0.7, RobustConfig.robust())[2] > 0.85
+    assert _band("slalom", 0.7, RobustConfig())[2] > 0.85
 
 
 def test_explained_variance_of_a_block_is_the_schur_complement() -> None:
@@ -209,8 +218,8 @@ def test_without_the_pose_the_band_includes_the_stiffness_level() -> None:
     with tires 1.4x the file's, beta is 0.21 deg off and the band covers it 86 % of the time
     (with the friction part only: 26 %)."""
     rec = sideslip.simulate("step", vehicle=stiffer(VEHICLE, 1.4), seed=0)
-    friction_only = RobustConfig.robust(
-        use_gnss=False, beta_terms_without_pose=BetaTerms(consider=0.025, rate=0.25))
+    friction_only = RobustConfig(
+        use_gnss=False, pose_free=PoseFree(beta_terms=BetaTerms(consider=0.025, rate=0.25)))
 
     def coverage(cfg: RobustConfig) -> float:
         est = run_robust(rec, VEHICLE, config=cfg)
@@ -218,7 +227,7 @@ def test_without_the_pose_the_band_includes_the_stiffness_level() -> None:
         err = np.asarray(est["beta"])[ok] - np.asarray(rec["true_beta"])[ok]
         return float(np.mean(np.abs(err) <= 2 * np.asarray(est["beta_std"])[ok]))
 
-    assert coverage(RobustConfig.robust(use_gnss=False)) > 0.8
+    assert coverage(RobustConfig(use_gnss=False)) > 0.8
     assert coverage(friction_only) < 0.4
 
 
@@ -237,7 +246,7 @@ def test_the_bank_budget_reports_the_hypotheses_spread_at_full_scale() -> None:
     and the fixed twin run apart; it is reported at full scale and only the rest is scaled
     (0.1). On a lane change with tires 1/0.7 too stiff in the file the spread matters."""
     rec = sideslip.simulate("lane-change", vehicle=stiffer(VEHICLE, 0.7), seed=0)
-    cfg = RobustConfig.robust(beta_terms=BetaTerms(by_hypothesis=True))
+    cfg = RobustConfig(beta_terms=BetaTerms(by_hypothesis=True))
     flt, mixed, adaptive, fixed = _members(rec, cfg)
     total, friction = _propagated_and_friction(mixed, flt)
     w = np.asarray(mixed["adaptive_probability"])
@@ -264,7 +273,7 @@ def test_the_bank_budget_weights_the_timing_term_by_the_adaptive_probability() -
     rec = sideslip.simulate("slalom", vehicle=VEHICLE, seed=0)
 
     def var(**terms: object) -> tuple[np.ndarray, Estimates]:
-        est = run_robust(rec, VEHICLE, config=RobustConfig.robust(beta_terms=BetaTerms(**terms)))
+        est = run_robust(rec, VEHICLE, config=RobustConfig(beta_terms=BetaTerms(**terms)))
         return np.asarray(est["beta_std"]) ** 2, est
 
     split_timing, est = var(rate=0.25, by_hypothesis=True)

@@ -13,6 +13,7 @@ from recordings import kinematic_recording as _kinematic_recording
 from recordings import synthetic_recording
 from sideslip.estimates import ESTIMATE_COLUMNS
 from sideslip.estimators import EkfConfig, EkfState, PaperEKF, Reason, State, run_ekf
+from sideslip.estimators.ekf_params import SETTLE_TIME, SPEED_HYSTERESIS
 from sideslip.estimators.paper_ekf import interval_mean
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.physics.wheels import WHEELS
@@ -186,8 +187,8 @@ def test_speed_step_from_standstill_recovers() -> None:
     below = speed < 3.0
     assert not est.valid[below].any()
     cfg = EkfConfig()
-    restart = np.argmax(speed > cfg.min_speed + cfg.speed_hysteresis + 0.1)
-    assert est.valid[restart + int(cfg.settle_time * rate) + 5:].all()
+    restart = np.argmax(speed > cfg.min_speed + SPEED_HYSTERESIS + 0.1)
+    assert est.valid[restart + int(SETTLE_TIME * rate) + 5:].all()
     err = np.degrees(est["beta"] - rec["true_beta"])
     assert np.abs(err).max() < 3.0  # kinematic truth vs dynamic model: loose
 
@@ -227,8 +228,8 @@ def test_missing_speed_channel_is_a_one_line_error() -> None:
 def test_config_validation_names_the_field() -> None:
     with pytest.raises(ValueError, match="min_speed"):
         EkfConfig(min_speed=-1.0)
-    with pytest.raises(ValueError, match="substep_stability"):
-        EkfConfig(substep_stability=2.5)
+    with pytest.raises(ValueError, match="gate_sigma"):
+        EkfConfig(gate_sigma=float("nan"))
 
 
 def test_numerical_failure_resets_instead_of_propagating_nan() -> None:

@@ -15,6 +15,7 @@ import pytest
 
 from recordings import synthetic_recording
 from sideslip.estimators import EkfConfig, PaperEKF, Reason, run_ekf
+from sideslip.estimators.ekf_params import MAX_OUTLIER_TIME, SETTLE_TIME
 from sideslip.estimators.paper_ekf import (
     REASON_CODES,
     availability,
@@ -83,8 +84,8 @@ def test_gap_is_prediction_only_and_recovers() -> None:
     assert est["vy_std"][449] > 1.5 * est["vy_std"][399]
     assert est["fy_fl_std"][449] > 2.0 * est["fy_fl_std"][399]
     assert np.all(np.diff(est["fy_fl_std"][inside]) > 0.0)
-    # re-acquisition as long as the gap, at most settle_time; then valid and accurate again
-    settle = int(round(EkfConfig().settle_time * 100))
+    # re-acquisition as long as the gap, at most SETTLE_TIME; then valid and accurate again
+    settle = int(round(SETTLE_TIME * 100))
     after = slice(450, 450 + settle)
     assert np.all(est["reason"][after] == Reason.SETTLING) and not est.valid[after].any()
     assert est.valid[450 + settle:].all()
@@ -158,14 +159,13 @@ def test_masked_accelerations_do_not_reach_the_loads() -> None:
 
 
 def test_persistent_rejection_resets() -> None:
-    """A gyro that jumps by 20 deg/s and stays: rejected for max_outlier_time, then the filter
+    """A gyro that jumps by 20 deg/s and stays: rejected for MAX_OUTLIER_TIME, then the filter
     resets from the current sample instead of ignoring the gyro forever."""
     rec = _sine()
     yaw_rate = rec["yaw_rate"].copy()
     yaw_rate[300:] += math.radians(20.0)
     est = run_ekf(rec.with_channels({"yaw_rate": yaw_rate}), VEHICLE)
-    cfg = EkfConfig()
-    n_rej = int(cfg.max_outlier_time * 100)
+    n_rej = int(MAX_OUTLIER_TIME * 100)
     assert np.all(est["reason"][300:300 + n_rej] == Reason.OUTLIER)
     resets = np.flatnonzero(est["reason"] == Reason.RESET)
     assert resets.size >= 1 and 300 + n_rej <= resets[0] <= 300 + n_rej + 1

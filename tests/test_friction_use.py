@@ -15,7 +15,12 @@ from sideslip.estimators.friction_use import (
     load_sensitivity,
     split_error_factor,
 )
-from sideslip.estimators.robust_model import ModelOptions, split_exponent
+from sideslip.estimators.robust_model import (
+    PACEJKA_LOAD,
+    STIFFNESS_EXPONENT,
+    ModelOptions,
+    split_exponent,
+)
 from sideslip.params.loader import load_vehicle
 from sideslip.physics.loads import vertical_loads
 
@@ -45,11 +50,11 @@ def test_split_error_factor_is_the_rms_distance_to_a_uniform_exponent() -> None:
 
 def test_split_exponent_of_the_model_options() -> None:
     assert split_exponent(ModelOptions.paper()) == 0.0
-    assert split_exponent(ModelOptions(stiffness_exponent=0.6)) == 0.6
+    assert split_exponent(ModelOptions()) == STIFFNESS_EXPONENT == 0.7
     assert split_exponent(ModelOptions(stiffness_split="axle")) == 0.0
     # the sin-atan form's local exponent at Fz0 for p_Ky2 = 2 (robust_model: 0.60)
-    assert split_exponent(ModelOptions(stiffness_load="pacejka", pacejka_load=2.0)) == \
-        pytest.approx(0.6)
+    assert PACEJKA_LOAD == 2.0
+    assert split_exponent(ModelOptions(stiffness_load="pacejka")) == pytest.approx(0.6)
 
 
 def test_one_sample_by_hand() -> None:

@@ -97,7 +97,7 @@ def test_bank_follows_the_adaptive_filter_when_the_file_is_wrong() -> None:
         cornering_stiffness_rear=0.7 * t.cornering_stiffness_rear))
     rec = sideslip.simulate("step", vehicle=soft, seed=0)
     bank = run_robust(rec, VEHICLE)
-    adaptive = run_robust(rec, VEHICLE, config=RobustConfig.robust(model_bank=False))
+    adaptive = run_robust(rec, VEHICLE, config=RobustConfig(model_bank=False))
     w = np.asarray(bank["adaptive_probability"])
     turning = rec.t > 3.0
     assert w[turning].mean() > 0.95
@@ -109,7 +109,7 @@ def test_bank_leans_on_the_file_when_it_is_right() -> None:
     # to explain but the model's own errors, and the fixed twin predicts the data as well
     rec = sideslip.simulate("paper-sine", vehicle=VEHICLE, seed=1)
     bank = run_robust(rec, VEHICLE)
-    adaptive = run_robust(rec, VEHICLE, config=RobustConfig.robust(model_bank=False))
+    adaptive = run_robust(rec, VEHICLE, config=RobustConfig(model_bank=False))
     w = np.asarray(bank["adaptive_probability"])[np.asarray(bank.valid, bool)]
     assert w.mean() < 0.5
     assert _rmse_deg(bank, rec) < _rmse_deg(adaptive, rec)

@@ -12,17 +12,20 @@ import pytest
 import sideslip
 from estimate_checks import assert_all_finite
 from recordings import kinematic_recording_with_pose
-from sideslip.estimators.adaptive import AdaptationConfig, excitation
+from sideslip.estimators.adaptive import MIN_YAW_ACCEL, AdaptationConfig, excitation
 from sideslip.estimators.gnss import pose_noise, pose_track
 from sideslip.estimators.robust_config import (
+    INIT_POSITION_STD,
     NO_POSE_ADAPTATION,
-    POSE_ADAPTATION,
+    STALE_FIX_AGE,
     BetaTerms,
+    PoseFree,
     RobustConfig,
     RobustReason,
 )
 from sideslip.estimators.robust_filter import PoseSample, RobustFilter, run_robust
 from sideslip.estimators.robust_model import (
+    STIFFNESS_EXPONENT,
     ModelOptions,
     RobustModel,
     dugoff_lateral_force,
@@ -35,9 +38,9 @@ from sideslip.recording import Recording
 from vehicle_variants import stiffer
 
 VEHICLE = load_vehicle("punto")
-NO_GNSS = RobustConfig.robust(use_gnss=False)
+NO_GNSS = RobustConfig(use_gnss=False)
 #: The adaptive filter alone (the robust default runs it in a bank with a fixed-parameter twin)
-ADAPTIVE = RobustConfig.robust(model_bank=False)
+ADAPTIVE = RobustConfig(model_bank=False)
 
 
 @functools.cache
@@ -80,7 +83,7 @@ def test_load_stiffness_is_nominal_at_fz0_and_degressive(form: str) -> None:
 
 def test_power_law_default_and_constant_option() -> None:
     opt = ModelOptions()
-    assert opt.stiffness_load == "power" and opt.stiffness_exponent == 0.7
+    assert opt.stiffness_load == "power" and STIFFNESS_EXPONENT == 0.7
     np.testing.assert_allclose(stiffness_factor(np.array([8000.0]), 4000.0, opt), 2.0**0.7)
     np.testing.assert_array_equal(
         stiffness_factor(np.array([100.0, 4000.0, 9000.0]), 4000.0, ModelOptions.paper()), 1.0)
@@ -148,8 +151,6 @@ def test_magic_curve_is_the_default_and_the_paper_keeps_dugoff() -> None:
                                dugoff_lateral_force(small, 4000.0, 60000.0, 0.9), rtol=1e-3)
     with pytest.raises(ValueError):
         ModelOptions(lateral_curve="brush")  # type: ignore[arg-type]
-    with pytest.raises(ValueError):
-        ModelOptions(magic_shape=0.9)
 
 
 def test_model_batch_matches_single_states() -> None:
@@ -202,7 +203,8 @@ def test_adaptive_states_freeze_on_straight_driving() -> None:
 
 #: The quasi-steady gate of the stiffness scales (an option; the robust default adapts the
 #: yaw inertia instead and has no such gate)
-QUASI_STEADY = RobustConfig.robust(adaptation=AdaptationConfig())
+QUASI = AdaptationConfig(yaw_inertia=False, max_yaw_accel=0.5)
+QUASI_STEADY = RobustConfig(adaptation=QUASI)
 
 
 def test_quasi_steady_gate_freezes_stiffness_in_yaw_transients() -> None:
@@ -212,7 +214,7 @@ def test_quasi_steady_gate_freezes_stiffness_in_yaw_transients() -> None:
     exc = est.extras["excitation"][:, 0].astype(bool)
     # the truth's yaw acceleration, by finite differences of the true yaw rate
     yaw_acc = np.gradient(rec["true_yaw_rate"], rec.t)
-    gate = AdaptationConfig().max_yaw_accel
+    gate = QUASI.max_yaw_accel
     fast = np.abs(yaw_acc) > 1.5 * gate
     steady = (np.abs(yaw_acc) < 0.3 * gate) & (np.abs(rec["true_ay"]) > 2.0)
     assert fast.sum() >= 10 and steady.sum() > 100
@@ -221,7 +223,7 @@ def test_quasi_steady_gate_freezes_stiffness_in_yaw_transients() -> None:
 
 
 def test_excitation_test() -> None:
-    cfg = AdaptationConfig()
+    cfg = QUASI
     x = np.zeros(8)
     x[1] = 20.0
     fz = np.full(4, 4000.0)
@@ -240,10 +242,10 @@ def test_excitation_test() -> None:
     assert not e.stiffness and not e.friction
     assert excitation(x, fz, 0.9, cfg, yaw_accel=0.5 * cfg.max_yaw_accel).stiffness
     # the yaw-inertia scale: only in yaw transients, only when moving
-    assert not excitation(x, fz, 0.9, cfg, yaw_accel=0.5 * cfg.min_yaw_accel).yaw_inertia
-    assert excitation(x, fz, 0.9, cfg, yaw_accel=-2.0 * cfg.min_yaw_accel).yaw_inertia
+    assert not excitation(x, fz, 0.9, cfg, yaw_accel=0.5 * MIN_YAW_ACCEL).yaw_inertia
+    assert excitation(x, fz, 0.9, cfg, yaw_accel=-2.0 * MIN_YAW_ACCEL).yaw_inertia
     x[1] = 3.0
-    assert not excitation(x, fz, 0.9, cfg, yaw_accel=2.0 * cfg.min_yaw_accel).yaw_inertia
+    assert not excitation(x, fz, 0.9, cfg, yaw_accel=2.0 * MIN_YAW_ACCEL).yaw_inertia
 
 
 def _iz_scaled(factor: float) -> sideslip.VehicleParams:
@@ -259,7 +261,7 @@ def _yaw_inertia_scale(factor: float) -> tuple[float, float, float]:
     est = run_robust(rec, VEHICLE)
     exc = est.extras["excitation"][:, 2].astype(bool)
     yaw_acc = np.abs(np.gradient(rec["true_yaw_rate"], rec.t))
-    gate = AdaptationConfig().min_yaw_accel
+    gate = MIN_YAW_ACCEL
     return (float(est["yaw_inertia_scale"][-1]), float(exc[yaw_acc > 2.0 * gate].mean()),
             float(exc[rec.t < 0.9].mean()))
 
@@ -325,7 +327,7 @@ def test_gnss_at_a_lower_rate_uses_fresh_fixes_only() -> None:
 def test_a_restart_widens_a_held_fix_by_how_far_the_car_can_have_moved() -> None:
     """Initial pose variance: the fix's R and the extra init std, plus (Vx age)^2 on X, Y and
     (r age)^2 on psi for a fix that is not fresh on the restarting sample."""
-    f = RobustFilter(VEHICLE, NoiseSpec(), RobustConfig.robust())
+    f = RobustFilter(VEHICLE, NoiseSpec(), RobustConfig())
     cfg, lay = f.config, f.layout
     u = np.array([0.02, 4000.0, 4000.0, 3500.0, 3500.0])
     z = np.array([0.3, 15.0, 0.0, 4.5])  # r [rad/s], Vx [m/s], ax, ay
@@ -333,7 +335,7 @@ def test_a_restart_widens_a_held_fix_by_how_far_the_car_can_have_moved() -> None
     fresh = dataclasses.replace(held, heading=True, position=True)
     p_fresh = f.initial_state(u, z, fresh).P
     p_held = f.initial_state(u, z, held).P
-    age = cfg.stale_fix_age
+    age = STALE_FIX_AGE
     assert age == 0.2
     assert p_held[lay.pos_x, lay.pos_x] - p_fresh[lay.pos_x, lay.pos_x] == pytest.approx(
         (15.0 * age) ** 2, rel=1e-12)  # 3 m: a 10 Hz fix at 15 m/s is up to 1.5 m behind
@@ -343,7 +345,7 @@ def test_a_restart_widens_a_held_fix_by_how_far_the_car_can_have_moved() -> None
         pytest.approx((0.3 * age) ** 2, rel=1e-12)
     assert p_fresh[lay.pos_x, lay.pos_x] == pytest.approx(
         pose_noise(NoiseSpec(), heading_floor=cfg.heading_floor,
-                   position_floor=cfg.position_floor)[1] ** 2 + cfg.init_position_std**2,
+                   position_floor=cfg.position_floor)[1] ** 2 + INIT_POSITION_STD**2,
         rel=1e-12)
     np.testing.assert_array_equal(f.initial_state(u, z, held).x, f.initial_state(u, z, fresh).x)
 
@@ -354,15 +356,16 @@ def test_without_the_pose_the_stiffness_level_does_not_run_away() -> None:
     gates let the rear one run further (measured 1.39), and beta better than the EKF's."""
     suv = load_vehicle("suv")
     rec = sideslip.simulate("circle", vehicle=suv, seed=0)
-    cfg = RobustConfig.robust(use_gnss=False)
+    cfg = RobustConfig(use_gnss=False)
     assert RobustFilter(suv, config=cfg, with_pose=False).adaptation == NO_POSE_ADAPTATION
-    assert RobustFilter(suv, with_pose=True).adaptation == POSE_ADAPTATION
+    assert RobustFilter(suv, with_pose=True).adaptation == AdaptationConfig()
     single = run_robust(rec, suv, config=dataclasses.replace(cfg, model_bank=False))
     assert single["stiffness_scale_rear"].max() < 1.3
     assert single["stiffness_scale_front"].max() < 1.3
+    # without the pose, the pose filter's gates of the parameter block of three (mu, k_f, k_r)
+    pose_gates = PoseFree(adaptation=QUASI)
     old = run_robust(rec, suv, config=dataclasses.replace(cfg, model_bank=False,
-                                                          adaptation=AdaptationConfig(),
-                                                          adaptation_without_pose=None))
+                                                          pose_free=pose_gates))
     assert old["stiffness_scale_rear"].max() > single["stiffness_scale_rear"].max() + 0.05
     est = run_robust(rec, suv, config=cfg)
     # measured 0.118 vs 0.127 deg (seed 0; the grid's 5 seeds: 0.093 vs 0.128)
@@ -396,7 +399,7 @@ def test_nis_monitor_flags_an_injected_break_and_recovers() -> None:
     assert not alarm[t > 6.5].any()  # recovered: no alarms long after the break
     err = np.abs(np.degrees(est["beta"] - rec["true_beta"]))
     assert err[t > 7.0].max() < 0.25  # measured 0.20 deg
-    off = run_robust(bad, VEHICLE, config=RobustConfig.robust(nis_monitor=False))
+    off = run_robust(bad, VEHICLE, config=RobustConfig(nis_monitor=False))
     assert not (off["reason"] == RobustReason.NIS_ALARM).any()
 
 
@@ -488,12 +491,12 @@ def test_step_is_pure() -> None:
 
 
 def test_config_validation_names_the_field() -> None:
-    with pytest.raises(ValueError, match="nis_window"):
-        RobustConfig(nis_window=-1.0)
-    with pytest.raises(ValueError, match="stiffness_exponent"):
-        ModelOptions(stiffness_exponent=1.5)
-    with pytest.raises(ValueError, match="stiffness_rate"):
-        AdaptationConfig(stiffness_rate=float("nan"))
+    with pytest.raises(ValueError, match="heading_noise"):
+        RobustConfig(heading_noise=-1.0)
+    with pytest.raises(ValueError, match="stiffness_load"):
+        ModelOptions(stiffness_load="cubic")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="max_yaw_accel"):
+        AdaptationConfig(max_yaw_accel=float("nan"))
     # the filter decides the yaw-inertia block from the adaptation in use: a value in the
     # model options would be overwritten, so it is refused rather than ignored
     with pytest.raises(ValueError, match="adaptation.yaw_inertia"):

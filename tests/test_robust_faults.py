@@ -51,7 +51,7 @@ def test_spikes_are_rejected_and_cost_nothing() -> None:
 
 
 def test_a_long_spike_is_rejected_for_a_glitch_time_then_used() -> None:
-    """Beyond the gate for longer than max_outlier_time (0.2 s) an output is used again: this
+    """Beyond the gate for longer than MAX_OUTLIER_TIME (0.2 s) an output is used again: this
     filter expects its model to be wrong, so persistent large innovations are the model's."""
     short, err = _errors(inject(_clean(), "yaw_rate", "spike", 4.0, 0.1, math.radians(20.0)))
     window = (_clean().t >= 4.0) & (_clean().t < 4.1)
@@ -78,7 +78,7 @@ def test_a_dropout_is_masked_and_flagged(channel: str) -> None:
 def test_a_steer_gap_is_a_prediction_then_reacquired_or_restarted(duration: float,
                                                                   after_max: float) -> None:
     """A gap is ``valid = 0`` (GAP); up to 0.2 s without a measurement the filter re-acquires
-    (SETTLING for as long as the gap lasted, at most settle_time), beyond it restarts with the
+    (SETTLING for as long as the gap lasted, at most SETTLE_TIME), beyond it restarts with the
     learned parameters. Measured max |error| after the gap: 0.077 / 0.076 / 0.181 deg (a
     0.5 s gap re-acquired instead of restarted: 0.39 deg)."""
     rec = inject(_clean(), "steer", "dropout", 4.0, duration, 0.0)

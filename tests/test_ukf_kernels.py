@@ -123,14 +123,15 @@ def _heading_wrap() -> Recording:
 
 
 def _robust(**changes) -> RobustConfig:
-    return RobustConfig.robust(**changes)
+    return RobustConfig(**changes)
 
 
 CASES = {
     "robust-pose": (lambda: _sim("paper-sine"), _robust()),
     "robust-no-pose": (lambda: _sim("paper-sine"), _robust(use_gnss=False)),
     # the pose with the parameter block of three (no yaw inertia), the quasi-steady gate on
-    "pose-quasi-steady": (lambda: _sim("paper-sine"), _robust(adaptation=AdaptationConfig())),
+    "pose-quasi-steady": (lambda: _sim("paper-sine"), _robust(
+        adaptation=AdaptationConfig(yaw_inertia=False, max_yaw_accel=0.5))),
     "ukf": (lambda: _sim("paper-sine"), RobustConfig.ukf()),
     "robust-20Hz": (lambda: _sim("slalom", rate=20.0), _robust()),
     "gnss-10Hz": (lambda: _sim("step", gnss_rate=10.0), _robust()),
@@ -142,15 +143,12 @@ CASES = {
     "non-finite-10Hz": (lambda: _sim("lane-change", gnss_rate=10.0), _robust()),
     "half-yaw-inertia": (lambda: _sim("paper-sine", seed=1, yaw_inertia=0.5), _robust()),
     "per-axle": (lambda: _sim("sine-dwell"), _robust(model=ModelOptions(stiffness_split="axle"))),
+    # the pose with the parameter block of three and no gate on the stiffness scales
     "dugoff-pacejka": (lambda: _sim("sine-dwell"), _robust(
         model=ModelOptions(lateral_curve="dugoff", stiffness_load="pacejka",
                            relaxation_follows_stiffness=False),
-        lateral_model_error=0.05,
-        adaptation=AdaptationConfig(max_yaw_accel=math.inf, friction_steady=False,
-                                    min_utilisation=0.3))),
-    "fixed-curved-magic": (lambda: _sim("lane-change"), _robust(
-        model=ModelOptions(adaptive=False, magic_curvature=-0.5), nis_window=0.05)),
-    "negative-centre-weight": (lambda: _sim("lane-change"), _robust(sigma_alpha=0.8)),
+        adaptation=AdaptationConfig(yaw_inertia=False))),
+    "fixed-magic": (lambda: _sim("lane-change"), _robust(model=ModelOptions(adaptive=False))),
     "faults": (_faulty, _robust()),
 }
 

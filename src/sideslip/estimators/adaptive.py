@@ -99,6 +99,7 @@ grid's hard cells (mean 0.061-0.064 vs 0.063-0.065 deg, fewer cells lost to the 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,68 +108,91 @@ from numpy.typing import NDArray
 from sideslip._jit import inline_kernel
 from sideslip.estimators.robust_model import Layout
 from sideslip.estimators.state import State
-from sideslip.params._checks import check_positive
 
 Array = NDArray[np.float64]
 
 
+#: Random-walk intensities of ln k (front and rear), ln mu and ln s_Iz while excited
+#: [1/sqrt(s)]: a 2 %/sqrt(s) drift, slow against the maneuvers and fast against tire warm-up,
+#: wear and a change of road over tens of seconds. Measured on the robustness grid: 0.05 let mu
+#: wander in steady turns and widened beta_std without improving beta; 0.01 was worse (mean
+#: 0.07 against 0.065 deg on 23 hard cells).
+STIFFNESS_RATE = FRICTION_RATE = YAW_INERTIA_RATE = 0.02
+
+#: Initial std of ln k and ln mu [-] (x1.28 and x1.42 at 1 sigma: a car's real stiffness is
+#: commonly 0.7-1.4 times its file, inside 2 sigma; a wet road halves mu). A 0.35 stiffness
+#: prior let the scales run from 1 where the file is right (k 0.88 on the nominal paper-sine);
+#: 0.25 measured better on the grid's hard cells (0.061-0.064 against 0.063-0.065 deg).
+STIFFNESS_PRIOR_STD = 0.25
+FRICTION_PRIOR_STD = 0.35
+
+#: Initial std of ln s_Iz [-] (x1.22 at 1 sigma: a file's Iz is an estimate itself).
+YAW_INERTIA_PRIOR_STD = 0.2
+
+#: |r Vx| of the estimate from which the stiffness scales are excited [m/s^2] (~0.05 g: below
+#: it the slip angles are noise-level). 1.0 kept the grid's circle (6 m/s, 0.9 m/s^2) from
+#: adapting for 8 s; 0.5 brought the grid's mean from 0.042 to 0.040 deg and its lowest
+#: coverage from 86 to 89 % (0.3: as 0.5).
+MIN_LATERAL_ACCEL = 0.5
+
+#: Vx below which nothing is excited [m/s].
+EXCITATION_MIN_SPEED = 5.0
+
+#: max |Fy| / (mu Fz) of the estimate from which mu is excited [-]: Dugoff's force does not
+#: depend on mu up to 0.5 utilisation, and the filter reads the utilisation with its own mu, so
+#: on a road of half the file's grip it reads half the real one. 0.55 kept the gate shut on the
+#: circle at mu 0.5 until the front axle saturated (mu then collapsed to 0.13, beta 1.8 deg
+#: off); 0.45 brought those cells from 0.18 to 0.10 deg and the grid from 0.046 to 0.042 deg.
+MIN_UTILISATION = 0.45
+
+#: The quasi-steady gate (``max_yaw_accel``), where it is on, holds mu too: in a yaw transient
+#: a wrong Iz is otherwise explained by a wrong grip as well.
+FRICTION_STEADY = True
+
+#: |Mz| / (s_Iz Iz) of the estimate from which the yaw-inertia scale is excited [rad/s^2]: in
+#: steady cornering r' = 0 and Iz is unobservable.
+MIN_YAW_ACCEL = 0.5
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AdaptationConfig:
-    """Process noise, priors and the excitation test of the adapted parameters (module doc).
+    """The excitation gates of the adapted parameters that differ with and without the pose
+    (module docstring): the defaults are the robust method's with the pose (the yaw-inertia
+    scale adapted, no quasi-steady gate); ``RobustConfig.pose_free`` holds the ones without it.
+    The random walks, priors and the other thresholds are module constants
+    (:data:`STIFFNESS_RATE`, :data:`MIN_LATERAL_ACCEL`, ...).
 
     Parameters
     ----------
-    stiffness_rate, friction_rate : float
-        Random-walk intensities of ln k and ln mu while excited [1/sqrt(s)].
-    stiffness_prior_std, friction_prior_std : float
-        Initial std of ln k and ln mu [-].
-    min_lateral_accel : float
-        |r Vx| of the estimate from which the stiffness scales are excited [m/s^2].
-    min_speed : float
-        Vx below which nothing is excited [m/s].
-    min_utilisation : float
-        max |Fy| / (mu Fz) from which mu is excited [-].
     max_stiffness_utilisation : float
         Linear-range gate of the stiffness scales: excited only while max |Fy| / (mu Fz) of
-        the estimate is at most this [-] (default ``inf``, no gate: 0.4-0.5 was measured
-        worse, it leaves k too few samples; docs/robust.md).
+        the estimate is at most this [-] (``inf``: no gate, the default with the pose; 0.4-0.5
+        was measured worse there, it leaves k too few samples; docs/robust.md).
     max_yaw_accel : float
-        Quasi-steady gate of the stiffness scales: excited only while the yaw acceleration of
-        the estimate, |Mz| / Iz from the force states, is at most this [rad/s^2]
-        (``inf``: no gate; module docstring).
-    friction_steady : bool
-        Apply the quasi-steady gate to mu as well.
+        Quasi-steady gate of the stiffness scales (and mu, :data:`FRICTION_STEADY`): excited
+        only while the yaw acceleration of the estimate, |Mz| / Iz from the force states, is at
+        most this [rad/s^2] (``inf``: no gate, the default; module docstring).
     yaw_inertia : bool
         Adapt the yaw-inertia scale s_Iz (a state of the parameter block; module docstring).
-    yaw_inertia_rate : float
-        Random-walk intensity of ln s_Iz while excited [1/sqrt(s)].
-    yaw_inertia_prior_std : float
-        Initial std of ln s_Iz [-].
-    min_yaw_accel : float
-        Transient gate of s_Iz: excited only while the yaw acceleration of the estimate is at
-        least this [rad/s^2] (and the speed at least ``min_speed``).
     """
 
-    stiffness_rate: float = 0.02
-    friction_rate: float = 0.02
-    stiffness_prior_std: float = 0.25
-    friction_prior_std: float = 0.35
-    min_lateral_accel: float = 0.5
-    min_speed: float = 5.0
-    min_utilisation: float = 0.45
-    max_stiffness_utilisation: float = float("inf")
-    max_yaw_accel: float = 0.5
-    friction_steady: bool = True
-    yaw_inertia: bool = False
-    yaw_inertia_rate: float = 0.02
-    yaw_inertia_prior_std: float = 0.2
-    min_yaw_accel: float = 0.5
+    max_stiffness_utilisation: float = math.inf
+    max_yaw_accel: float = math.inf
+    yaw_inertia: bool = True
+
+    # the constants under the names parameter_noise and parameter_prior read: class
+    # attributes, not fields (unannotated), so not settings
+    stiffness_rate, friction_rate = STIFFNESS_RATE, FRICTION_RATE
+    yaw_inertia_rate = YAW_INERTIA_RATE
+    stiffness_prior_std, friction_prior_std = STIFFNESS_PRIOR_STD, FRICTION_PRIOR_STD
+    yaw_inertia_prior_std = YAW_INERTIA_PRIOR_STD
 
     def __post_init__(self) -> None:
-        for name in ("stiffness_rate", "friction_rate", "stiffness_prior_std",
-                     "friction_prior_std", "min_lateral_accel", "min_speed", "min_utilisation",
-                     "yaw_inertia_rate", "yaw_inertia_prior_std", "min_yaw_accel"):
-            check_positive("AdaptationConfig", name, getattr(self, name), allow_zero=True)
+        for name in ("max_stiffness_utilisation", "max_yaw_accel"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+                raise ValueError(f"AdaptationConfig.{name} must be a number >= 0 (inf: no "
+                                 f"gate), got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,10 +231,9 @@ def excitation(x: Array, fz: Array, mu: float, config: AdaptationConfig,
     fy = np.abs(x[int(State.FY_FL):int(State.FY_RR) + 1])
     grip = mu * np.maximum(fz, 1.0)
     util = float(np.max(fy / grip))
-    c = config
     stiff, fric, inertia = excitation_gates(
-        vx, lat, util, yaw_accel, c.min_speed, c.min_lateral_accel, c.max_yaw_accel,
-        c.max_stiffness_utilisation, c.min_utilisation, c.friction_steady, c.min_yaw_accel)
+        vx, lat, util, yaw_accel, EXCITATION_MIN_SPEED, MIN_LATERAL_ACCEL, config.max_yaw_accel,
+        config.max_stiffness_utilisation, MIN_UTILISATION, FRICTION_STEADY, MIN_YAW_ACCEL)
     return Excitation(stiffness=stiff, friction=fric, lateral_accel=lat, utilisation=util,
                       yaw_inertia=inertia)
 

@@ -77,7 +77,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sideslip._jit import njit
-from sideslip.estimators.robust_config import BetaTerms, RobustConfig
+from sideslip.estimators.robust_config import (
+    BETA_CORRECTION_SMOOTHING,
+    BETA_RATE_SMOOTHING,
+    BetaTerms,
+    RobustConfig,
+)
 from sideslip.estimators.robust_model import Layout
 from sideslip.estimators.state import Input, State
 from sideslip.estimators.ukf_carry import FilterRun
@@ -246,22 +251,20 @@ def beta_variance(run: FilterRun, beta: Array, t_prev: float | None, carry: Budg
     if terms.by_hypothesis and run.bank_weight is not None and run.bank_diff is not None:
         spread = bank_spread(run.bank_weight, jac, run.bank_diff)
         timing_weight = run.bank_weight
+    # the part the friction state (or the parameter block) explains, and D, at full scale
     var = (cfg.beta_noise_scale**2 * np.maximum(propagated - friction - spread, 0.0)
-           + cfg.beta_friction_scale**2 * friction + spread
-           + (terms.consider * beta) ** 2 + cfg.beta_std_floor**2)
+           + friction + spread + (terms.consider * beta) ** 2)
     rate_prev, corr_prev, beta_prev = carry
     t0 = math.nan if t_prev is None else t_prev
     if terms.rate > 0.0 or terms.correction > 0.0:
         raw = beta_rate(xs, run.u[:, Input.STEER], mass, cfg.base.min_speed)
         if terms.rate > 0.0:
-            rate = raw
-            if cfg.beta_rate_smoothing > 0.0:
-                rate = lowpass(raw, run.t, cfg.beta_rate_smoothing, t0, rate_prev)
+            rate = lowpass(raw, run.t, BETA_RATE_SMOOTHING, t0, rate_prev)
             var += timing_weight * (terms.rate * rate) ** 2
             rate_prev = float(rate[-1]) if rate.size else rate_prev
         if terms.correction > 0.0:
             corr = lowpass(correction_rate(beta, raw, run.t, t0, beta_prev), run.t,
-                           cfg.beta_correction_smoothing, t0, corr_prev)
+                           BETA_CORRECTION_SMOOTHING, t0, corr_prev)
             var += (terms.correction * corr) ** 2
             corr_prev = float(corr[-1]) if corr.size else corr_prev
     if beta.size:

@@ -33,33 +33,61 @@ from sideslip.params.vehicle import VehicleParams
 VX_SOURCES: tuple[str, ...] = ("wheels", "vx")
 
 
+#: The filter restarts above ``min_speed + SPEED_HYSTERESIS`` [m/s] (:mod:`.paper_ekf`, "Low
+#: speed"): a car crawling at the threshold does not restart on every sample.
+SPEED_HYSTERESIS = 0.5
+
+#: Time after a (re)start during which samples are flagged ``valid = 0`` [s]: 25 samples at
+#: 100 Hz for the first measurements to settle the unmeasured states (Vy, the forces) from
+#: their initial covariance; after a gap, the longest re-acquisition with the gate open.
+SETTLE_TIME = 0.25
+
+#: Consecutive rejections of one output lasting longer than this reset the filter [s]
+#: (:mod:`.paper_ekf`, "Innovation gate"): a spike or a short fault is a few samples, a run of
+#: rejections longer than 0.2 s means the filter, not the sensor, is wrong.
+MAX_OUTLIER_TIME = 0.2
+
+#: Process noise on each Fy during a gap, as ``tire_force_noise`` [1/sqrt(s)] (20x it): the
+#: inputs are held there, so the forces may drift anywhere within the grip (:mod:`.paper_ekf`,
+#: "Gaps").
+GAP_FORCE_NOISE = 1.0
+
+#: Longest sub-step of the process model [s], and the bound on h omega_max of a sub-step [-]
+#: (explicit part stable below 2; :func:`.paper_model.substep_count`).
+MAX_SUBSTEP = 0.01
+SUBSTEP_STABILITY = 0.5
+
+#: Initial standard deviations of Vy [m/s], of each Fy [N] and (at least) of Fx_front [N]
+#: (:mod:`.tuning`, "Initial covariance"): Vy starts from the kinematic relation, the forces
+#: from the tire model at that state, both wide enough for the first samples to correct.
+INIT_VY_STD = 0.3
+INIT_FY_STD = 1000.0
+INIT_FX_STD = 500.0
+
+#: beta_std reported for parked samples [rad]: their beta is the kinematic one, which ignores
+#: the tires, and they are ``valid = 0``.
+LOW_SPEED_BETA_STD = math.radians(2.0)
+
+#: Loads below this give mu_y = 0 (a lifted wheel) [N] (:mod:`.friction_use`).
+MIN_LOAD = 50.0
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class EkfConfig:
-    """Settings of :class:`PaperEKF`: low-speed handling, gating, discretisation, Q/R budget.
+    """Settings of :class:`PaperEKF`: low-speed threshold, gating, the Q/R budget. What no user
+    tunes is a module constant with its reason (:data:`SPEED_HYSTERESIS`,
+    :data:`SETTLE_TIME`, :data:`MAX_SUBSTEP`, ...).
 
     Parameters
     ----------
     min_speed : float
         Measured Vx below which the filter parks [m/s] (module docstring).
-    speed_hysteresis : float
-        The filter restarts above ``min_speed + speed_hysteresis`` [m/s].
-    settle_time : float
-        Time after a (re)start during which samples are flagged ``valid = 0`` [s].
     gate_sigma : float
         Innovation gate: an output with |nu_i|/sqrt(S_ii) above this is rejected for the sample
         [-]; 0 disables the gate (module docstring: 5 sigma is one false alarm per ~1.2 h at
         4 outputs x 100 Hz).
-    max_outlier_time : float
-        Consecutive rejections of one output lasting longer than this reset the filter [s].
     max_blind_time : float
         Prediction without any accepted measurement for longer than this parks the filter [s].
-    gap_force_noise : float
-        Process noise on each Fy during a gap, as ``tire_force_noise`` [1/sqrt(s)]: the inputs
-        are held there, so the forces may drift anywhere within the grip (module docstring).
-    max_substep : float
-        Longest sub-step of the process model [s] (:func:`.paper_model.substep_count`).
-    substep_stability : float
-        Bound on h * omega_max of a sub-step [-] (explicit part stable below 2).
     yaw_accel_noise : float
         Process noise on r [rad/s^2 per sqrt(Hz)] (:mod:`.tuning`).
     body_accel_noise : float
@@ -73,12 +101,6 @@ class EkfConfig:
         Model-output floors added in quadrature to the sensor noise in R [rad/s], [m/s], [m/s^2].
     vx_channel_std : float
         std of a direct ``vx`` channel, used when the log has no wheel speeds [m/s].
-    init_vy_std, init_fy_std, init_fx_std : float
-        Initial standard deviations of Vy [m/s], each Fy [N] and Fx_front [N].
-    low_speed_beta_std : float
-        beta_std reported for parked samples [rad].
-    min_load : float
-        Loads below this give mu_y = 0 (a lifted wheel) [N].
     full_covariance_max_samples : int
         ``run`` stores the per-sample ``covariance`` (n, 8, 8) and ``innovation_cov`` (n, 4, 4)
         extras only for recordings of at most this many samples (640 B per sample; a 1-hour
@@ -87,14 +109,8 @@ class EkfConfig:
     """
 
     min_speed: float = 3.0
-    speed_hysteresis: float = 0.5
-    settle_time: float = 0.25
     gate_sigma: float = 5.0
-    max_outlier_time: float = 0.2
     max_blind_time: float = 1.0
-    gap_force_noise: float = 1.0
-    max_substep: float = 0.01
-    substep_stability: float = 0.5
     yaw_accel_noise: float = 0.02
     body_accel_noise: float = 0.05
     longitudinal_jerk: float = 2.0
@@ -103,22 +119,14 @@ class EkfConfig:
     vx_floor: float = 0.01
     accel_floor: float = 0.05
     vx_channel_std: float = 0.05
-    init_vy_std: float = 0.3
-    init_fy_std: float = 1000.0
-    init_fx_std: float = 500.0
-    low_speed_beta_std: float = math.radians(2.0)
-    min_load: float = 50.0
     full_covariance_max_samples: int = 100_000
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             check_positive("EkfConfig", f.name, getattr(self, f.name), allow_zero=True)
-        for name in ("min_speed", "max_substep", "substep_stability", "vx_floor",
-                     "accel_floor", "yaw_rate_floor"):
+        for name in ("min_speed", "vx_floor", "accel_floor", "yaw_rate_floor"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"EkfConfig.{name} must be > 0")
-        if self.substep_stability >= 2.0:
-            raise ValueError("EkfConfig.substep_stability must be < 2 (explicit part unstable)")
         if not isinstance(self.full_covariance_max_samples, int):
             raise ValueError("EkfConfig.full_covariance_max_samples must be an integer")
 
@@ -135,8 +143,8 @@ class PolicyParams(NamedTuple):
     min_speed : float
         Measured Vx below which a running filter parks [m/s].
     restart_speed : float
-        Measured Vx above which a parked filter restarts, ``min_speed + speed_hysteresis``
-        [m/s].
+        Measured Vx above which a parked filter restarts, ``min_speed`` +
+        :data:`SPEED_HYSTERESIS` [m/s].
     settle_time : float
         Time after a (re)start with ``valid = 0`` [s].
     gate_sigma : float
@@ -163,12 +171,13 @@ class EkfParams(NamedTuple):
     model : ModelParams
     policy : PolicyParams
     max_substep : float
-        Longest sub-step h_max [s]: min(``max_substep``, ``substep_stability`` / omega_max).
+        Longest sub-step h_max [s]: min(:data:`MAX_SUBSTEP`, :data:`SUBSTEP_STABILITY` /
+        omega_max).
     q_const : tuple of 8 float
         Constant process-noise intensities per state (:func:`.tuning.process_noise_intensity`);
         the Fy entries are unused.
     q_load, q_load_gap : float
-        Fy intensity per Fz^2 [1/s], while measuring and during a gap (``gap_force_noise``).
+        Fy intensity per Fz^2 [1/s], while measuring and during a gap (:data:`GAP_FORCE_NOISE`).
     r_diag : tuple of 4 float
         diag R [(rad/s)^2, (m/s)^2, (m/s^2)^2, (m/s^2)^2].
     p0_diag : tuple of 8 float
@@ -191,9 +200,9 @@ class EkfParams(NamedTuple):
 def policy_parameters(config: EkfConfig) -> PolicyParams:
     """The policy settings of an :class:`EkfConfig`."""
     return PolicyParams(min_speed=config.min_speed,
-                        restart_speed=config.min_speed + config.speed_hysteresis,
-                        settle_time=config.settle_time, gate_sigma=config.gate_sigma,
-                        max_outlier_time=config.max_outlier_time,
+                        restart_speed=config.min_speed + SPEED_HYSTERESIS,
+                        settle_time=SETTLE_TIME, gate_sigma=config.gate_sigma,
+                        max_outlier_time=MAX_OUTLIER_TIME,
                         max_blind_time=config.max_blind_time)
 
 
@@ -222,8 +231,8 @@ def noise_matrices(vehicle: VehicleParams, noise: NoiseSpec, config: EkfConfig,
     r = measurement_noise(noise, std, yaw_rate_floor=cfg.yaw_rate_floor, vx_floor=cfg.vx_floor,
                           accel_floor=cfg.accel_floor)
     p0 = initial_covariance(vehicle, noise, std, yaw_rate_floor=cfg.yaw_rate_floor,
-                            vx_floor=cfg.vx_floor, init_vy_std=cfg.init_vy_std,
-                            init_fy_std=cfg.init_fy_std, init_fx_std=cfg.init_fx_std)
+                            vx_floor=cfg.vx_floor, init_vy_std=INIT_VY_STD,
+                            init_fy_std=INIT_FY_STD, init_fx_std=INIT_FX_STD)
     q_const, q_load = process_noise_intensity(
         vehicle, yaw_accel_noise=cfg.yaw_accel_noise, body_accel_noise=cfg.body_accel_noise,
         longitudinal_jerk=cfg.longitudinal_jerk, tire_force_noise=cfg.tire_force_noise)
@@ -253,7 +262,7 @@ def ekf_parameters(vehicle: VehicleParams, noise: NoiseSpec | None = None,
     r0, r1, r2, r3 = (float(v) for v in np.diag(r))
     return EkfParams(
         model=model_parameters(model), policy=policy_parameters(cfg),
-        max_substep=min(cfg.max_substep, cfg.substep_stability / model.omega_max),
+        max_substep=min(MAX_SUBSTEP, SUBSTEP_STABILITY / model.omega_max),
         q_const=tuple(float(v) for v in q_const), q_load=q_load,
-        q_load_gap=(cfg.gap_force_noise * model.friction) ** 2, r_diag=(r0, r1, r2, r3),
-        p0_diag=tuple(float(v) for v in np.diag(p0)), low_speed_beta_std=cfg.low_speed_beta_std)
+        q_load_gap=(GAP_FORCE_NOISE * model.friction) ** 2, r_diag=(r0, r1, r2, r3),
+        p0_diag=tuple(float(v) for v in np.diag(p0)), low_speed_beta_std=LOW_SPEED_BETA_STD)

@@ -17,13 +17,22 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.beta_budget import BudgetCarry, beta_variance
-from sideslip.estimators.ekf_params import EkfConfig
+from sideslip.estimators.ekf_params import LOW_SPEED_BETA_STD, MIN_LOAD, EkfConfig
 from sideslip.estimators.ekf_sample import EkfOutputs
 from sideslip.estimators.filter_policy import REASON_CODES
 from sideslip.estimators.friction_use import friction_use
 from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.robust_config import BetaTerms, RobustConfig, RobustReason
-from sideslip.estimators.robust_model import RobustModel, split_exponent
+from sideslip.estimators.robust_model import (
+    MU_MAX,
+    MU_MIN,
+    SCALE_MAX,
+    SCALE_MIN,
+    YAW_INERTIA_MAX,
+    YAW_INERTIA_MIN,
+    RobustModel,
+    split_exponent,
+)
 from sideslip.estimators.robust_state import RobustInputs
 from sideslip.estimators.state import FY, FY_LEFT, FY_RIGHT, FZ, N_OUTPUTS, N_STATES, Input, State
 from sideslip.estimators.ukf import SigmaWeights
@@ -227,7 +236,7 @@ def ekf_estimates(t: Array, u: Array, out: EkfOutputs, vehicle: VehicleParams,
     :class:`.ekf_sample.EkfOutputs`, and what the metadata names (Vx ``source``, ``backend``).
 
     beta = atan2(Vy, Vx) with beta_std from P's (Vx, Vy) block while running, the kinematic
-    atan(b tan(delta)/L) with ``low_speed_beta_std`` while parked.
+    atan(b tan(delta)/L) with :data:`.ekf_params.LOW_SPEED_BETA_STD` while parked.
     """
     cfg = config
     active = out.active
@@ -238,9 +247,9 @@ def ekf_estimates(t: Array, u: Array, out: EkfOutputs, vehicle: VehicleParams,
     # d beta / d(Vx, Vy) = (-Vy, Vx) / V^2
     beta_var = (vy**2 * std[:, State.VX] ** 2 - 2.0 * vx * vy * out.cross[:, 0]
                 + vx**2 * std[:, State.VY] ** 2) / (v2 * v2)
-    beta_std = np.where(active, np.sqrt(np.maximum(beta_var, 0.0)), cfg.low_speed_beta_std)
+    beta_std = np.where(active, np.sqrt(np.maximum(beta_var, 0.0)), LOW_SPEED_BETA_STD)
     cols = estimate_columns(t, u, xs, std, out.cross[:, 1:], beta, beta_std, out, vehicle,
-                            noise.accel_std, cfg.min_load)
+                            noise.accel_std, MIN_LOAD)
     metadata = {"method": "ekf", "vehicle": vehicle.name, "config": cfg.as_dict(),
                 "noise": {f.name: getattr(noise, f.name)
                           for f in dataclasses.fields(noise)},
@@ -270,21 +279,19 @@ def robust_estimates(run: FilterRun, t_prev: float | None, carry: BudgetCarry, *
     beta = reported_beta(xs, active, u[:, Input.STEER], veh)
     beta_var, carry = beta_variance(run, beta, t_prev, carry, config=cfg, layout=lay,
                                     terms=terms, mass=model.mass)
-    beta_std = np.where(active, np.sqrt(np.maximum(beta_var, 0.0)),
-                        cfg.base.low_speed_beta_std)
+    beta_std = np.where(active, np.sqrt(np.maximum(beta_var, 0.0)), LOW_SPEED_BETA_STD)
     cols = estimate_columns(t, u, xs, std, ps[:, FY_LEFT, FY_RIGHT], beta, beta_std, run,
-                            veh, noise.accel_std, cfg.base.min_load,
+                            veh, noise.accel_std, MIN_LOAD,
                             split_exponent(model.options))
-    opt = model.options
     if lay.adaptive:
-        cols["friction_est"] = np.clip(np.exp(xs[:, lay.log_mu]), opt.mu_min, opt.mu_max)
+        cols["friction_est"] = np.clip(np.exp(xs[:, lay.log_mu]), MU_MIN, MU_MAX)
         cols["stiffness_scale_front"] = np.clip(np.exp(xs[:, lay.log_stiffness_front]),
-                                                opt.scale_min, opt.scale_max)
+                                                SCALE_MIN, SCALE_MAX)
         cols["stiffness_scale_rear"] = np.clip(np.exp(xs[:, lay.log_stiffness_rear]),
-                                               opt.scale_min, opt.scale_max)
+                                               SCALE_MIN, SCALE_MAX)
     if lay.log_yaw_inertia >= 0:
         cols["yaw_inertia_scale"] = np.clip(np.exp(xs[:, lay.log_yaw_inertia]),
-                                            opt.yaw_inertia_min, opt.yaw_inertia_max)
+                                            YAW_INERTIA_MIN, YAW_INERTIA_MAX)
     metadata = {"method": cfg.method, "vehicle": veh.name, "config": cfg.as_dict(),
                 "noise": {f.name: getattr(noise, f.name)
                           for f in dataclasses.fields(noise)},

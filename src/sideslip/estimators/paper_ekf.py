@@ -91,6 +91,8 @@ from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.driver import BACKENDS, backend, check_rows, piece_backend, run_pieces
 from sideslip.estimators.ekf_params import (
+    MAX_SUBSTEP,
+    SUBSTEP_STABILITY,
     EkfConfig,
     EkfParams,
     NoiseMatrices,
@@ -311,8 +313,7 @@ class PaperEKF:
 
     def substeps(self, dt: float) -> int:
         """Sub-steps of the process model for a sample interval ``dt`` [s]."""
-        return substep_count(dt, self._model, self._config.max_substep,
-                             self._config.substep_stability)
+        return substep_count(dt, self._model, MAX_SUBSTEP, SUBSTEP_STABILITY)
 
     # --- the filter, one sample at a time ---------------------------------------------------
     def _one(self, mode: EkfMode, x: Any, p: Any, outlier_time: Any, u: Any, z: Any, dt: float,

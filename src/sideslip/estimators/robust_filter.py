@@ -5,7 +5,7 @@ Two configurations of one filter (:class:`RobustFilter`):
 * ``method="ukf"`` (:func:`run_ukf`, :meth:`RobustConfig.ukf`): the paper's model, state, Q and R
   exactly (:mod:`.paper_model`, :mod:`.tuning`), with the EKF's linearisation replaced by the
   unscented transform (:mod:`.ukf`). On a near-linear run it agrees with the EKF (tested).
-* ``method="robust"`` (:func:`run_robust`, :meth:`RobustConfig.robust`): the estimator for a car
+* ``method="robust"`` (:func:`run_robust`, ``RobustConfig()``): the estimator for a car
   that does not match its parameter file. On top of the UKF:
 
   - load-dependent cornering stiffness C_alpha(Fz) = C_alpha0 (Fz/Fz0)^0.7 (per tire, or
@@ -24,8 +24,9 @@ Two configurations of one filter (:class:`RobustFilter`):
     (``model_bank``).
 
 Time update: sigma points of (x, P) (:class:`.ukf.SigmaWeights`, alpha = 1, beta = 2,
-kappa = 0, all covariance weights positive), each propagated by the sub-stepped transition
-(:mod:`.robust_transition`), mean and covariance from the weights (:mod:`.sigma_points`), plus
+kappa = 0, all covariance weights positive; :data:`.robust_config.SIGMA_ALPHA`), each
+propagated by the sub-stepped transition (:mod:`.robust_transition`), mean and covariance from
+the weights (:mod:`.sigma_points`), plus
 Q_k = diag(q) dt (:func:`.robust_policy.process_noise`). Measurement update: y = [r, Vx, ax, ay]
 and the pose are *linear* in the state for a given input (H exact), so the update is the exact
 linear one in Joseph form, with the gain rows of the parameters the excitation test froze
@@ -47,10 +48,11 @@ model to be wrong (docs/robust.md, "Sensor faults").
 
 Low speed
 ---------
-The EKF's policy (:mod:`.paper_ekf`, ``EkfConfig.min_speed``/``speed_hysteresis``/
-``settle_time``): below 3 m/s of measured Vx the filter parks, reports the kinematic
-beta = atan(b tan(delta)/L) with ``valid = 0, reason = 1``, and restarts above 3.5 m/s. The
-adapted parameters and their covariance survive the parking; the pose follows the fixes.
+The EKF's policy (:mod:`.paper_ekf`, ``EkfConfig.min_speed``,
+:data:`.ekf_params.SPEED_HYSTERESIS`, :data:`.ekf_params.SETTLE_TIME`): below 3 m/s of measured
+Vx the filter parks, reports the kinematic beta = atan(b tan(delta)/L) with ``valid = 0,
+reason = 1``, and restarts above 3.5 m/s. The adapted parameters and their covariance survive
+the parking; the pose follows the fixes.
 """
 
 from __future__ import annotations
@@ -79,7 +81,16 @@ from sideslip.estimators.gnss import pose_noise
 from sideslip.estimators.kinematic import has_pose
 from sideslip.estimators.paper_ekf import piece_backend
 from sideslip.estimators.robust_bank import RobustBank
-from sideslip.estimators.robust_config import BetaTerms, RobustConfig, RobustReason
+from sideslip.estimators.robust_config import (
+    BANK_PRIOR,
+    SIGMA_ALPHA,
+    SIGMA_BETA,
+    SIGMA_KAPPA,
+    SWITCH_RATE,
+    BetaTerms,
+    RobustConfig,
+    RobustReason,
+)
 from sideslip.estimators.robust_model import Layout, RobustModel
 from sideslip.estimators.robust_params import RobustParams, resolved_model, robust_parameters
 from sideslip.estimators.robust_state import (
@@ -125,7 +136,7 @@ class RobustFilter:
     noise : NoiseSpec, optional
         Sensor noise (R of the vehicle and pose measurements).
     config : RobustConfig, optional
-        Default :meth:`RobustConfig.robust`.
+        Default ``RobustConfig()``, the robust method.
     vx_source : {"wheels", "vx"}
         Source of the measured Vx (sets its R).
     with_pose : bool
@@ -146,13 +157,12 @@ class RobustFilter:
                  with_pose: bool = True) -> None:
         self._vehicle = load_vehicle(vehicle)
         self._noise = NoiseSpec() if noise is None else noise
-        self._config = RobustConfig.robust() if config is None else config
+        self._config = RobustConfig() if config is None else config
         cfg = self._config
-        self._model, self._adaptation = resolved_model(self._vehicle, cfg, with_pose)
+        # the settings this filter runs: cfg, or without the pose block cfg.without_pose()
+        self._model, running = resolved_model(self._vehicle, cfg, with_pose)
         self._layout = self._model.layout
-        pose = self._layout.has_pose
-        self._beta_terms = (cfg.beta_terms if pose or cfg.beta_terms_without_pose is None
-                            else cfg.beta_terms_without_pose)
+        self._adaptation, self._beta_terms = running.adaptation, running.beta_terms
         if vx_source not in ("wheels", "vx"):
             raise SideslipError(f"vx_source must be 'wheels' or 'vx', got {vx_source!r}")
         self._vx_source = vx_source
@@ -160,8 +170,7 @@ class RobustFilter:
             self._vehicle, self._noise, cfg.base, vx_source)
         self._pose_std = pose_noise(self._noise, heading_floor=cfg.heading_floor,
                                     position_floor=cfg.position_floor)
-        self._weights = SigmaWeights.merwe(self._layout.n, cfg.sigma_alpha, cfg.sigma_beta,
-                                           cfg.sigma_kappa)
+        self._weights = SigmaWeights.merwe(self._layout.n, SIGMA_ALPHA, SIGMA_BETA, SIGMA_KAPPA)
         # the sample rate sizes the NIS window; :meth:`run` sets it from the log's rate, online
         # users get 100 Hz unless they call :meth:`set_rate`
         self._rate = 100.0
@@ -190,14 +199,14 @@ class RobustFilter:
 
     @property
     def adaptation(self) -> AdaptationConfig:
-        """The adaptation this filter runs: ``config.adaptation``, or
-        ``config.adaptation_without_pose`` without the pose block."""
+        """The adaptation this filter runs: ``config.adaptation``, or without the pose block
+        ``config.pose_free.adaptation`` (:meth:`RobustConfig.without_pose`)."""
         return self._adaptation
 
     @property
     def beta_terms(self) -> BetaTerms:
-        """The beta_std consider terms this filter reports with: the config's, or
-        ``config.beta_terms_without_pose`` without the pose block."""
+        """The beta_std consider terms this filter reports with: ``config.beta_terms``, or
+        without the pose block ``config.pose_free.beta_terms``."""
         return self._beta_terms
 
     @property
@@ -354,7 +363,7 @@ class RobustFilter:
         if cfg.model_bank and flt._layout.adaptive:
             # the twin has the same vehicle, Vx source and pose block: the same inputs
             bank = RobustBank(flt, flt.fixed_twin(), friction=flt._model.friction,
-                              prior=cfg.bank_prior, switch_rate=cfg.switch_rate)
+                              prior=BANK_PRIOR, switch_rate=SWITCH_RATE)
             runs = bank.passes(inputs, rows, threads=backend == "numba")
         else:
             runs = flt.passes(inputs, rows)
@@ -448,11 +457,11 @@ def run_robust(recording: Recording, vehicle: VehicleParams | str,
         Default: the paper's (never the recording's metadata; :func:`sideslip.estimate`
         passes the noise the log itself shows).
     config : RobustConfig, optional
-        Default :meth:`RobustConfig.robust`.
+        Default ``RobustConfig()``.
     backend : {"auto", "numba"}
         As for :meth:`RobustFilter.run`.
     """
-    cfg = RobustConfig.robust() if config is None else config
+    cfg = RobustConfig() if config is None else config
     return RobustFilter(vehicle, noise or NoiseSpec(), cfg).run(recording, backend=backend)
 
 
@@ -471,6 +480,6 @@ def run_robust_pieces(recording: Recording, vehicle: VehicleParams | str,
                       rows: int = 65_536, backend: str = "auto") -> Iterator[Estimates]:
     """:func:`run_robust` a piece of ``rows`` samples at a time
     (:meth:`RobustFilter.run_pieces`): the pieces, concatenated, are exactly its estimates."""
-    cfg = RobustConfig.robust() if config is None else config
+    cfg = RobustConfig() if config is None else config
     return RobustFilter(vehicle, noise or NoiseSpec(), cfg).run_pieces(recording, rows=rows,
                                                                             backend=backend)

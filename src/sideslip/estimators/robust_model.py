@@ -168,22 +168,43 @@ class Layout:
         return out
 
 
+#: p of the power law C_alpha(Fz) = C_alpha0 (Fz / Fz0)^p [-]: Pacejka's load curve (2012,
+#: Eq 4.E25) has the local exponent 0.38 / 0.60 / 0.72 at Fz0 for the published passenger-car
+#: p_Ky2 = 1.5 / 2 / 2.5; 0.7 is the upper middle of that and of the 0.7-0.8 often quoted (p = 0.3
+#: measured 0.065 against 0.063 deg on the grid's hard cells). PACEJKA_LOAD is p_Ky2 of the
+#: sin-atan law (``stiffness_load="pacejka"``), the middle of those sets.
+STIFFNESS_EXPONENT, PACEJKA_LOAD = 0.7, 2.0
+
+#: Shape C and curvature E of the Magic Formula curve [-]: C = 1.3, typical of side force
+#: (Bakker, Nyborg and Pacejka 1987; Pacejka 2012, ch. 4); E = -1 and 0.5 measured within seed
+#: noise of E = 0 on 24 hard cells of the grid (0.046, 0.043 against 0.044 deg).
+MAGIC_SHAPE, MAGIC_CURVATURE = 1.3, 0.0
+
+#: Clips of k_f, k_r, mu and s_Iz inside the model [-], so that a wild sigma point cannot make
+#: absurd tires: a car's stiffness is commonly 0.7-1.4 times its file and its Iz within a factor
+#: 2; mu 0.3 is packed snow (lower let mu explain a saturating axle by itself, :mod:`.adaptive`;
+#: ice, ~0.1, is outside the range), 1.6 above a road tire's peak on dry asphalt.
+SCALE_MIN, SCALE_MAX = 0.3, 3.0
+MU_MIN, MU_MAX = 0.3, 1.6
+YAW_INERTIA_MIN, YAW_INERTIA_MAX = 0.5, 2.0
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ModelOptions:
-    """Which extensions of the paper's model are on (module docstring).
+    """Which extensions of the paper's model are on (module docstring); their coefficients and
+    the parameters' clips are module constants (:data:`STIFFNESS_EXPONENT`, :data:`MU_MIN`).
 
     Parameters
     ----------
     stiffness_load : {"constant", "power", "pacejka"}
-        Load dependence of C_alpha: the paper's constant, (Fz/Fz0)^p, or the normalised sin-atan.
-    stiffness_exponent : float
-        p of the power law [-] (0 < p <= 1).
-    pacejka_load : float
-        p_Ky2 of the sin-atan form [-] (load of peak stiffness over Fz0).
+        Load dependence of C_alpha: the paper's constant, (Fz/Fz0)^p
+        (:data:`STIFFNESS_EXPONENT`), or the normalised sin-atan (:data:`PACEJKA_LOAD`).
     stiffness_split : {"tire", "axle"}
         ``"tire"`` (default): each tire's C_alpha follows its own Eq 1 load; ``"axle"``: both
         tires of an axle get the axle mean of g(Fz_l) and g(Fz_r), so lateral load transfer
         softens the axle (degressive law) without changing the left/right split of the force.
+    lateral_curve : {"dugoff", "magic"}
+        The steady lateral force: Dugoff's (the paper's) or the Magic Formula's shape.
     relaxation_follows_stiffness : bool
         sigma_i proportional to C_i (constant carcass lateral stiffness).
     pose, adaptive : bool
@@ -193,60 +214,33 @@ class ModelOptions:
         ``adaptive``; module docstring, "Adaptive parameters"). ``RobustFilter`` sets it from
         its ``AdaptationConfig.yaw_inertia`` (``RobustConfig`` refuses it set by hand, as it
         would be overwritten).
-    scale_min, scale_max : float
-        Clip of the stiffness scales k_f, k_r inside the model [-].
-    mu_min, mu_max : float
-        Clip of mu inside the model [-] (mu_min 0.3: wet asphalt is ~0.5, packed snow ~0.3;
-        lower let mu explain a saturating axle by itself, :mod:`.adaptive`; on ice, ~0.1,
-        lower it).
-    yaw_inertia_min, yaw_inertia_max : float
-        Clip of s_Iz inside the model [-].
     """
 
     stiffness_load: StiffnessLoad = "power"
-    stiffness_exponent: float = 0.7
-    pacejka_load: float = 2.0
     stiffness_split: StiffnessSplit = "tire"
     lateral_curve: LateralCurve = "magic"
-    magic_shape: float = 1.3
-    magic_curvature: float = 0.0
     relaxation_follows_stiffness: bool = True
     pose: bool = True
     adaptive: bool = True
     adaptive_yaw_inertia: bool = False
-    scale_min: float = 0.3
-    scale_max: float = 3.0
-    mu_min: float = 0.3
-    mu_max: float = 1.6
-    yaw_inertia_min: float = 0.5
-    yaw_inertia_max: float = 2.0
+
+    # the constants under the names the numpy model reads: class attributes, not fields
+    # (unannotated), so not settings
+    stiffness_exponent, pacejka_load = STIFFNESS_EXPONENT, PACEJKA_LOAD
+    magic_shape, magic_curvature = MAGIC_SHAPE, MAGIC_CURVATURE
+    scale_min, scale_max, mu_min, mu_max = SCALE_MIN, SCALE_MAX, MU_MIN, MU_MAX
+    yaw_inertia_min, yaw_inertia_max = YAW_INERTIA_MIN, YAW_INERTIA_MAX
 
     def __post_init__(self) -> None:
         if self.stiffness_load not in ("constant", "power", "pacejka"):
             raise ValueError("ModelOptions.stiffness_load must be 'constant', 'power' or "
                              f"'pacejka', got {self.stiffness_load!r}")
-        if not 0.0 < self.stiffness_exponent <= 1.0:
-            raise ValueError("ModelOptions.stiffness_exponent must be in (0, 1], "
-                             f"got {self.stiffness_exponent!r}")
         if self.stiffness_split not in ("tire", "axle"):
             raise ValueError("ModelOptions.stiffness_split must be 'tire' or 'axle', "
                              f"got {self.stiffness_split!r}")
         if self.lateral_curve not in ("dugoff", "magic"):
             raise ValueError("ModelOptions.lateral_curve must be 'dugoff' or 'magic', "
                              f"got {self.lateral_curve!r}")
-        if not 1.0 < self.magic_shape < 2.0:
-            raise ValueError(f"ModelOptions.magic_shape must be in (1, 2), got {self.magic_shape}")
-        if not self.magic_curvature < 1.0:
-            raise ValueError("ModelOptions.magic_curvature must be < 1, "
-                             f"got {self.magic_curvature}")
-        if not self.pacejka_load > 0.5:
-            raise ValueError(f"ModelOptions.pacejka_load must be > 0.5, got {self.pacejka_load}")
-        if not 0 < self.scale_min < 1 < self.scale_max:
-            raise ValueError("ModelOptions: need 0 < scale_min < 1 < scale_max")
-        if not 0 < self.mu_min < self.mu_max:
-            raise ValueError("ModelOptions: need 0 < mu_min < mu_max")
-        if not 0 < self.yaw_inertia_min < 1 < self.yaw_inertia_max:
-            raise ValueError("ModelOptions: need 0 < yaw_inertia_min < 1 < yaw_inertia_max")
 
     @classmethod
     def paper(cls) -> ModelOptions:

@@ -21,12 +21,54 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
-from sideslip.estimators.adaptive import AdaptationConfig
-from sideslip.estimators.ekf_params import PolicyParams, noise_matrices, policy_parameters
+from sideslip.estimators.adaptive import (
+    EXCITATION_MIN_SPEED,
+    FRICTION_PRIOR_STD,
+    FRICTION_RATE,
+    FRICTION_STEADY,
+    MIN_LATERAL_ACCEL,
+    MIN_UTILISATION,
+    MIN_YAW_ACCEL,
+    STIFFNESS_PRIOR_STD,
+    STIFFNESS_RATE,
+    YAW_INERTIA_PRIOR_STD,
+    YAW_INERTIA_RATE,
+    AdaptationConfig,
+)
+from sideslip.estimators.ekf_params import (
+    MAX_SUBSTEP,
+    SUBSTEP_STABILITY,
+    PolicyParams,
+    noise_matrices,
+    policy_parameters,
+)
 from sideslip.estimators.gnss import pose_noise
 from sideslip.estimators.paper_model import ModelParams, PaperModel, model_parameters
-from sideslip.estimators.robust_config import RobustConfig
-from sideslip.estimators.robust_model import RobustModel
+from sideslip.estimators.robust_config import (
+    INFLATION_MAX,
+    INIT_HEADING_STD,
+    INIT_POSITION_STD,
+    NIS_QUANTILE,
+    NIS_WINDOW,
+    SIGMA_ALPHA,
+    SIGMA_BETA,
+    SIGMA_KAPPA,
+    STALE_FIX_AGE,
+    RobustConfig,
+)
+from sideslip.estimators.robust_model import (
+    MAGIC_CURVATURE,
+    MAGIC_SHAPE,
+    MU_MAX,
+    MU_MIN,
+    PACEJKA_LOAD,
+    SCALE_MAX,
+    SCALE_MIN,
+    STIFFNESS_EXPONENT,
+    YAW_INERTIA_MAX,
+    YAW_INERTIA_MIN,
+    RobustModel,
+)
 from sideslip.estimators.ukf import SigmaWeights
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
@@ -36,7 +78,8 @@ Triple = tuple[float, float, float]
 
 
 class TireParams(NamedTuple):
-    """The robust model's tire options (:class:`.robust_model.ModelOptions`) as scalars.
+    """The robust model's tire options (:class:`.robust_model.ModelOptions` and the constants
+    of :mod:`.robust_model`) as scalars.
 
     ``magic``: the Magic-Formula curve (else Dugoff's) with ``shape`` and ``curvature``;
     ``load``: 0 constant, 1 power law of ``exponent``, 2 sin-atan of ``pacejka`` (normalised by
@@ -79,8 +122,9 @@ class LayoutParams(NamedTuple):
 
 class AdaptParams(NamedTuple):
     """The parameter block's random walks, priors, bounds and excitation gates
-    (:class:`.adaptive.AdaptationConfig`): intensities squared [1/s], prior variances, the
-    bounds of [ln mu, ln k_f, ln k_r, ln s_Iz], and the gates' thresholds (SI units)."""
+    (:class:`.adaptive.AdaptationConfig` and the constants of :mod:`.adaptive`): intensities
+    squared [1/s], prior variances, the bounds of [ln mu, ln k_f, ln k_r, ln s_Iz], and the
+    gates' thresholds (SI units)."""
 
     q_stiffness: float
     q_friction: float
@@ -101,13 +145,12 @@ class AdaptParams(NamedTuple):
 
 
 class NoiseParams(NamedTuple):
-    """Q's intensities (``q_const`` (8,), ``q_load`` per Fz^2, the lateral model error and the
-    pose's random walks, squared), diag R (4,) and P_0 (8,), the pose fixes' R and P_0 (3,),
-    and the age [s] of a held fix's extra variance."""
+    """Q's intensities (``q_const`` (8,), ``q_load`` per Fz^2 and the pose's random walks,
+    squared), diag R (4,) and P_0 (8,), the pose fixes' R and P_0 (3,), and the age [s] of a
+    held fix's extra variance (:data:`.robust_config.STALE_FIX_AGE`)."""
 
     q_const: tuple[float, ...]
     q_load: float
-    lateral: float
     q_heading: float
     q_position: float
     r_diag: Quad
@@ -130,7 +173,8 @@ class SigmaParams(NamedTuple):
 
 class MonitorParams(NamedTuple):
     """The NIS divergence monitor: on/off, the window [samples], the largest inflation, and
-    the chi-square bound of every summed dof 0 .. 7 window (``bounds``)."""
+    the chi-square bound of every summed dof 0 .. 7 window (``bounds``;
+    :data:`.robust_config.NIS_WINDOW`)."""
 
     on: bool
     window: int
@@ -159,21 +203,22 @@ def chi2_quantile(dof: float, quantile: float) -> float:
     return dof * (1.0 - c + zq * math.sqrt(c)) ** 3
 
 
-def nis_window(config: RobustConfig, rate: float) -> int:
-    """The NIS window [samples] at ``rate`` [Hz]: ``nis_window`` seconds, at least 5."""
-    return max(5, int(round(config.nis_window * rate)))
+def nis_window(rate: float) -> int:
+    """The NIS window [samples] at ``rate`` [Hz]: :data:`.robust_config.NIS_WINDOW` seconds, at
+    least 5."""
+    return max(5, int(round(NIS_WINDOW * rate)))
 
 
 def resolved_model(vehicle: VehicleParams, config: RobustConfig,
-                   with_pose: bool) -> tuple[RobustModel, AdaptationConfig]:
-    """The model and the adaptation a filter of ``config`` runs, with the pose block when
-    ``with_pose`` (and ``config`` uses it) or without it (``adaptation_without_pose``)."""
+                   with_pose: bool) -> tuple[RobustModel, RobustConfig]:
+    """The model a filter of ``config`` runs and the settings it runs with: with the pose block
+    when ``with_pose`` (and ``config`` uses it) ``config`` itself, else
+    :meth:`.RobustConfig.without_pose`."""
     pose = bool(with_pose and config.use_gnss and config.model.pose)
-    adaptation = (config.adaptation if pose or config.adaptation_without_pose is None
-                  else config.adaptation_without_pose)
-    options = dataclasses.replace(config.model, pose=pose,
-                                  adaptive_yaw_inertia=adaptation.yaw_inertia)
-    return RobustModel.build(vehicle, options), adaptation
+    cfg = config if pose else config.without_pose()
+    options = dataclasses.replace(cfg.model, pose=pose, adaptive_yaw_inertia=bool(
+        cfg.model.adaptive and cfg.adaptation.yaw_inertia))
+    return RobustModel.build(vehicle, options), cfg
 
 
 def _quad(values: NDArray[np.float64] | list[float]) -> Quad:
@@ -184,14 +229,13 @@ def _quad(values: NDArray[np.float64] | list[float]) -> Quad:
 def _tire(model: RobustModel) -> TireParams:
     opt = model.options
     return TireParams(
-        magic=opt.lateral_curve == "magic", shape=opt.magic_shape,
-        curvature=opt.magic_curvature,
+        magic=opt.lateral_curve == "magic", shape=MAGIC_SHAPE, curvature=MAGIC_CURVATURE,
         load=("constant", "power", "pacejka").index(opt.stiffness_load),
-        exponent=opt.stiffness_exponent, pacejka=opt.pacejka_load,
-        pacejka_norm=math.sin(2.0 * math.atan(1.0 / opt.pacejka_load)),
+        exponent=STIFFNESS_EXPONENT, pacejka=PACEJKA_LOAD,
+        pacejka_norm=math.sin(2.0 * math.atan(1.0 / PACEJKA_LOAD)),
         axle=opt.stiffness_split == "axle", follow=opt.relaxation_follows_stiffness,
-        scale_min=opt.scale_min, scale_max=opt.scale_max, mu_min=opt.mu_min, mu_max=opt.mu_max,
-        yaw_inertia_min=opt.yaw_inertia_min, yaw_inertia_max=opt.yaw_inertia_max,
+        scale_min=SCALE_MIN, scale_max=SCALE_MAX, mu_min=MU_MIN, mu_max=MU_MAX,
+        yaw_inertia_min=YAW_INERTIA_MIN, yaw_inertia_max=YAW_INERTIA_MAX,
         nominal_load=_quad(model.nominal_load))
 
 
@@ -199,15 +243,14 @@ def _adapt(model: RobustModel, ad: AdaptationConfig) -> AdaptParams:
     lo, hi = model.parameter_bounds()
     pad = [0.0] * (4 - lo.size)
     return AdaptParams(
-        q_stiffness=ad.stiffness_rate ** 2, q_friction=ad.friction_rate ** 2,
-        q_yaw_inertia=ad.yaw_inertia_rate ** 2, prior_stiffness=ad.stiffness_prior_std ** 2,
-        prior_friction=ad.friction_prior_std ** 2,
-        prior_yaw_inertia=ad.yaw_inertia_prior_std ** 2,
-        lo=_quad([*lo, *pad]), hi=_quad([*hi, *pad]), min_speed=ad.min_speed,
-        min_lateral_accel=ad.min_lateral_accel, min_utilisation=ad.min_utilisation,
+        q_stiffness=STIFFNESS_RATE ** 2, q_friction=FRICTION_RATE ** 2,
+        q_yaw_inertia=YAW_INERTIA_RATE ** 2, prior_stiffness=STIFFNESS_PRIOR_STD ** 2,
+        prior_friction=FRICTION_PRIOR_STD ** 2, prior_yaw_inertia=YAW_INERTIA_PRIOR_STD ** 2,
+        lo=_quad([*lo, *pad]), hi=_quad([*hi, *pad]), min_speed=EXCITATION_MIN_SPEED,
+        min_lateral_accel=MIN_LATERAL_ACCEL, min_utilisation=MIN_UTILISATION,
         max_stiffness_utilisation=ad.max_stiffness_utilisation,
         yaw_gate=math.isfinite(ad.max_yaw_accel), max_yaw_accel=ad.max_yaw_accel,
-        friction_steady=ad.friction_steady, min_yaw_accel=ad.min_yaw_accel)
+        friction_steady=FRICTION_STEADY, min_yaw_accel=MIN_YAW_ACCEL)
 
 
 def robust_parameters(vehicle: VehicleParams, noise: NoiseSpec | None = None,
@@ -221,7 +264,7 @@ def robust_parameters(vehicle: VehicleParams, noise: NoiseSpec | None = None,
     noise : NoiseSpec, optional
         Sensor noise (R of the vehicle outputs and of the pose fixes); default ``NoiseSpec()``.
     config : RobustConfig, optional
-        Default ``RobustConfig.robust()``.
+        Default ``RobustConfig()``.
     vx_source : {"wheels", "vx"}
         Where the measured Vx comes from (sets its R).
     with_pose : bool
@@ -230,38 +273,36 @@ def robust_parameters(vehicle: VehicleParams, noise: NoiseSpec | None = None,
         Sample rate [Hz], which sizes the NIS window.
     """
     noise = NoiseSpec() if noise is None else noise
-    cfg = RobustConfig.robust() if config is None else config
-    model, adaptation = resolved_model(vehicle, cfg, with_pose)
+    model, cfg = resolved_model(vehicle, RobustConfig() if config is None else config, with_pose)
     lay, base = model.layout, cfg.base
     r, p0, q_const, q_load = noise_matrices(vehicle, noise, base, vx_source)
     if np.count_nonzero(r - np.diag(np.diag(r))) or np.count_nonzero(p0 - np.diag(np.diag(p0))):
         raise SideslipError("the robust filter needs a diagonal R and P0")  # pragma: no cover
     pose_var = pose_noise(noise, heading_floor=cfg.heading_floor,
                           position_floor=cfg.position_floor) ** 2
-    extra = np.array([cfg.init_heading_std, cfg.init_position_std, cfg.init_position_std])
+    extra = np.array([INIT_HEADING_STD, INIT_POSITION_STD, INIT_POSITION_STD])
     hv, xv, yv = (float(v) for v in pose_var)
     h0, x0, y0 = (float(v) for v in pose_var + extra ** 2)
-    weights = SigmaWeights.merwe(lay.n, cfg.sigma_alpha, cfg.sigma_beta, cfg.sigma_kappa)
-    w = nis_window(cfg, rate)
+    weights = SigmaWeights.merwe(lay.n, SIGMA_ALPHA, SIGMA_BETA, SIGMA_KAPPA)
+    w = nis_window(rate)
     bounds = np.zeros(7 * w + 1)
     for dof in range(1, bounds.size):
-        bounds[dof] = chi2_quantile(float(dof), cfg.nis_quantile)
+        bounds[dof] = chi2_quantile(float(dof), NIS_QUANTILE)
     return RobustParams(
         model=model_parameters(PaperModel.from_vehicle(vehicle)), tire=_tire(model),
         layout=LayoutParams(n=lay.n, pose=lay.has_pose, adapt=lay.adaptive,
                             heading=lay.heading, log_mu=lay.log_mu,
                             log_yaw_inertia=lay.log_yaw_inertia, n_params=lay.n_params),
-        adapt=_adapt(model, adaptation),
+        adapt=_adapt(model, cfg.adaptation),
         noise=NoiseParams(
             q_const=tuple(float(v) for v in q_const), q_load=q_load,
-            lateral=cfg.lateral_model_error, q_heading=cfg.heading_noise ** 2,
-            q_position=cfg.position_noise ** 2, r_diag=_quad(np.diag(r)),
-            p0_diag=tuple(float(v) for v in np.diag(p0)), pose_r=(hv, xv, yv),
-            pose_p0=(h0, x0, y0), stale_age=cfg.stale_fix_age),
+            q_heading=cfg.heading_noise ** 2, q_position=cfg.position_noise ** 2,
+            r_diag=_quad(np.diag(r)), p0_diag=tuple(float(v) for v in np.diag(p0)),
+            pose_r=(hv, xv, yv), pose_p0=(h0, x0, y0), stale_age=STALE_FIX_AGE),
         sigma=SigmaParams(scale=weights.scale, wm0=float(weights.mean[0]),
                           wm1=float(weights.mean[1]), wc0=float(weights.cov[0]),
                           wc1=float(weights.cov[1])),
-        monitor=MonitorParams(on=cfg.nis_monitor, window=w, inflation_max=cfg.inflation_max,
+        monitor=MonitorParams(on=cfg.nis_monitor, window=w, inflation_max=INFLATION_MAX,
                               bounds=bounds),
         policy=policy_parameters(base),
-        max_substep=min(base.max_substep, base.substep_stability / model.omega_max))
+        max_substep=min(MAX_SUBSTEP, SUBSTEP_STABILITY / model.omega_max))

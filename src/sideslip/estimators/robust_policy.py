@@ -101,9 +101,6 @@ def process_noise(x: Array, fz: Quad, dt: float, cd: float, sd: float, prm: Robu
     for i in range(4):
         f = positive(fz[i])
         qd[3 + i] = nz.q_load * (f * f) * dt
-    if nz.lateral > 0.0:
-        lat = nz.lateral * (x[0] * x[1])
-        qd[2] += lat * lat * dt
     if lay.pose:
         qd[lay.heading] = nz.q_heading * dt
         qd[lay.heading + 1] = nz.q_position * dt
