@@ -134,8 +134,7 @@ BETA_RATE_SMOOTHING = 0.1
 BETA_CORRECTION_SMOOTHING = 0.3
 
 #: Extra initial std of psi [rad] and of X, Y [m] over a fix's own R when the pose block
-#: (re)starts on that fix: what R does not hold of a fix taken as the state's start (an antenna
-#: away from the CG, the fix's latency).
+#: (re)starts on that fix: a margin, so that the fixes after it still move the pose's start.
 INIT_HEADING_STD = math.radians(0.5)
 INIT_POSITION_STD = 0.05
 
