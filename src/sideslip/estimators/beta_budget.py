@@ -2,15 +2,15 @@
 
 The budget
 ----------
-beta_std^2 = beta_noise_scale^2 (sigma_rest^2 - D) + beta_friction_scale^2 sigma_mu^2 + D +
-(consider beta)^2 + w (rate <d beta/dt>)^2 + (correction <c>)^2 + beta_std_floor^2 (the terms of
+beta_std^2 = beta_noise_scale^2 (sigma_rest^2 - D) + sigma_mu^2 + D +
+(consider beta)^2 + w (rate <d beta/dt>)^2 + (correction <c>)^2 (the terms of
 ``beta_terms``, a :class:`.robust_config.BetaTerms`; :func:`beta_variance`), with sigma_P^2 = d beta
 P d beta^T the propagated variance split into the part the friction state explains, sigma_mu^2
 (:func:`explained_variance`), and the rest, sigma_rest^2; d beta/dt = ay_model / Vx - r from the
-filter's own states (never the truth) through a causal low-pass of ``beta_rate_smoothing``
+filter's own states (never the truth) through a causal low-pass of ``BETA_RATE_SMOOTHING``
 (:func:`lowpass`); c the correction rate, how fast the measurements pull the reported beta away from
-the model's d beta/dt (:func:`correction_rate`), low-passed by ``beta_correction_smoothing``.
-Defaults with the pose 0.1, 1, no beta term, 0.06 s, 0.1 s, 0.8 s, 0.3 s, 0. The propagated P,
+the model's d beta/dt (:func:`correction_rate`), low-passed by ``BETA_CORRECTION_SMOOTHING``.
+Defaults with the pose 0.1, no beta term, 0.06 s, 0.1 s, 0.8 s, 0.3 s. The propagated P,
 driven by a Q budgeted for mismatched files, is several times the error where the model fits; the
 friction state's variance is its prior less what the data taught it, and is kept; the model's own
 error is a short timing error and, where the file is wrong, an error that the measurements keep
@@ -34,7 +34,7 @@ the nominal slaloms, against 0.9-0.98 with the stiffness off; seeds 0-4), and so
 timing term.
 
 Without the pose the measurements hardly correct beta, so the correction term cannot see the
-error there: ``beta_terms_without_pose`` (robust default ``NO_POSE_BETA``: 0.025, 0.25 s, no
+error there: ``RobustConfig.pose_free`` (robust default ``NO_POSE_BETA``: 0.025, 0.25 s, no
 correction term, one budget for the mixture, and the part of sigma_P that the whole parameter
 block explains at full scale in place of the friction part: without the pose the stiffness
 level stays uncertain, and so is beta). The terms are "consider" terms (Schmidt 1966): they

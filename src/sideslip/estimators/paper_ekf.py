@@ -47,7 +47,7 @@ Gaps
 ----
 A sample with no available output (``gap``, or every ``avail_*`` 0) is a prediction only, with
 ``valid = 0`` and reason ``GAP``. The inputs of a gap are unknown (held at their last value), so
-its prediction uses the process noise ``gap_force_noise`` mu Fz per sqrt(s) on each tire force
+its prediction uses the process noise ``GAP_FORCE_NOISE`` mu Fz per sqrt(s) on each tire force
 instead of ``tire_force_noise`` (20x). Even so a held steer angle makes the prediction biased
 (half a second of a 0.5 Hz, 3 deg sine steer puts r off by ~14 deg/s, 15 sigma): gating the first
 measurements against it would reject the truth. So after a gap the filter *re-acquires*: for as
