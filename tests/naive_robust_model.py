@@ -14,7 +14,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sideslip.estimators.paper_model import force_matrix
-from sideslip.estimators.robust_model import ModelOptions, RobustModel, stiffness_factor
+from sideslip.estimators.robust_model import (
+    MAGIC_CURVATURE,
+    MAGIC_SHAPE,
+    MU_MAX,
+    MU_MIN,
+    SCALE_MAX,
+    SCALE_MIN,
+    YAW_INERTIA_MAX,
+    YAW_INERTIA_MIN,
+    ModelOptions,
+    RobustModel,
+    stiffness_factor,
+)
 from sideslip.estimators.state import State
 
 Array = NDArray[np.float64]
@@ -35,10 +47,10 @@ def tire_parameters(model: RobustModel, x: Array, fz: Array) -> tuple[Array, Arr
         g = np.repeat(0.5 * (g[0::2] + g[1::2]), 2)
     n_pts = x.shape[0]
     if lay.adaptive:
-        kf = np.clip(np.exp(x[:, lay.log_stiffness_front]), opt.scale_min, opt.scale_max)
-        kr = np.clip(np.exp(x[:, lay.log_stiffness_rear]), opt.scale_min, opt.scale_max)
+        kf = np.clip(np.exp(x[:, lay.log_stiffness_front]), SCALE_MIN, SCALE_MAX)
+        kr = np.clip(np.exp(x[:, lay.log_stiffness_rear]), SCALE_MIN, SCALE_MAX)
         scale = np.stack([kf, kf, kr, kr], axis=1)
-        mu = np.clip(np.exp(x[:, lay.log_mu]), opt.mu_min, opt.mu_max)[:, None]
+        mu = np.clip(np.exp(x[:, lay.log_mu]), MU_MIN, MU_MAX)[:, None]
     else:
         scale = np.ones((n_pts, 4))
         mu = np.full((n_pts, 1), model.friction)
@@ -61,11 +73,11 @@ def scales(model: RobustModel, x: Array) -> tuple[float, float, float]:
 
 def yaw_inertia_scales(model: RobustModel, x: Array) -> Array:
     """s_Iz (N,) of states ``x`` (N, n), clipped; ones when it is not a state."""
-    lay, opt = model.layout, model.options
+    lay = model.layout
     if lay.log_yaw_inertia < 0:
         return np.ones(x.shape[0])
-    return np.clip(np.exp(x[:, lay.log_yaw_inertia]), opt.yaw_inertia_min,
-                   opt.yaw_inertia_max)
+    return np.clip(np.exp(x[:, lay.log_yaw_inertia]), YAW_INERTIA_MIN,
+                   YAW_INERTIA_MAX)
 
 
 def slip_angles_batch(x: Array, steer: float, model: RobustModel) -> Array:
@@ -112,8 +124,8 @@ def magic_lateral_force(alpha: Array, fz: Array, c: Array, mu: Array, shape: flo
 def lateral_force(alpha: Array, fz: Array, c: Array, mu: Array, options: ModelOptions) -> Array:
     """The steady lateral force of ``options.lateral_curve`` (Dugoff or Magic Formula) [N]."""
     if options.lateral_curve == "magic":
-        return magic_lateral_force(alpha, fz, c, mu, options.magic_shape,
-                                   options.magic_curvature)
+        return magic_lateral_force(alpha, fz, c, mu, MAGIC_SHAPE,
+                                   MAGIC_CURVATURE)
     return dugoff_lateral_force(alpha, fz, c, mu)
 
 
