@@ -1,100 +1,30 @@
-"""Online adaptation of friction and cornering stiffness: random walks gated by excitation.
+"""Online adaptation of friction and cornering stiffness: random walks gated by excitation
+(design and measurements: docs/robust.md, section 3).
 
-The robust filter carries ln mu, ln k_f, ln k_r as states (:mod:`.robust_model`): the tires use
-mu = exp(ln mu) and C_i = k_axle C_alpha0,i g(Fz_i). They are random walks whose process noise
-is switched on only while the data can tell them apart from the other states.
+The robust filter carries ln mu, ln k_f, ln k_r (and, with the pose, ln s_Iz) as states
+(:mod:`.robust_model`): the tires use mu = exp(ln mu) and C_i = k_axle C_alpha0,i g(Fz_i), the
+yaw equation Iz = s_Iz Iz_file. They are random walks (:data:`STIFFNESS_RATE`,
+:data:`FRICTION_RATE`, :data:`YAW_INERTIA_RATE` in ln-space) whose noise is switched on only
+while the data can tell them apart from the other states (:func:`excitation_gates`):
 
-Observability and the excitation test
--------------------------------------
-* **Stiffness scales** k_f, k_r. They set the slip angle a given lateral force needs; driving
-  straight every slip angle and force is ~0 and they are unobservable (any k explains zero
-  force at zero slip). Excited when the lateral acceleration of the a-priori estimate,
-  |r Vx| (the yaw rate and speed states, far less noisy than the raw accelerometer), is at
-  least ``min_lateral_accel`` (default 0.5 m/s^2, ~0.05 g) and the speed is above
-  ``min_speed`` (5 m/s). The gate only has to keep the scales still on a straight: below it
-  the slip angles are noise-level and the unscented update gives k a small gain by itself.
-  1.0 m/s^2 (the previous default) kept the circle of the robustness grid, which starts at
-  6 m/s and 0.9 m/s^2, from adapting for its first 8 s, while a file with stiffness x0.7 put
-  beta 0.15 deg off; 0.5 brought the grid's mean from 0.042 to 0.040 deg and its lowest
-  coverage from 86 to 89 % (0.3: 0.040 deg, 89 %; docs/robust.md).
-* **Friction** mu. The Dugoff force does not depend on mu at all while 2 C |tan alpha| <= mu Fz
-  (lambda >= 1, utilisation |Fy| / (mu Fz) <= 0.5), and the Magic Formula curve of the robust
-  default (:mod:`.robust_model`) only weakly (mu sets its curvature, which is small at low
-  utilisation): mu is observable only near the limit. Excited when, additionally, the largest
-  tire utilisation |Fy_i| / (mu Fz_i) of the estimate is at least ``min_utilisation`` (default
-  0.45). The utilisation is computed with the filter's current mu, so on a road of half the
-  file's grip it reads half the real one: with 0.55 (just inside Dugoff's nonlinear range) the
-  gate stayed closed on the circle at mu 0.5 until the front axle saturated, and mu then
-  collapsed to 0.13 to explain the lost force (beta error up to 1.8 deg). 0.45, with mu clipped
-  at ``ModelOptions.mu_min`` = 0.3 (packed snow; ice, ~0.1, is outside this default), brings
-  those cells from 0.18 to 0.10 deg and the grid's mean from 0.046 to 0.042 deg (seeds 0-1);
-  0.7 was measured worse, 0.053 vs 0.047 deg on 29 hard cells.
+* k_f, k_r while the a-priori lateral acceleration |r Vx| >= :data:`MIN_LATERAL_ACCEL` and
+  Vx >= :data:`EXCITATION_MIN_SPEED` (driving straight, any k explains zero force at zero slip);
+* mu while, also, the largest tire utilisation |Fy_i| / (mu Fz_i) >= :data:`MIN_UTILISATION`
+  (mu sets only the peak of the curve);
+* s_Iz in yaw transients only, |Mz| / (s_Iz Iz) >= :data:`MIN_YAW_ACCEL` (in steady cornering
+  r' = 0 and Iz is unobservable; Wenzel et al. 2006, dual estimation of states and inertial
+  parameters);
+* :class:`AdaptationConfig` holds what differs with and without the pose: whether s_Iz is a
+  state, the quasi-steady gate ``max_yaw_accel`` (k and mu only while |Mz| / Iz is below it)
+  and ``max_stiffness_utilisation`` (without the pose only the front/rear balance of k is
+  observable in steady cornering, so k adapts only where the tire is near-linear).
 
-* **Quasi-steady gate** (``max_yaw_accel``, default 0.5 rad/s^2; ``friction_steady``, default
-  on). The stiffness scales and mu are excited only while the yaw acceleration of the estimate,
-  |Mz| / Iz from the force states and the file's Iz, is at most ``max_yaw_accel``. In steady
-  cornering the axle forces follow from the lateral acceleration and the static moment balance
-  alone (Fy_f a = Fy_r b), so the slip angles they need, and with them k_f, k_r, are observable
-  without the yaw inertia; in a yaw transient a wrong Iz (or the roll-lagged load transfer
-  that Eq 1 lacks) is explained by wrong scales instead. Measured on the robustness grid
-  (docs/robust.md): paper-sine with the truth's Iz -20 % 0.130 -> 0.063-0.071 deg (punto,
-  seeds 0-1), 0.121 -> 0.067-0.074 deg (suv). 0.1 rad/s^2 starves the adaptation, 0.2-0.4
-  are within seed noise of each other; 0.5 adapts a softer truth (stiffness x0.7) faster in
-  the sinusoidal maneuvers (slalom, lane-change 0.06-0.09 vs 0.08-0.12 deg at 0.3).
-
-Yaw inertia
------------
-The paper gives no Iz and a file's is an estimate itself. With ``yaw_inertia`` (on in the
-robust default with the pose, ``robust_filter.POSE_ADAPTATION``) ln s_Iz is a fourth random
-walk, Iz = s_Iz Iz_file in the yaw equation, excited only in yaw transients (the estimate's
-|Mz| / (s_Iz Iz) at least ``min_yaw_accel``, 0.5 rad/s^2, and Vx >= ``min_speed``): in steady
-cornering r' = 0 and Iz is unobservable. It is the complement of the quasi-steady gate and
-replaces it (``POSE_ADAPTATION`` has ``max_yaw_accel = inf``): with the pose fixing beta and the
-measured ay the axle forces, what a transient adds is the moment over Iz, and once that has its
-own state k may adapt in transients too (Wenzel et al. 2006, dual estimation of states and
-inertial parameters). A car 15 % heavier than its file is to this model mostly an Iz error (its
-force states are m_file ay, the yaw moment of those forces 13 % short for the truth's Iz).
-Measured on the robustness grid (docs/robust.md): mean 0.040 -> 0.038 deg, the cells lost to a
-baseline 4 -> 0; with the quasi-steady gate kept 2 were lost (a softer tire's slower moment
-build-up read as a larger Iz while k was held). Without the pose it made the grid worse
-(0.098 deg, max error 4.75 deg), so ``NO_POSE_ADAPTATION`` leaves it out.
-
-Without the pose
-----------------
-The gates above are for a filter with the GNSS/INS pose, which anchors beta. Without it only
-the front/rear *balance* of the stiffness scales is observable in steady cornering: the axle
-forces follow from ay and the moment balance and the slip-angle *difference* from the steer
-angle and r L / Vx, but the level of both slip angles (beta) only from how the car responds in
-transients, which is where the quasi-steady gate freezes k. On the robustness grid's long
-circles the level then ran away near the limit (k_r 2.0, k_f 1.6, mu 0.74 on the suv's
-nominal circle, beta 0.5-0.9 deg off). ``RobustConfig.adaptation_without_pose`` (the robust
-default ``NO_POSE_ADAPTATION``) therefore drops the quasi-steady gate and excites the scales
-only up to 0.5 tire utilisation (``max_stiffness_utilisation``). Measured on the grid without
-the pose (``robust-nognss``): mean 0.125 -> 0.096 deg (the paper's EKF 0.181), worst cell
-0.68 -> 0.49 deg, coverage band 85 -> 93 of 121 cells; no quasi-steady gate alone 0.113 deg
-(worst 0.68), the utilisation gate alone traded cells (circles better, paper-sine x1.4 0.12
--> 0.38 deg on the suv).
-
-Nothing is excited while the filter settles (the ``settle_time`` after a start or restart,
-whose samples are not ``valid``): its state is then still the first measurements', and at
-22 m/s the first yaw-rate sample's noise alone gave |r Vx| up to 0.7 m/s^2 on a straight.
-
-While not excited the parameter is *frozen*: the intensity of its random walk is exactly 0
-and its rows of the Kalman gain are set to 0 (a Schmidt "consider" update,
-``robust_filter._update``), so neither its mean nor its variance changes; near-zero slip
-angles carry only noise-level information about a stiffness, which would otherwise drift it.
-While excited the intensities are ``stiffness_rate`` and ``friction_rate`` [1/sqrt(s)] in
-ln-space (default 0.02: a 2 %/sqrt(s) drift, slow against the maneuvers, fast against tire
-warm-up, wear and a change of road surface over tens of seconds; 0.05 was measured to let mu
-wander in steady turns and inflate beta_std without improving beta; 0.01 was measured worse,
-mean 0.07 vs 0.065 deg on 23 hard cells of the grid).
-
-The initial standard deviations are ``stiffness_prior_std`` = 0.25 and ``friction_prior_std``
-= 0.35 in ln-space (x1.28 and x1.42 at 1 sigma: a car's real stiffness is commonly 0.7-1.4
-times its parameter file, inside 2 sigma; a wet road halves mu). 0.35 for the stiffness let
-the scales run further from 1 when the file is right (k -> 0.88 on the nominal paper-sine,
-where Dugoff's shape differs from the truth's Magic Formula); 0.25 was measured better on the
-grid's hard cells (mean 0.061-0.064 vs 0.063-0.065 deg, fewer cells lost to the EKF).
+Nothing is excited while the filter settles after a (re)start. While not excited a parameter is
+*frozen*: the intensity of its random walk is 0 and its rows of the Kalman gain are zeroed (a
+Schmidt "consider" update), so neither its mean nor its variance moves on noise-level
+information. The priors (:data:`STIFFNESS_PRIOR_STD`, :data:`FRICTION_PRIOR_STD`,
+:data:`YAW_INERTIA_PRIOR_STD`, ln-space) put a car's real stiffness at 0.7-1.4 times its file
+inside 2 sigma, and a wet road's halved mu inside 2 sigma.
 """
 
 from __future__ import annotations

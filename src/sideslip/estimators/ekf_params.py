@@ -33,7 +33,7 @@ from sideslip.params.vehicle import VehicleParams
 VX_SOURCES: tuple[str, ...] = ("wheels", "vx")
 
 
-#: The filter restarts above ``min_speed + SPEED_HYSTERESIS`` [m/s] (:mod:`.paper_ekf`, "Low
+#: The filter restarts above ``min_speed + SPEED_HYSTERESIS`` [m/s] (docs/estimator.md, "Low
 #: speed"): a car crawling at the threshold does not restart on every sample.
 SPEED_HYSTERESIS = 0.5
 
@@ -43,8 +43,9 @@ SPEED_HYSTERESIS = 0.5
 SETTLE_TIME = 0.25
 
 #: Consecutive rejections of one output lasting longer than this reset the filter [s]
-#: (:mod:`.paper_ekf`, "Innovation gate"): a spike or a short fault is a few samples, a run of
-#: rejections longer than 0.2 s means the filter, not the sensor, is wrong.
+#: (docs/estimator.md, "Measurement availability, gating, gaps"): a spike or a short fault is
+#: a few samples, a run of rejections longer than 0.2 s means the filter, not the sensor, is
+#: wrong.
 MAX_OUTLIER_TIME = 0.2
 
 #: Process noise on each Fy during a gap, as ``tire_force_noise`` [1/sqrt(s)] (20x it): the
@@ -81,10 +82,10 @@ class EkfConfig:
     Parameters
     ----------
     min_speed : float
-        Measured Vx below which the filter parks [m/s] (module docstring).
+        Measured Vx below which the filter parks [m/s] (docs/estimator.md, "Low speed").
     gate_sigma : float
         Innovation gate: an output with |nu_i|/sqrt(S_ii) above this is rejected for the sample
-        [-]; 0 disables the gate (module docstring: 5 sigma is one false alarm per ~1.2 h at
+        [-]; 0 disables the gate (docs/estimator.md: 5 sigma is one false alarm per ~1.2 h at
         4 outputs x 100 Hz).
     max_blind_time : float
         Prediction without any accepted measurement for longer than this parks the filter [s].

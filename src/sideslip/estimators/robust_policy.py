@@ -8,12 +8,12 @@ and the position fixes have been beyond their gate, without a break [s]; then th
 of the last fresh heading and position fixes [rad], [m] (:func:`pose_gate`).
 
 The NIS divergence monitor (:func:`nis_monitor`): every update's NIS and its degrees of freedom (4,
-or 7 with a pose fix) enter a sliding window of ``nis_window`` seconds. When the window is at least
-half full and its summed NIS exceeds the ``nis_quantile`` quantile of chi-square with the summed dof
+or 7 with a pose fix) enter a sliding window of ``NIS_WINDOW`` seconds. When the window is at least
+half full and its summed NIS exceeds the ``NIS_QUANTILE`` quantile of chi-square with the summed dof
 (Wilson-Hilferty approximation), the filter is diverging from its model: the sample is flagged
 ``reason = 10`` (``NIS_ALARM``; it stays ``valid`` so that scores count it), the covariance of the
 body, force and parameter states is inflated by the ratio of the window's mean NIS per dof to 1 (at
-most ``inflation_max``), and the window restarts. Inflation lets the measurements pull the state
+most ``INFLATION_MAX``), and the window restarts. Inflation lets the measurements pull the state
 back (recovery) without a reset that would throw away the adapted parameters.
 """
 
@@ -130,7 +130,7 @@ def anchor_pose(pose_z: Array, fresh: BoolArray, k: int, zr: float, zvx: float, 
                 prm: RobustParams, x: Array, p: Array) -> None:
     """The position (and with ``heading`` the heading) states of ``x``, ``p`` set to sample
     k's fix with the initial pose variance, uncorrelated; a held fix gets the std of its age
-    (r, Vx of the sample times ``stale_fix_age``): the pose block starts afresh on this fix, at
+    (r, Vx of the sample times ``STALE_FIX_AGE``): the pose block starts afresh on this fix, at
     a (re)start and where the pose's reference jumped."""
     nz = prm.noise
     ih, n = prm.layout.heading, prm.layout.n
@@ -155,7 +155,7 @@ def vehicle_gate(k: int, z: Array, avail: BoolArray, xp: Array, pp: Array, yax: 
                  otime: Array, used: BoolArray) -> bool:
     """The innovation gate of the vehicle outputs (:mod:`.filter_policy`, per output:
     S_ii = (H P^- H^T)_ii + R_ii, open while re-acquiring after a gap) into ``used``; an output
-    beyond the gate for longer than ``max_outlier_time`` is used again (this filter expects
+    beyond the gate for longer than ``MAX_OUTLIER_TIME`` is used again (this filter expects
     its model to be wrong). Returns whether an output was rejected."""
     gate = prm.policy.gate_sigma
     rejected_any = False
@@ -199,7 +199,7 @@ def pose_gate(k: int, pose_z: Array, fresh: BoolArray, z: Array, xp: Array, pp: 
     than the gate between two fixes, which no body motion between two samples explains (a GNSS
     jump, an INS heading re-initialised, a new datum, two logs joined). The run's fixes are
     rejected (OUTLIER) while they stay beyond the gate; a fix back inside ends it. A run longer
-    than ``max_outlier_time`` is a jump of the pose's reference: the block is re-anchored on the
+    than ``MAX_OUTLIER_TIME`` is a jump of the pose's reference: the block is re-anchored on the
     fix (:func:`anchor_pose`, in ``xp``, ``pp``; a heading jump re-anchors the position too,
     one frame) and the fix is not used. While the heading is in a run the position fixes are
     not used either: track minus a stale heading is a wrong beta. Samples without a fresh fix
@@ -273,7 +273,7 @@ def nis_monitor(nis: float, m: int, wpos: int, filled: int, dof_sum: float, adap
     ``wd`` at ``wpos``) takes the update's NIS and dof; when it is at least half full and its
     summed NIS exceeds the chi-square bound of its summed dof, the covariance of the body, force
     and parameter states (index >= ``adapt_from``; not the pose) is inflated by the window's
-    mean NIS per dof (at most ``inflation_max``) and the window restarts. Returns (alarm,
+    mean NIS per dof (at most ``INFLATION_MAX``) and the window restarts. Returns (alarm,
     wpos, filled, dof_sum)."""
     mon = prm.monitor
     w = mon.window

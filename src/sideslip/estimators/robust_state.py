@@ -71,7 +71,7 @@ class RobustState:
         Re-acquisition time left after a gap (gate open, ``valid = 0``) [s].
     outlier_time : tuple of 4 float
         How long each of [r, Vx, ax, ay] has been beyond the gate without a break [s] (it is
-        rejected for the first ``max_outlier_time`` of that).
+        rejected for the first :data:`.ekf_params.MAX_OUTLIER_TIME` of that).
     pose_gate : PoseGate
         The pose fixes' rejection runs (:meth:`RobustFilter.gate_pose`).
     """
