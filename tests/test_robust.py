@@ -31,6 +31,10 @@ from sideslip.estimators.robust_config import (
 )
 from sideslip.estimators.robust_filter import PoseSample, RobustFilter, run_robust
 from sideslip.estimators.robust_model import (
+    MU_MAX,
+    MU_MIN,
+    SCALE_MAX,
+    SCALE_MIN,
     STIFFNESS_EXPONENT,
     ModelOptions,
     RobustModel,
@@ -443,12 +447,11 @@ def test_parameters_stay_in_the_models_range_on_data_no_tire_explains() -> None:
     assert_all_finite(est)
     x = est.extras["augmented_state"]
     lay = est.metadata["states"]
-    opt = ModelOptions()
     k = x[:, [lay.index("log_stiffness_front"), lay.index("log_stiffness_rear")]]
-    assert np.all(k >= math.log(opt.scale_min) - 1e-12)
-    assert np.all(k <= math.log(opt.scale_max) + 1e-12)
+    assert np.all(k >= math.log(SCALE_MIN) - 1e-12)
+    assert np.all(k <= math.log(SCALE_MAX) + 1e-12)
     mu = x[:, lay.index("log_mu")]
-    assert np.all((mu >= math.log(opt.mu_min) - 1e-12) & (mu <= math.log(opt.mu_max) + 1e-12))
+    assert np.all((mu >= math.log(MU_MIN) - 1e-12) & (mu <= math.log(MU_MAX) + 1e-12))
 
 
 # --- low speed -----------------------------------------------------------------------------
