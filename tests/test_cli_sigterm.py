@@ -22,9 +22,11 @@ pytestmark = pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 
 @pytest.fixture(scope="module")
 def long_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """~17 min of 100 Hz (20 s of the paper's sine, repeated): `robust` takes seconds."""
+    """~67 min of 100 Hz (20 s of the paper's sine, repeated): `robust` takes tens of seconds,
+    so the signal always comes while it runs, on an idle machine too (a 17 min log was done
+    0.3 s after its first piece there)."""
     part = sideslip.simulate("paper-sine", duration=20.0, seed=1).without_truth()
-    n, reps = len(part), 50
+    n, reps = len(part), 200
     t = np.arange(n * reps) / 100.0
     channels = {name: np.tile(part[name], reps) for name in part.names}
     path = tmp_path_factory.mktemp("sigterm") / "long.parquet"
