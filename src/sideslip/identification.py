@@ -1,9 +1,9 @@
 """The car's parameters from its own log: cornering stiffness, relaxation length and steering
 offset by the prediction-error method (``sideslip identify``, :func:`identify`).
 
-The paper's EKF (the fastest filter, :func:`sideslip.estimators.run_ekf`) is run over the log
-with trial parameters theta; for a model that is right, its innovations nu_k are white with
-covariance S_k, so the negative log-likelihood of the log is
+The paper's EKF (the fastest filter; :meth:`sideslip.estimators.PaperEKF.innovations`) is run
+over the log with trial parameters theta; for a model that is right, its innovations nu_k are
+white with covariance S_k, so the negative log-likelihood of the log is
 
     J(theta) = 1/2 sum_k (nu_k^T S_k^-1 nu_k + ln det S_k)   (+ const),
 
