@@ -431,22 +431,9 @@ def run_ukf(recording: Recording, vehicle: VehicleParams | str,
 def run_robust(recording: Recording, vehicle: VehicleParams | str,
                noise: NoiseSpec | None = None, config: RobustConfig | None = None, *,
                backend: str = "auto") -> Estimates:
-    """The robust estimator over a recording (``method="robust"``; module docstring).
-
-    Uses position and heading when the recording has them; works without.
-
-    Parameters
-    ----------
-    recording : Recording
-    vehicle : VehicleParams or str
-    noise : NoiseSpec, optional
-        Default: the paper's (never the recording's metadata; :func:`sideslip.estimate`
-        passes the noise the log itself shows).
-    config : RobustConfig, optional
-        Default ``RobustConfig()``.
-    backend : {"auto", "numba"}
-        As for :meth:`RobustFilter.run`.
-    """
+    """The robust estimator over a recording (``method="robust"``; module docstring): uses
+    position and heading when the recording has them, works without. The arguments are
+    :func:`run_ukf`'s; ``config`` defaults to ``RobustConfig()``."""
     cfg = RobustConfig() if config is None else config
     return RobustFilter(vehicle, noise or NoiseSpec(), cfg).run(recording, backend=backend)
 
