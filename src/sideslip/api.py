@@ -305,8 +305,10 @@ class _Job:
         recording.require(ch for ch in REQUIRED_CHANNELS
                           if ch != "ax" and not (ch == "steer" and wheel))
         speed_source = vx_source(recording)
-        recording, steer_note = with_road_wheel_angle(
-            recording, measured_vx(recording, speed_source, params))
+        steer_note = ""
+        if wheel:  # the speed only where the ratio needs it
+            recording, steer_note = with_road_wheel_angle(
+                recording, measured_vx(recording, speed_source, params))
         from sideslip.estimators.kinematic import has_pose, kinematic_sideslip
         from sideslip.io.plausibility import warn_all
         from sideslip.io.validate import RepairWarning, check_time_base, prepare

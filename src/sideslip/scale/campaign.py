@@ -168,8 +168,7 @@ def load_campaign(path: str | Path) -> Campaign:
                                dict(values)))
     campaign_ = Campaign(maneuvers, _names(head.get("vehicles", ["punto"]), "vehicles", where),
                          seeds, methods, truths, tuple(sensors))
-    for run in campaign_.runs()[:1]:
-        _setup(run)  # every vehicle and variant is checked once before anything is submitted
+    # every vehicle and variant is checked once before anything is submitted
     for vehicle in campaign_.vehicles:
         for truth in campaign_.truths:
             for sensor in campaign_.sensors:
