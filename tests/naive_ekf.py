@@ -28,7 +28,7 @@ from sideslip.estimators.ekf_params import (
     SPEED_HYSTERESIS,
 )
 from sideslip.estimators.ekf_sample import EkfOutputs
-from sideslip.estimators.filter_io import ekf_estimates, vx_source
+from sideslip.estimators.filter_io import ekf_estimates, ekf_metadata, vx_source
 from sideslip.estimators.filter_policy import sample_reason
 from sideslip.estimators.paper_model import PaperModel, force_matrix
 from sideslip.estimators.state import CROSS_PAIRS, FY, FZ, N_OUTPUTS, N_STATES, Input, Output, State
@@ -338,8 +338,9 @@ class NaiveEKF:
         full = t.size <= self._config.full_covariance_max_samples
         out = EkfOutputs.empty(t.size, full)
         self.run_arrays(t, u_all, z_all, avail, out)
-        return ekf_estimates(t, u_point, out, self._vehicle, self._noise, self._config, source,
-                             "numpy")
+        return ekf_estimates(t, u_point, out, self._vehicle, self._noise,
+                             ekf_metadata(self._vehicle, self._noise, self._config, source,
+                                          "numpy"))
 
     def run_arrays(self, t: Array, u_all: Array, z_all: Array, avail: BoolArray,
                    out: EkfOutputs, state: EkfState | None = None,

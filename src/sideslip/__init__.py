@@ -19,6 +19,7 @@ _EXPORTS = {
     "batch": "sideslip.scale.batch_run",
     "campaign": "sideslip.scale.campaign",
     "identify": "sideslip.identification",
+    "OnlineEstimator": "sideslip.online",
     "METHODS": "sideslip.methods",
     "DEFAULT_METHOD": "sideslip.methods",
     "load_vehicle": "sideslip.params.loader",
@@ -40,6 +41,7 @@ __all__ = [
     "Estimates",
     "Metrics",
     "NoiseSpec",
+    "OnlineEstimator",
     "Recording",
     "SideslipError",
     "TireParams",
@@ -64,6 +66,7 @@ if TYPE_CHECKING:
     from sideslip.identification import identify
     from sideslip.methods import DEFAULT_METHOD, METHODS
     from sideslip.metrics import Metrics
+    from sideslip.online import OnlineEstimator
     from sideslip.params.loader import available_presets, load_vehicle
     from sideslip.params.noise import NoiseSpec
     from sideslip.params.vehicle import BodyParams, TireParams, VehicleParams

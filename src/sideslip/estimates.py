@@ -85,7 +85,8 @@ class Estimates:
             if col.shape != (n,):
                 raise SideslipError(f"estimates: column '{name}' has shape {col.shape}, "
                                     f"expected ({n},)")
-            col.setflags(write=False)
+            if col.flags.writeable:  # another Estimates' column is read-only already
+                col.setflags(write=False)
             cols[name] = col
         object.__setattr__(self, "columns", MappingProxyType(cols))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))

@@ -22,23 +22,30 @@ class Method:
         per sample, the EKF 8 x 8).
     description : str
         One line, for ``--help``.
+    steps : str
+        Its sample-by-sample run in ``module``: ``steps(recording, vehicle, noise, *, rate)``
+        returns a function that takes a window of samples (a recording of the newest sample
+        after the one before it, held values) and returns the estimates of the newest, the
+        filter carried over (:mod:`sideslip.online`); ``recording``: a window, the channels
+        every window will have.
     """
 
     module: str
     pieces: str
     rows: int
     description: str
+    steps: str
 
 
 #: Every estimator ``method`` selects, by name.
 REGISTRY: Mapping[str, Method] = MappingProxyType({
     "ekf": Method("sideslip.estimators.paper_ekf", "run_ekf_pieces", 8_192,
-                  "the paper's EKF: Dugoff tires + relaxation, loads from Eq 1"),
+                  "the paper's EKF: Dugoff tires + relaxation, loads from Eq 1", "ekf_steps"),
     "ukf": Method("sideslip.estimators.robust_filter", "run_ukf_pieces", 2_048,
-                  "unscented KF on the paper's model, Q and R (docs/robust.md)"),
+                  "unscented KF on the paper's model, Q and R (docs/robust.md)", "ukf_steps"),
     "robust": Method("sideslip.estimators.robust_filter", "run_robust_pieces", 2_048,
                      "UKF + load-dependent stiffness + adaptive mu/stiffness + GNSS fusion "
-                     "+ NIS monitor (docs/robust.md)"),
+                     "+ NIS monitor (docs/robust.md)", "robust_steps"),
 })
 #: Names accepted by ``method``.
 METHODS: tuple[str, ...] = tuple(REGISTRY)

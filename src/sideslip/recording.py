@@ -26,7 +26,7 @@ true_*                    (as above) truth from a simulator; also true_roll, tru
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -244,6 +244,26 @@ class Recording:
         frame.attrs["units"] = dict(self.units)
         frame.attrs["metadata"] = dict(self.metadata)
         return frame
+
+    @classmethod
+    def of_checked(cls, t: Sequence[float], channels: Mapping[str, Sequence[float]], *,
+                   source: str) -> Recording:
+        """A recording of canonical channels whose values the caller has checked (finite
+        floats, ``t`` strictly increasing), built without the constructor's per-channel
+        checks: the few-sample windows :class:`sideslip.online.OnlineEstimator` builds at
+        every step, where those checks would cost more than the filter's step."""
+        rec = object.__new__(cls)
+        arrays = {name: np.array(v, dtype=np.float64) for name, v in channels.items()}
+        for col in arrays.values():
+            col.setflags(write=False)
+        time = np.array(t, dtype=np.float64)
+        time.setflags(write=False)
+        object.__setattr__(rec, "t", time)
+        object.__setattr__(rec, "channels", MappingProxyType(arrays))
+        object.__setattr__(rec, "units", MappingProxyType({n: CHANNEL_UNITS[n] for n in arrays}))
+        object.__setattr__(rec, "metadata", MappingProxyType({}))
+        object.__setattr__(rec, "source", source)
+        return rec
 
     @classmethod
     def from_pandas(cls, frame: pd.DataFrame, *, source: str = "dataframe",

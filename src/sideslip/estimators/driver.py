@@ -97,13 +97,36 @@ def run_pieces(loop: Callable[..., Any], mode: Any, state: Any, inputs: NamedTup
     sliced per piece; ``params``, ``work``: passed through; ``outputs(m)``: fresh outputs for
     a piece of m samples; ``rows`` >= 1. Yields (slice, outputs) per piece.
     """
-    n = len(inputs[0])
+    carry = Pass(loop, mode, state, params, work, outputs)
+    for sl in slices(len(inputs[0]), rows):
+        yield sl, carry(type(inputs)(*(a[sl] for a in inputs)))
+
+
+def slices(n: int, rows: int) -> Iterator[slice]:
+    """The pieces of ``rows`` samples (the last may be shorter) of ``n`` samples."""
     for start in range(0, n, rows):
-        sl = slice(start, min(start + rows, n))
-        piece = type(inputs)(*(a[sl] for a in inputs))
-        out = outputs(sl.stop - sl.start)
-        mode = loop(sl.stop - sl.start, mode, state, piece, params, work, out)
-        yield sl, out
+        yield slice(start, min(start + rows, n))
+
+
+class Pass:
+    """One run of a sample kernel's loop (:func:`scan`) over consecutive pieces of a log: the
+    carry (``mode``, ``state``) between them. ``carry(inputs)`` runs a piece (one row per
+    sample) from where the last left and returns its outputs (``outputs(m)``: fresh outputs
+    for m samples); a log run piece by piece, or sample by sample as it arrives
+    (:mod:`sideslip.online`), gives the numbers of one whole run."""
+
+    __slots__ = ("loop", "mode", "state", "params", "work", "outputs")
+
+    def __init__(self, loop: Callable[..., Any], mode: Any, state: Any, params: Any,
+                 work: Any, outputs: Callable[[int], Any]) -> None:
+        self.loop, self.mode, self.state = loop, mode, state
+        self.params, self.work, self.outputs = params, work, outputs
+
+    def __call__(self, inputs: NamedTuple) -> Any:
+        m = len(inputs[0])
+        out = self.outputs(m)
+        self.mode = self.loop(m, self.mode, self.state, inputs, self.params, self.work, out)
+        return out
 
 
 def check_rows(rows: int) -> None:

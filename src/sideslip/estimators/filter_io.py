@@ -28,6 +28,7 @@ from sideslip.estimators.robust_model import (
     SCALE_MIN,
     YAW_INERTIA_MAX,
     YAW_INERTIA_MIN,
+    Layout,
     RobustModel,
     split_exponent,
 )
@@ -222,16 +223,25 @@ def estimate_columns(t: Array, u: Array, xs: Array, std: Array, fy_cross: Array,
     return cols
 
 
+def ekf_metadata(vehicle: VehicleParams, noise: NoiseSpec, config: EkfConfig, source: str,
+                 backend: str) -> dict[str, Any]:
+    """The metadata of the EKF's estimates: the method, vehicle, configuration, noise, Vx
+    ``source``, ``backend``, reason codes and state names."""
+    return {"method": "ekf", "vehicle": vehicle.name, "config": config.as_dict(),
+            "noise": dataclasses.asdict(noise), "vx_source": source, "backend": backend,
+            "reason_codes": {str(k): v for k, v in REASON_CODES.items()},
+            "states": [s.name.lower() for s in State]}
+
+
 def ekf_estimates(t: Array, u: Array, out: EkfOutputs, vehicle: VehicleParams,
-                  noise: NoiseSpec, config: EkfConfig, source: str, backend: str) -> Estimates:
+                  noise: NoiseSpec, metadata: dict[str, Any]) -> Estimates:
     """The :class:`~sideslip.estimates.Estimates` of a piece of the EKF: time ``t`` (n,) [s],
     the inputs at each sample ``u`` (n, 5) (the reported loads and slip angles), the piece's
-    :class:`.ekf_sample.EkfOutputs`, and what the metadata names (Vx ``source``, ``backend``).
+    :class:`.ekf_sample.EkfOutputs`, and the run's :func:`ekf_metadata`.
 
     beta = atan2(Vy, Vx) with beta_std from P's (Vx, Vy) block while running, the kinematic
     atan(b tan(delta)/L) with :data:`.ekf_params.LOW_SPEED_BETA_STD` while parked.
     """
-    cfg = config
     active = out.active
     xs, std = out.x, out.std
     vx, vy = xs[:, State.VX], xs[:, State.VY]
@@ -243,12 +253,6 @@ def ekf_estimates(t: Array, u: Array, out: EkfOutputs, vehicle: VehicleParams,
     beta_std = np.where(active, np.sqrt(np.maximum(beta_var, 0.0)), LOW_SPEED_BETA_STD)
     cols = estimate_columns(t, u, xs, std, out.cross[:, 1:], beta, beta_std, out, vehicle,
                             noise.accel_std, MIN_LOAD)
-    metadata = {"method": "ekf", "vehicle": vehicle.name, "config": cfg.as_dict(),
-                "noise": {f.name: getattr(noise, f.name)
-                          for f in dataclasses.fields(noise)},
-                "vx_source": source, "backend": backend,
-                "reason_codes": {str(k): v for k, v in REASON_CODES.items()},
-                "states": [s.name.lower() for s in State]}
     extras: dict[str, NDArray[Any]] = {"innovations": out.innovation, "state": xs,
                                        "used": out.used, "rejected": out.rejected}
     if out.covariance.shape[0] == t.size:
@@ -257,14 +261,29 @@ def ekf_estimates(t: Array, u: Array, out: EkfOutputs, vehicle: VehicleParams,
     return Estimates(columns=cols, metadata=metadata, extras=extras)
 
 
+def robust_metadata(vehicle: VehicleParams, noise: NoiseSpec, config: RobustConfig,
+                    layout: Layout, source: str, terms: BetaTerms,
+                    weights: SigmaWeights) -> dict[str, Any]:
+    """The metadata of the robust filter's estimates (with the bank, :func:`robust_estimates`
+    adds ``model_bank``)."""
+    return {"method": config.method, "vehicle": vehicle.name, "config": config.as_dict(),
+            "noise": dataclasses.asdict(noise), "vx_source": source, "gnss": layout.has_pose,
+            "states": layout.names(),
+            "reason_codes": {str(int(r)): r.name.lower() for r in RobustReason},
+            "beta_terms": dataclasses.asdict(terms),
+            "sigma_weights": {"alpha": weights.alpha, "beta": weights.beta,
+                              "kappa": weights.kappa}}
+
+
 def robust_estimates(run: FilterRun, t_prev: float | None, carry: BudgetCarry, *,
                      vehicle: VehicleParams, noise: NoiseSpec, config: RobustConfig,
                      model: RobustModel, terms: BetaTerms,
-                     weights: SigmaWeights) -> tuple[Estimates, BudgetCarry]:
+                     metadata: dict[str, Any]) -> tuple[Estimates, BudgetCarry]:
     """The :class:`~sideslip.estimates.Estimates` of a piece of the robust filter, beta_std
     from :mod:`.beta_budget` with ``terms``, and the budget's carry to the next piece
     (``t_prev``: the previous piece's last time, None for the first; ``carry``:
-    :data:`.beta_budget.BUDGET_START` for the first)."""
+    :data:`.beta_budget.BUDGET_START` for the first); ``metadata``: the run's
+    :func:`robust_metadata`."""
     veh, cfg, lay = vehicle, config, model.layout
     t, u, xs, ps, active = run.t, run.u, run.xs, run.ps, run.active
     std = np.sqrt(np.maximum(np.einsum("nii->ni", ps), 0.0))
@@ -284,16 +303,6 @@ def robust_estimates(run: FilterRun, t_prev: float | None, carry: BudgetCarry, *
     if lay.log_yaw_inertia >= 0:
         cols["yaw_inertia_scale"] = np.clip(np.exp(xs[:, lay.log_yaw_inertia]),
                                             YAW_INERTIA_MIN, YAW_INERTIA_MAX)
-    metadata = {"method": cfg.method, "vehicle": veh.name, "config": cfg.as_dict(),
-                "noise": {f.name: getattr(noise, f.name)
-                          for f in dataclasses.fields(noise)},
-                "vx_source": run.source, "gnss": lay.has_pose,
-                "states": lay.names(),
-                "reason_codes": {str(int(r)): r.name.lower() for r in RobustReason},
-                "beta_terms": dataclasses.asdict(terms),
-                "sigma_weights": {"alpha": weights.alpha,
-                                  "beta": weights.beta,
-                                  "kappa": weights.kappa}}
     extras = {"innovations": run.innov, "innovation_cov": run.s_all,
               "state": xs[:, :N_STATES], "covariance": ps[:, :N_STATES, :N_STATES],
               "augmented_state": xs, "augmented_covariance": ps,
@@ -301,7 +310,7 @@ def robust_estimates(run: FilterRun, t_prev: float | None, carry: BudgetCarry, *
               "log_likelihood": run.loglik, "excitation": run.exc.astype(float)}
     if run.bank_weight is not None:
         cols["adaptive_probability"] = run.bank_weight
-        metadata["model_bank"] = True
+        metadata = {**metadata, "model_bank": True}
     if run.bank_diff is not None:
         # the adaptive filter's (Vx, Vy) less the twin's: with w, the spread of the bank
         extras["bank_difference"] = run.bank_diff

@@ -31,6 +31,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from sideslip._jit import njit
 from sideslip.params.vehicle import VehicleParams
 from sideslip.physics.wheels import WHEELS
 
@@ -79,10 +80,46 @@ def split_error_factor(model_exponent: float) -> float:
     return math.sqrt(cube / (3.0 * (hi - lo)))
 
 
-def _ratio(num: Array, den: Array, min_load: float) -> Array:
+@njit
+def _ratio(num: float, den: float, min_load: float) -> float:
     """num / den where den > min_load, else 0 (a lifted or unloaded wheel)."""
-    safe = np.where(den > min_load, den, 1.0)
-    return np.where(den > min_load, num / safe, 0.0)
+    return num / den if den > min_load else 0.0
+
+
+@njit
+def _positive(value: float) -> float:
+    """max(value, 0), NaN kept (as np.maximum)."""
+    return 0.0 if value < 0.0 else value
+
+
+@njit
+def _friction_rows(fy: Array, fy_var: Array, fy_cross: Array, fz: Array, d_ax: Array,
+                   fz_var: Array, accel_std: float, min_load: float, split_factor: float,
+                   out: Array) -> None:  # pragma: no cover - compiled; run as Python by the tests
+    """The columns of :func:`friction_use` row by row into ``out`` (n, 20): mu_y, fy_std and
+    mu_y_std per tire (fl, fr, rl, rr), then per axle (front, rear) the force, its std, mu_y
+    and its std."""
+    for k in range(fy.shape[0]):
+        for a in range(2):
+            left, right = 2 * a, 2 * a + 1
+            f_axle = fy[k, left] + fy[k, right]
+            z_axle = fz[k, left] + fz[k, right]
+            var_axle = _positive(fy_var[k, left] + fy_var[k, right] + 2.0 * fy_cross[k, a])
+            mu_axle = _ratio(f_axle, z_axle, min_load)
+            z_axle_var = (d_ax[left] + d_ax[right]) ** 2 * accel_std**2
+            out[k, 12 + a] = f_axle
+            out[k, 14 + a] = math.sqrt(var_axle)
+            out[k, 16 + a] = mu_axle
+            out[k, 18 + a] = _ratio(math.sqrt(var_axle + mu_axle**2 * z_axle_var), z_axle,
+                                    min_load)
+            for i in (left, right):
+                mu = _ratio(fy[k, i], fz[k, i], min_load)
+                split = split_factor * f_axle * (_ratio(fz[k, i], z_axle, min_load) - 0.5)
+                force_var = _positive(fy_var[k, i]) + split**2
+                out[k, i] = mu
+                out[k, 4 + i] = math.sqrt(force_var)
+                out[k, 8 + i] = _ratio(math.sqrt(force_var + mu**2 * fz_var[i]), fz[k, i],
+                                       min_load)
 
 
 def friction_use(fy: Array, fy_var: Array, fy_cross: Array, fz: Array,
@@ -119,26 +156,16 @@ def friction_use(fy: Array, fy_var: Array, fy_cross: Array, fz: Array,
     """
     d_ax, d_ay = load_sensitivity(vehicle)
     fz_var = (d_ax**2 + d_ay**2) * accel_std**2  # (4,)
-    split_factor = split_error_factor(split_exponent)
-    out: dict[str, Array] = {}
-    mu = _ratio(fy, fz, min_load)
-    for k, (axle, (left, right)) in enumerate(AXLES.items()):
-        f_axle = fy[:, left] + fy[:, right]
-        z_axle = fz[:, left] + fz[:, right]
-        var_axle = np.maximum(fy_var[:, left] + fy_var[:, right] + 2.0 * fy_cross[:, k], 0.0)
-        mu_axle = _ratio(f_axle, z_axle, min_load)
-        z_axle_var = (d_ax[left] + d_ax[right]) ** 2 * accel_std**2
-        out[f"fy_{axle}"] = f_axle
-        out[f"fy_{axle}_std"] = np.sqrt(var_axle)
-        out[f"mu_y_{axle}"] = mu_axle
-        out[f"mu_y_{axle}_std"] = _ratio(np.sqrt(var_axle + mu_axle**2 * z_axle_var), z_axle,
-                                         min_load)
-        for i in (left, right):
-            split = split_factor * f_axle * (_ratio(fz[:, i], z_axle, min_load) - 0.5)
-            force_var = np.maximum(fy_var[:, i], 0.0) + split**2
-            out[f"fy_{WHEELS[i]}_std"] = np.sqrt(force_var)
-            out[f"mu_y_{WHEELS[i]}_std"] = _ratio(np.sqrt(force_var + mu[:, i] ** 2 * fz_var[i]),
-                                                  fz[:, i], min_load)
-    cols = {f"mu_y_{w}": mu[:, i] for i, w in enumerate(WHEELS)}
-    cols.update({name: out[name] for name in FRICTION_USE_COLUMNS})
-    return cols
+    out = np.empty((fy.shape[0], 20))
+    _friction_rows(np.ascontiguousarray(fy, dtype=np.float64),
+                   np.ascontiguousarray(fy_var, dtype=np.float64),
+                   np.ascontiguousarray(fy_cross, dtype=np.float64),
+                   np.ascontiguousarray(fz, dtype=np.float64), d_ax, fz_var, float(accel_std),
+                   float(min_load), split_error_factor(split_exponent), out)
+    names = (*(f"mu_y_{w}" for w in WHEELS), *(f"fy_{w}_std" for w in WHEELS),
+             *(f"mu_y_{w}_std" for w in WHEELS), *(f"fy_{a}" for a in AXLES),
+             *(f"fy_{a}_std" for a in AXLES), *(f"mu_y_{a}" for a in AXLES),
+             *(f"mu_y_{a}_std" for a in AXLES))
+    cols = dict(zip(names, out.T, strict=True))
+    return {name: cols[name] for name in (*(f"mu_y_{w}" for w in WHEELS),
+                                          *FRICTION_USE_COLUMNS)}

@@ -66,6 +66,12 @@ class PoseTrack:
     position_fresh: NDArray[np.bool_]
     heading_fresh: NDArray[np.bool_]
 
+    def rows(self, rows: slice) -> PoseTrack:
+        """The fixes of samples ``rows`` (views)."""
+        return PoseTrack(heading=self.heading[rows], pos_x=self.pos_x[rows],
+                         pos_y=self.pos_y[rows], position_fresh=self.position_fresh[rows],
+                         heading_fresh=self.heading_fresh[rows])
+
 
 def pose_track(recording: Recording) -> PoseTrack | None:
     """The pose measurements of ``recording``, or None when it has no position and heading."""

@@ -14,7 +14,7 @@ Design, figures and tests: docs/estimator.md ("Measurement availability, gating,
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,7 +23,14 @@ from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
-from sideslip.estimators.driver import BACKENDS, backend, check_rows, piece_backend, run_pieces
+from sideslip.estimators.driver import (
+    BACKENDS,
+    Pass,
+    backend,
+    check_rows,
+    piece_backend,
+    slices,
+)
 from sideslip.estimators.ekf_params import (
     MAX_SUBSTEP,
     SUBSTEP_STABILITY,
@@ -45,6 +52,7 @@ from sideslip.estimators.filter_io import (
     AVAILABILITY_CHANNELS,
     availability,
     ekf_estimates,
+    ekf_metadata,
     hold_last,
     input_vector,
     interval_mean,
@@ -64,7 +72,7 @@ from sideslip.recording import Recording
 __all__ = [
     "AVAILABILITY_CHANNELS", "BACKENDS", "REASON_CODES", "EkfConfig", "EkfState", "PaperEKF",
     "Reason", "StepInfo", "availability", "hold_last", "interval_mean", "piece_backend",
-    "reason_names", "run_ekf", "run_ekf_pieces", "sample_reason", "vx_source",
+    "ekf_steps", "reason_names", "run_ekf", "run_ekf_pieces", "sample_reason", "vx_source",
 ]
 
 Array = NDArray[np.float64]
@@ -334,16 +342,31 @@ class PaperEKF:
             yield from PaperEKF(self._vehicle, self._noise, self._config,
                                 vx_source=source).run_pieces(recording, rows=rows)
             return
-        t, u_all, u_point, z_all, avail = self.filter_inputs(recording)
-        n = t.size
-        full = n <= rows and n <= self._config.full_covariance_max_samples
-        inputs = EkfInputs(_own(t, np.float64), _own(u_all, np.float64),
-                           _own(z_all, np.float64), _own(avail, np.bool_))
-        for sl, out in run_pieces(ekf_loop, EkfMode.before_start(), FilterState.zeros(), inputs,
-                                  self._params, EkfWork.empty(),
-                                  lambda m: EkfOutputs.empty(m, full), rows):
-            yield ekf_estimates(t[sl], u_point[sl], out, self._vehicle, self._noise,
-                                self._config, source, backend())
+        inputs = self.filter_inputs(recording)
+        n = inputs[0].size
+        step = self.stepper(full=n <= rows and n <= self._config.full_covariance_max_samples)
+        for sl in slices(n, rows):
+            yield step(tuple(a[sl] for a in inputs))  # type: ignore[arg-type]
+
+    def stepper(self, *, full: bool = False
+                ) -> Callable[[tuple[Array, Array, Array, Array, BoolArray]], Estimates]:
+        """What :meth:`run_pieces` does to each piece, for pieces given one after the other
+        instead of cut from a recording: the loop's pass (:class:`.driver.Pass`) and the
+        estimates. Fed a recording's :meth:`filter_inputs` piece by piece, it gives
+        :meth:`run`'s numbers (:mod:`sideslip.online` feeds it a sample at a time). ``full``:
+        the covariance extras of every sample."""
+        carry = Pass(ekf_loop, EkfMode.before_start(), FilterState.zeros(), self._params,
+                     EkfWork.empty(), lambda m: EkfOutputs.empty(m, full))
+        metadata = ekf_metadata(self._vehicle, self._noise, self._config, self._vx_source,
+                                backend())
+
+        def step(inputs: tuple[Array, Array, Array, Array, BoolArray]) -> Estimates:
+            t, u_all, u_point, z_all, avail = inputs
+            out = carry(EkfInputs(_own(t, np.float64), _own(u_all, np.float64),
+                                  _own(z_all, np.float64), _own(avail, np.bool_)))
+            return ekf_estimates(t, u_point, out, self._vehicle, self._noise, metadata)
+
+        return step
 
     def innovations(self, recording: Recording) -> tuple[Array, Array, BoolArray]:
         """The innovations nu (n, 4), their covariances S (n, 4, 4) and the outputs each sample
@@ -395,6 +418,17 @@ def run_ekf(recording: Recording, vehicle: VehicleParams | str,
         Defaults to ``EkfConfig()``.
     """
     return next(run_ekf_pieces(recording, vehicle, noise, config, rows=max(len(recording), 1)))
+
+
+def ekf_steps(recording: Recording, vehicle: VehicleParams | str,
+              noise: NoiseSpec | None = None, *,
+              rate: float = 100.0) -> Callable[[Recording], Estimates]:
+    """The EKF a sample at a time (:data:`sideslip.methods.REGISTRY`, ``steps``): a function
+    of a window (the newest sample after the one before it) that returns the estimates of
+    the newest; ``recording``: a window, for the Vx source; ``rate`` is not needed."""
+    ekf = PaperEKF(vehicle, noise or NoiseSpec(), vx_source=vx_source(recording))
+    step = ekf.stepper()
+    return lambda window: step(tuple(a[-1:] for a in ekf.filter_inputs(window)))  # type: ignore[arg-type]
 
 
 def run_ekf_pieces(recording: Recording, vehicle: VehicleParams | str,

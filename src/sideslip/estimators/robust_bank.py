@@ -15,7 +15,7 @@ import contextlib
 import dataclasses
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol
 
@@ -29,12 +29,15 @@ from sideslip.estimators.state import State
 
 
 class PassFilter(Protocol):
-    """What the bank needs of a filter: its layout and its passes over a log's inputs."""
+    """What the bank needs of a filter: its layout, its passes over a log's inputs and a pass
+    fed piece by piece."""
 
     @property
     def layout(self) -> Layout: ...
 
     def passes(self, inputs: Any, rows: int) -> Iterator[FilterRun]: ...
+
+    def start_pass(self, rate: float) -> Callable[[Any], FilterRun]: ...
 
 
 def cpus() -> int:
@@ -126,12 +129,23 @@ class RobustBank:
         """
         threads = (threads and cpus() > 1
                    and os.environ.get("SIDESLIP_BANK_THREADS", "1") != "0")
-        prior, t_prev = self.prior, None
+        mixed = self.mixer()
         with ThreadPoolExecutor(2) if threads else contextlib.nullcontext() as pool:
             passes = [self.adaptive.passes(inputs, rows), self.fixed.passes(inputs, rows)]
             for adaptive, fixed in in_step(passes, pool):
-                run = mix(adaptive, fixed, self.adaptive.layout, self.friction, prior,
-                          self.switch_rate, t_prev)
-                prior = float(run.bank_weight[-1])  # type: ignore[index]
-                t_prev = float(run.t[-1])
-                yield run
+                yield mixed(adaptive, fixed)
+
+    def mixer(self) -> Callable[[FilterRun, FilterRun], FilterRun]:
+        """The mixture (:func:`mix`) of consecutive pieces of the two filters' runs, the
+        adaptive hypothesis' probability carried from piece to piece."""
+        prior, t_prev = self.prior, None
+
+        def mixed(adaptive: FilterRun, fixed: FilterRun) -> FilterRun:
+            nonlocal prior, t_prev
+            run = mix(adaptive, fixed, self.adaptive.layout, self.friction, prior,
+                      self.switch_rate, t_prev)
+            prior = float(run.bank_weight[-1])  # type: ignore[index]
+            t_prev = float(run.t[-1])
+            return run
+
+        return mixed

@@ -44,7 +44,7 @@ restart and parking (docs/robust.md, "Sensor faults").
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -54,13 +54,14 @@ from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.adaptive import AdaptationConfig
 from sideslip.estimators.beta_budget import BUDGET_START
-from sideslip.estimators.driver import run_pieces
+from sideslip.estimators.driver import Pass, slices
 from sideslip.estimators.ekf_params import noise_matrices
 from sideslip.estimators.filter_io import (
     input_vector,
     measurement_vector,
     robust_estimates,
     robust_inputs,
+    robust_metadata,
     vx_source,
 )
 from sideslip.estimators.gnss import pose_noise
@@ -105,7 +106,8 @@ from sideslip.params.vehicle import VehicleParams
 from sideslip.recording import Recording
 
 __all__ = ["PoseSample", "RobustConfig", "RobustFilter", "RobustReason", "RobustState",
-           "RobustStepInfo", "run_robust", "run_robust_pieces", "run_ukf", "run_ukf_pieces"]
+           "RobustStepInfo", "robust_steps", "run_robust", "run_robust_pieces", "run_ukf",
+           "run_ukf_pieces", "ukf_steps"]
 
 Array = NDArray[np.float64]
 
@@ -344,23 +346,56 @@ class RobustFilter:
         backend = piece_backend(backend, rows)
         flt = self.for_recording(recording)
         inputs = flt.loop_inputs(recording)
-        cfg = flt._config
-        runs: Iterator[FilterRun]
-        if cfg.model_bank and flt._layout.adaptive:
-            # the twin has the same vehicle, Vx source and pose block: the same inputs
-            bank = RobustBank(flt, flt.fixed_twin(), friction=flt._model.friction,
-                              prior=BANK_PRIOR, switch_rate=SWITCH_RATE)
-            runs = bank.passes(inputs, rows, threads=backend == "numba")
-        else:
-            runs = flt.passes(inputs, rows)
-        t_prev, carry = None, BUDGET_START
+        bank = flt.bank()
+        runs = (flt.passes(inputs, rows) if bank is None else
+                bank.passes(inputs, rows, threads=backend == "numba"))
+        report = flt.reporter()
         for run in runs:
-            est, carry = robust_estimates(run, t_prev, carry, vehicle=flt._vehicle,
-                                          noise=flt._noise, config=cfg, model=flt._model,
-                                          terms=flt._beta_terms, weights=flt._weights)
-            t_prev = float(run.t[-1])
+            est = report(run)
             yield Estimates(columns=est.columns, metadata={**est.metadata, "backend": backend},
                             extras=est.extras)
+
+    def stepper(self, rate: float) -> Callable[[RobustInputs], Estimates]:
+        """What :meth:`run_pieces` does to each piece, for pieces given one after the other
+        (samples at ``rate`` [Hz]) instead of cut from a recording: the filter's pass (with the
+        bank, both filters' and their mixture) and the estimates, every carry handed on. Fed
+        a recording's :meth:`loop_inputs` piece by piece, it gives :meth:`run`'s numbers
+        (:mod:`sideslip.online` feeds it a sample at a time)."""
+        bank = self.bank()
+        report = self.reporter()
+        if bank is None:
+            one = self.start_pass(rate)
+            return lambda inputs: report(one(inputs))
+        adaptive, fixed = bank.adaptive.start_pass(rate), bank.fixed.start_pass(rate)
+        mixed = bank.mixer()
+        return lambda inputs: report(mixed(adaptive(inputs), fixed(inputs)))
+
+    def bank(self) -> RobustBank | None:
+        """The bank of this filter and its fixed twin (:mod:`.robust_bank`), or None when
+        this filter runs alone (no ``model_bank``, or no parameter block to adapt)."""
+        if not (self._config.model_bank and self._layout.adaptive):
+            return None
+        # the twin has the same vehicle, Vx source and pose block: the same inputs
+        return RobustBank(self, self.fixed_twin(), friction=self._model.friction,
+                          prior=BANK_PRIOR, switch_rate=SWITCH_RATE)
+
+    def reporter(self) -> Callable[[FilterRun], Estimates]:
+        """The estimates of consecutive pieces of a run (:func:`.filter_io.robust_estimates`),
+        the beta_std budget's carry handed on."""
+        t_prev, carry = None, BUDGET_START
+        metadata = robust_metadata(self._vehicle, self._noise, self._config, self._layout,
+                                   self._vx_source, self._beta_terms, self._weights)
+
+        def report(run: FilterRun) -> Estimates:
+            nonlocal t_prev, carry
+            est, carry = robust_estimates(run, t_prev, carry, vehicle=self._vehicle,
+                                          noise=self._noise, config=self._config,
+                                          model=self._model, terms=self._beta_terms,
+                                          metadata=metadata)
+            t_prev = float(run.t[-1])
+            return est
+
+        return report
 
     def for_recording(self, recording: Recording) -> RobustFilter:
         """This filter, or one like it with the recording's Vx source and pose channels (what
@@ -388,21 +423,27 @@ class RobustFilter:
     def passes(self, inputs: RobustInputs, rows: int) -> Iterator[FilterRun]:
         """One pass of this filter over ``inputs`` (:meth:`loop_inputs`) through the compiled
         loop (:mod:`.ukf_sample`), as the per-sample arrays of ``rows`` samples at a time."""
-        t, u_all, u_point, z_all, track, avail = inputs
-        if t.size > 1:
-            self.set_rate(1.0 / float(np.median(np.diff(t))))
+        t = inputs.t
+        run = self.start_pass(1.0 / float(np.median(np.diff(t))) if t.size > 1 else self._rate)
+        for sl in slices(t.size, rows):
+            yield run(inputs.rows(sl))
+
+    def start_pass(self, rate: float) -> Callable[[RobustInputs], FilterRun]:
+        """A pass of this filter for samples at ``rate`` [Hz] (:meth:`set_rate`): called on
+        consecutive pieces of its inputs (:meth:`loop_inputs`, one sample or many), it returns
+        each piece's per-sample arrays, the loop's carry handed on (:class:`.driver.Pass`)."""
+        self.set_rate(rate)
         prm = self._kernel_params()
-        n_x = self._layout.n
-        loop_inputs = ukf_inputs(t, u_all, z_all, track if self._layout.has_pose else None,
-                                 avail)
-        state = UkfState.zeros(n_x, prm.monitor.window)
-        pieces = run_pieces(ukf_loop, UkfMode.before_start(), state, loop_inputs, prm,
-                            UkfWork.empty(n_x), lambda m: UkfOutputs.empty(m, n_x), rows)
-        for sl, out in pieces:
-            yield FilterRun.of(t[sl], u_point[sl], out, self._vx_source)
+        n_x, pose, source = self._layout.n, self._layout.has_pose, self._vx_source
+        carry = Pass(ukf_loop, UkfMode.before_start(), UkfState.zeros(n_x, prm.monitor.window),
+                     prm, UkfWork.empty(n_x), lambda m: UkfOutputs.empty(m, n_x))
 
+        def piece(inputs: RobustInputs) -> FilterRun:
+            t, u_all, u_point, z_all, track, avail = inputs
+            out = carry(ukf_inputs(t, u_all, z_all, track if pose else None, avail))
+            return FilterRun.of(t, u_point, out, source)
 
-
+        return piece
 
 
 def run_ukf(recording: Recording, vehicle: VehicleParams | str,
@@ -436,6 +477,30 @@ def run_robust(recording: Recording, vehicle: VehicleParams | str,
     :func:`run_ukf`'s; ``config`` defaults to ``RobustConfig()``."""
     cfg = RobustConfig() if config is None else config
     return RobustFilter(vehicle, noise or NoiseSpec(), cfg).run(recording, backend=backend)
+
+
+def ukf_steps(recording: Recording, vehicle: VehicleParams | str,
+              noise: NoiseSpec | None = None, *,
+              rate: float = 100.0) -> Callable[[Recording], Estimates]:
+    """:func:`run_ukf` a sample at a time (:data:`sideslip.methods.REGISTRY`, ``steps``): a
+    function of a window (the newest sample after the one before it) that returns the
+    estimates of the newest; ``recording``: a window, for the Vx source; ``rate`` [Hz] of the
+    samples (:meth:`RobustFilter.stepper`)."""
+    flt = RobustFilter(vehicle, noise or NoiseSpec(), RobustConfig.ukf(), with_pose=False)
+    return _steps(flt.for_recording(recording), rate)
+
+
+def robust_steps(recording: Recording, vehicle: VehicleParams | str,
+                 noise: NoiseSpec | None = None, *,
+                 rate: float = 100.0) -> Callable[[Recording], Estimates]:
+    """:func:`run_robust` a sample at a time, as :func:`ukf_steps`; ``recording`` also says
+    whether the windows have a pose."""
+    return _steps(RobustFilter(vehicle, noise or NoiseSpec()).for_recording(recording), rate)
+
+
+def _steps(flt: RobustFilter, rate: float) -> Callable[[Recording], Estimates]:
+    step = flt.stepper(rate)
+    return lambda window: step(flt.loop_inputs(window).rows(slice(-1, None)))
 
 
 def run_ukf_pieces(recording: Recording, vehicle: VehicleParams | str,

@@ -33,6 +33,12 @@ class RobustInputs(NamedTuple):
     track: PoseTrack | None
     avail: NDArray[np.bool_]
 
+    def rows(self, rows: slice) -> RobustInputs:
+        """The inputs of samples ``rows`` (views)."""
+        return RobustInputs(self.t[rows], self.u[rows], self.u_point[rows], self.z[rows],
+                            None if self.track is None else self.track.rows(rows),
+                            self.avail[rows])
+
 
 class PoseGate(NamedTuple):
     """What the pose fixes' step gate remembers (:meth:`RobustFilter.gate_pose`): the time

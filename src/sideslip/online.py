@@ -1,0 +1,453 @@
+"""Estimating as the samples arrive: :class:`OnlineEstimator` takes each channel's samples as
+they come (any subset, any order, each at its own rate) and runs the filter a step at a time.
+
+Time base
+    The filter steps on ``t0 + k / rate``, ``t0`` the time by which every channel the filter
+    needs (steer, yaw_rate, ax, ay and a speed: ``omega_rl`` and ``omega_rr``, else ``vx``) has
+    a sample, as :mod:`sideslip.io.resample` puts a log on its grid. The channels of the run
+    are those seen by then; a pose (``pos_x``, ``pos_y`` and ``heading`` or ``quat_*``) makes
+    the robust filter fuse it. A step is taken once every needed channel has a sample at or
+    after its time, or has gone silent (below): a needed channel's value is interpolated
+    linearly between the samples either side, as the resampler does, and flagged as the
+    resampler flags it where those are more than its gap threshold apart
+    (:func:`sideslip.timebase.gap_threshold`, from the channel's recent intervals: steer sets
+    ``gap``, a sensor its ``avail_*``). Pose channels are not waited for: their newest sample
+    at or before the step is taken, and ``gnss_fresh``, when pushed, is 1 on the step after a
+    fresh fix. The estimates equal :func:`sideslip.estimate`'s on the same samples for the
+    same noise (tested), without ``beta_kinematic`` (a differentiation over a window) and the
+    stuck-sensor repair of :func:`sideslip.io.validate.prepare`, which look ahead.
+Faults
+    * A sample older than one already stepped past is late: dropped and counted (``late``).
+    * A sample at the time of one still waiting replaces it (``duplicates``), as the
+      resampler keeps the last of repeated stamps; one older than the channel's newest but
+      not yet stepped past is sorted in (``out_of_order``).
+    * A needed channel whose newest sample is more than its ``watchdog`` [s] behind the
+      estimator's clock (the newest time pushed) is silent: the steps go on without it (its
+      last value held, flagged as in a gap), and are ``valid = 0`` with reason ``stale``
+      (:data:`STALE`) until it speaks again.
+    * A sample more than ``clock_jump`` [s] ahead of the clock or behind it is a clock jump:
+      the run so far is closed (its waiting steps given, as :meth:`OnlineEstimator.close`
+      does) and a new run starts at the new time, the filter from its start (``clock_jumps``).
+Noise
+    The filter's R is the ``noise`` given, else the ``sensors`` description's levels over the
+    paper's (:class:`~sideslip.params.NoiseSpec`); a live estimator cannot measure the log's
+    noise ahead of time. A sensor description's offsets and gravity are removed
+    (:mod:`sideslip.sensor_frame`); an IMU lever arm needs angular accelerations and is refused.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import math
+from collections import deque
+from collections.abc import Callable, Mapping
+from importlib import import_module
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sideslip.errors import SideslipError
+from sideslip.estimates import Estimates
+from sideslip.estimators.filter_policy import Reason
+from sideslip.estimators.guard import guard_start, implausible, measured_for_guard
+from sideslip.methods import DEFAULT_METHOD, REGISTRY
+from sideslip.params.loader import load_vehicle
+from sideslip.params.noise import NoiseSpec
+from sideslip.params.sensors import Sensors, load_sensors
+from sideslip.params.vehicle import VehicleParams
+from sideslip.recording import CHANNEL_UNITS, SENSOR_FLAGS, Recording
+from sideslip.sensor_frame import to_model_frame
+from sideslip.timebase import DEFAULT_MAX_GAP, gap_threshold
+
+__all__ = ["STALE", "ChannelStatus", "OnlineEstimator"]
+
+#: ``reason`` of a step taken while a needed channel is silent (``valid = 0``); the filters'
+#: own codes are below it (:class:`~sideslip.estimators.paper_ekf.Reason`).
+STALE = 8
+#: Channels whose last value is held through a loss (the window's earlier sample carries the
+#: held value), as the filters hold them (:func:`sideslip.estimators.filter_io.hold_last`).
+HELD = ("steer", "yaw_rate", "ax", "ay", "omega_rl", "omega_rr", "vx")
+POSE = ("pos_x", "pos_y", "heading", "quat_w", "quat_x", "quat_y", "quat_z")
+#: Intervals a channel's rate and gap threshold are taken over.
+RECENT = 64
+#: A sample this fraction of a step interval from a step's time is at it (a logger's
+#: t0 + k dt and the grid's t0 + k / rate differ in their last bits).
+AT_STEP = 1e-6
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ChannelStatus:
+    """What :meth:`OnlineEstimator.status` reports of one channel: samples taken, recent rate
+    [Hz] (0 before two), age [s] of its newest sample on the estimator's clock, samples late
+    and duplicated."""
+
+    samples: int
+    rate: float
+    age: float
+    late: int
+    duplicates: int
+
+
+class _Channel:
+    """One channel's samples not yet stepped past (sorted), and its counts."""
+
+    __slots__ = ("t", "v", "newest", "recent", "samples", "late", "duplicates", "gap",
+                 "renewed")
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.v: list[float] = []
+        self.newest = -math.inf
+        self.recent: deque[float] = deque(maxlen=RECENT + 1)
+        self.samples = self.late = self.duplicates = self.renewed = 0
+        self.gap = DEFAULT_MAX_GAP
+
+    def add(self, t: float, value: float, stepped: float, counts: dict[str, int]) -> None:
+        """Take a sample (module docstring, "Faults"); ``stepped``: the last step's time."""
+        if t <= stepped and self.t and self.t[0] <= stepped:
+            self.late += 1
+            counts["late"] += 1
+            return
+        self.samples += 1
+        i = bisect.bisect_left(self.t, t)
+        if i < len(self.t) and self.t[i] == t:
+            self.v[i] = value
+            self.duplicates += 1
+            counts["duplicates"] += 1
+            return
+        if t < self.newest:
+            counts["out_of_order"] += 1
+        else:
+            self.newest = t
+            self.recent.append(t)
+        self.t.insert(i, t)
+        self.v.insert(i, value)
+
+    def threshold(self) -> float:
+        """The gap threshold [s] from the recent intervals, renewed every :data:`RECENT`
+        samples (:func:`sideslip.timebase.gap_threshold`)."""
+        if self.samples >= self.renewed + RECENT or self.renewed < RECENT:
+            self.gap = gap_threshold(np.asarray(self.recent), DEFAULT_MAX_GAP, None)
+            self.renewed = self.samples
+        return self.gap
+
+    def at(self, t: float) -> tuple[float, bool]:
+        """The value at ``t`` (linear between the samples either side) and whether it
+        bridges a gap (:func:`sideslip.timebase.gap_mask`); samples before the one at or
+        before ``t`` are dropped."""
+        ts = self.t
+        value = float(np.interp(t, ts, self.v))
+        i = bisect.bisect_left(ts, t)  # the first sample at or after t
+        gap = False
+        if not (i < len(ts) and ts[i] == t):
+            after = ts[i] - t if i < len(ts) else math.inf
+            before = t - ts[i - 1] if i > 0 else math.inf
+            limit = self.threshold()
+            gap = (after + before > limit if math.isfinite(after + before)
+                   else min(after, before) > limit / 2.0)
+        keep = max(bisect.bisect_right(ts, t) - 1, 0)
+        del ts[:keep], self.v[:keep]
+        return value, gap
+
+    def last(self, t: float) -> float | None:
+        """The newest value at or before ``t`` (None: none yet)."""
+        i = bisect.bisect_right(self.t, t) - 1
+        if i < 0:
+            return None
+        value = self.v[i]
+        del self.t[:i], self.v[:i]
+        return value
+
+
+class OnlineEstimator:
+    """A filter run sample by sample on channels that arrive as they come (module docstring).
+
+    Parameters
+    ----------
+    vehicle : str, Path or VehicleParams
+        Preset name or TOML file of the car the estimator assumes.
+    method : str
+        A key of :data:`~sideslip.methods.REGISTRY` (all are causal filters).
+    noise : NoiseSpec, optional
+        The sensor noise the filter assumes; default the sensor description's, else the
+        paper's values.
+    sensors : str, Path or Sensors, optional
+        A sensor description (:mod:`sideslip.params.sensors`): noise levels, offsets, gravity.
+    rate : float
+        [Hz] of the filter's steps.
+    watchdog : float or mapping of str to float
+        [s] after which a silent needed channel makes the steps stale: one for all, or per
+        channel (the others 0.5 s).
+    clock_jump : float
+        [s] a sample's time may be ahead of the clock or behind it before it is a clock jump.
+
+    Examples
+    --------
+    >>> est = OnlineEstimator("punto", method="ekf")
+    >>> for k in range(3):
+    ...     rows = est.push(0.01 * k, steer=0.0, yaw_rate=0.0, ax=0.0, ay=0.0,
+    ...                     omega_rl=50.0, omega_rr=50.0)
+    >>> len(rows), round(float(rows["vx"][0]), 2)
+    (1, 16.0)
+    """
+
+    def __init__(self, vehicle: str | Path | VehicleParams = "punto",
+                 method: str = DEFAULT_METHOD, *, noise: NoiseSpec | None = None,
+                 sensors: str | Path | Sensors | None = None, rate: float = 100.0,
+                 watchdog: float | Mapping[str, float] = 0.5, clock_jump: float = 1.0) -> None:
+        if method not in REGISTRY:
+            raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
+        if not (math.isfinite(rate) and rate > 0):
+            raise SideslipError(f"rate must be a positive number of Hz, got {rate!r}")
+        self.method, self.rate = method, float(rate)
+        self.vehicle = load_vehicle(vehicle)
+        self.sensors = None if sensors is None else load_sensors(sensors)
+        if self.sensors is not None and any(self.sensors.imu_position):
+            raise SideslipError(f"{self.sensors.source}: an IMU lever arm needs the angular "
+                                "accelerations, which the online estimator does not "
+                                "differentiate; move the accelerations to the CG before "
+                                "pushing them, or estimate the log offline")
+        given = NoiseSpec() if noise is None else noise
+        self.noise = given if self.sensors is None or noise is not None else \
+            self.sensors.noise(given)
+        self._watchdog = ({_known(n): float(w) for n, w in watchdog.items()}
+                          if isinstance(watchdog, Mapping) else {"": float(watchdog)})
+        for name, limit in (*self._watchdog.items(), ("clock_jump", clock_jump)):
+            if not (math.isfinite(limit) and limit > 0):
+                what = "clock_jump" if name == "clock_jump" else f"watchdog of '{name or 'all'}'"
+                raise SideslipError(f"OnlineEstimator: {what} must be a positive number of "
+                                    f"seconds, got {limit!r}")
+        self.clock_jump = float(clock_jump)
+        self.counts = {"ticks": 0, "late": 0, "duplicates": 0, "out_of_order": 0,
+                       "clock_jumps": 0, "stale": 0}
+        self._closed = False
+        self.clock: float = -math.inf  # the newest time pushed [s]
+        self._stepped: float = -math.inf  # the time of the last step [s]
+        self._start_run()
+
+    # --- the public loop --------------------------------------------------------------------
+    def push(self, t: float, **channels: float) -> Estimates | None:
+        """Take the samples of ``channels`` (canonical names, SI units) at time ``t`` [s].
+
+        Returns
+        -------
+        Estimates or None
+            The rows of the steps this sample completed, in time order; None while the
+            filter waits.
+
+        Raises
+        ------
+        SideslipError
+            A channel the estimator does not know, a value that is not a finite number, a
+            non-finite time, or a push after :meth:`close`.
+        """
+        if self._closed:
+            raise SideslipError("OnlineEstimator: push after close()")
+        t = float(t)
+        if not math.isfinite(t):
+            raise SideslipError(f"OnlineEstimator: time {t!r} s is not finite")
+        done: list[dict[str, Any]] = []
+        if self.clock > -math.inf and abs(t - self.clock) > self.clock_jump:
+            done += self._flush()
+            self.counts["clock_jumps"] += 1
+            self._start_run()
+        samples = {_known(name): float(value) for name, value in channels.items()}
+        for name, v in samples.items():  # all checked before any is taken
+            if not math.isfinite(v):
+                raise SideslipError(f"OnlineEstimator: channel '{name}' at {t!r} s is {v!r}")
+        for name, v in samples.items():
+            ch = self._channels.get(name)
+            if ch is None:
+                ch = self._channels[name] = _Channel()
+            ch.add(t, v, self._stepped, self.counts)
+        self.clock = max(self.clock, t)
+        done += self._due(final=False)
+        return self._joined(done)
+
+    def close(self) -> Estimates | None:
+        """End the run: the steps up to the clock still waiting, their silent channels stale;
+        later pushes are refused."""
+        done = self._flush()
+        self._closed = True
+        return self._joined(done)
+
+    def status(self) -> dict[str, ChannelStatus]:
+        """Per channel: samples, recent rate, age and counts (:class:`ChannelStatus`)."""
+        out = {}
+        for name, ch in self._channels.items():
+            r = ch.recent
+            rate = (len(r) - 1) / (r[-1] - r[0]) if len(r) > 1 and r[-1] > r[0] else 0.0
+            out[name] = ChannelStatus(ch.samples, rate, self.clock - ch.newest, ch.late,
+                                      ch.duplicates)
+        return out
+
+    def __enter__(self) -> OnlineEstimator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if not self._closed:
+            self.close()
+
+    # --- the run ----------------------------------------------------------------------------
+    def _start_run(self) -> None:
+        self.clock = -math.inf
+        self._channels: dict[str, _Channel] = {}
+        self._stepped = -math.inf  # time of the last step
+        self._t0: float | None = None
+        self._k = 0
+        self._needed: tuple[str, ...] = ()
+        self._previous: dict[str, float] | None = None  # the window's earlier sample
+        self._step: Callable[[Recording], Estimates] | None = None
+        self._metadata: dict[str, Any] | None = None
+        self._guard = guard_start()
+
+    def _watch(self, name: str) -> float:
+        return self._watchdog.get(name, self._watchdog.get("", 0.5))
+
+    def _flush(self) -> list[dict[str, Any]]:
+        return self._due(final=True) if self._t0 is not None else []
+
+    def _due(self, *, final: bool) -> list[dict[str, Any]]:
+        """The steps the samples so far complete (``final``: every step up to the clock)."""
+        if self._t0 is None and not self._begin():
+            return []
+        done: list[dict[str, Any]] = []
+        tol = AT_STEP / self.rate
+        while True:
+            t = self._t0 + self._k / self.rate  # type: ignore[operator]
+            if t > self.clock + tol:
+                return done
+            stale = []
+            for name in self._needed:
+                ch = self._channels[name]
+                if ch.newest >= t - tol:
+                    continue
+                if final or self.clock - ch.newest > self._watch(name):
+                    stale.append(name)
+                else:
+                    return done
+            done.append(self._tick(t, stale))
+            self._k += 1
+
+    def _begin(self) -> bool:
+        """Fix the run's channels and start time once every needed channel has a sample."""
+        have = set(self._channels)
+        speed = (("omega_rl", "omega_rr") if {"omega_rl", "omega_rr"} <= have else
+                 ("vx",) if "vx" in have else None)
+        needed = ("steer", "yaw_rate", "ax", "ay")
+        if speed is None or not set(needed) <= have:
+            return False
+        self._needed = needed + speed
+        self._t0 = max(self._channels[n].t[0] for n in self._needed)
+        return True
+
+    def _tick(self, t: float, stale: list[str]) -> dict[str, Any]:
+        """One step of the filter at ``t`` (the window of this sample after the previous):
+        its columns."""
+        row: dict[str, float] = {}
+        flags: dict[str, float] = {}
+        tol = AT_STEP / self.rate
+        for name in self._needed:
+            ch = self._channels[name]
+            if name in stale:
+                value, lost = ch.v[-1], True
+                del ch.t[:-1], ch.v[:-1]
+            else:
+                value, lost = ch.at(t)
+            row[name] = value
+            if lost:
+                flag, off = SENSOR_FLAGS[name]
+                flags[flag] = off
+        for name in POSE:
+            if name in self._channels:
+                newest = self._channels[name].last(t + tol)
+                if newest is not None:
+                    row[name] = newest
+        if "gnss_fresh" in self._channels:  # 1 if a fix came since the last step
+            fix = self._channels["gnss_fresh"]
+            n = bisect.bisect_right(fix.t, t + tol)
+            row["gnss_fresh"] = float(any(v > 0.5 for v in fix.v[:n]))
+            del fix.t[:n], fix.v[:n]
+        now = {**row, **{f: flags.get(f, 1.0 - off) for f, off in _FLAGS.items()}}
+        columns = self._run(self._window(t, now))
+        self._remember(now)
+        self._stepped = t
+        self.counts["ticks"] += 1
+        if stale:
+            self.counts["stale"] += 1
+            columns.update(valid=np.zeros(1), reason=np.full(1, float(STALE)))
+        return columns
+
+    def _window(self, t: float, now: dict[str, float]) -> Recording:
+        rows = [now] if self._previous is None else [self._previous, now]
+        names = [n for n in now if all(n in r for r in rows)]
+        times = [t] if self._previous is None else [self._stepped, t]
+        rec = Recording.of_checked(times, {n: [r[n] for r in rows] for n in names},
+                                   source="online")
+        if self.sensors is not None:
+            rec = to_model_frame(rec, self.sensors, self.vehicle.gravity)[0]
+        return rec
+
+    def _run(self, window: Recording) -> dict[str, Any]:
+        """The filter's step on ``window`` and the plausibility guard: the step's columns."""
+        if self._step is None:
+            found = REGISTRY[self.method]
+            steps = getattr(import_module(found.module), found.steps)
+            self._step = steps(window, self.vehicle, self.noise, rate=self.rate)
+        est = self._step(window)
+        if self._metadata is None:
+            codes = {**est.metadata.get("reason_codes", {}), str(IMPLAUSIBLE): "implausible",
+                     str(STALE): "stale"}
+            self._metadata = {**est.metadata, "method": self.method,
+                              "vehicle": self.vehicle.name, "reason_codes": codes,
+                              "noise": dataclasses.asdict(self.noise),
+                              "online": {"rate": self.rate, "clock_jump": self.clock_jump,
+                                         "watchdog": self._watchdog}}
+        measured = measured_for_guard(window, self.vehicle).rows(slice(-1, None))
+        bad, self._guard = implausible(est.t, est["beta"], est["vx"], est.valid, measured,
+                                       self.vehicle, self._guard)
+        columns = dict(est.columns)
+        if bad[0]:
+            columns.update(valid=np.zeros(1), reason=np.full(1, float(IMPLAUSIBLE)))
+        return columns
+
+    def _joined(self, done: list[dict[str, Any]]) -> Estimates | None:
+        """The steps' columns as one :class:`~sideslip.estimates.Estimates` (None: none)."""
+        if not done:
+            return None
+        columns = done[0] if len(done) == 1 else \
+            {name: np.concatenate([d[name] for d in done]) for name in done[0]}
+        return Estimates(columns=columns, metadata=self._metadata or {})
+
+    def _remember(self, now: dict[str, float]) -> None:
+        """The window's earlier sample for the next step, as the filters hold a lost input
+        (:func:`sideslip.estimators.filter_io.hold_last`): a held channel lost now keeps the
+        last value it had when available, and its flag says whether it ever was (a gap
+        masks every output: :func:`sideslip.estimators.filter_io.availability`)."""
+        old, prev = self._previous, dict(now)
+        gap = now["gap"] > 0.5
+        for flag, off in _FLAGS.items():
+            ok = not gap if flag == "gap" else now[flag] > 0.5 and not gap
+            was = old is not None and old[flag] != off
+            prev[flag] = 1.0 - off if ok or was else off
+            for name in _HELD_BY[flag]:
+                if name in now and not ok and was:
+                    prev[name] = old[name]  # type: ignore[index]
+        self._previous = prev
+
+
+def _known(name: str) -> str:
+    """``name`` if it is a canonical sensor channel, else a one-line error."""
+    if name not in CHANNEL_UNITS or name.startswith("true_"):
+        raise SideslipError(f"OnlineEstimator: unknown channel '{name}' (canonical names "
+                            "only, as sideslip.recording.CHANNEL_UNITS lists them)")
+    return name
+
+
+#: The flag channels of a step and their "lost" value (:data:`sideslip.recording.SENSOR_FLAGS`),
+#: and the held channels each flag holds.
+_FLAGS = {flag: off for flag, off in SENSOR_FLAGS.values()}
+_HELD_BY = {flag: tuple(n for n in HELD if SENSOR_FLAGS[n][0] == flag) for flag in _FLAGS}
+IMPLAUSIBLE = int(Reason.IMPLAUSIBLE)
