@@ -162,6 +162,15 @@ class Estimates:
         return Estimates(columns={**self.columns, **new}, metadata=self.metadata,
                          extras=self.extras)
 
+    def with_metadata(self, metadata: Mapping[str, Any]) -> Estimates:
+        """The same columns and extras (shared: the columns are read-only, and checked when
+        they were made) with ``metadata``."""
+        new = object.__new__(Estimates)
+        object.__setattr__(new, "columns", self.columns)
+        object.__setattr__(new, "metadata", MappingProxyType(dict(metadata)))
+        object.__setattr__(new, "extras", self.extras)
+        return new
+
     def to_pandas(self) -> pd.DataFrame:
         """A DataFrame of the columns; metadata in ``DataFrame.attrs``."""
         import pandas as pd

@@ -248,7 +248,7 @@ class OnlineEstimator:
         t = float(t)
         if not math.isfinite(t):
             raise SideslipError(f"OnlineEstimator: time {t!r} s is not finite")
-        done: list[dict[str, Any]] = []
+        done: list[Estimates] = []
         if self.clock > -math.inf and abs(t - self.clock) > self.clock_jump:
             done += self._flush()
             self.counts["clock_jumps"] += 1
@@ -306,14 +306,14 @@ class OnlineEstimator:
     def _watch(self, name: str) -> float:
         return self._watchdog.get(name, self._watchdog.get("", 0.5))
 
-    def _flush(self) -> list[dict[str, Any]]:
+    def _flush(self) -> list[Estimates]:
         return self._due(final=True) if self._t0 is not None else []
 
-    def _due(self, *, final: bool) -> list[dict[str, Any]]:
+    def _due(self, *, final: bool) -> list[Estimates]:
         """The steps the samples so far complete (``final``: every step up to the clock)."""
         if self._t0 is None and not self._begin():
             return []
-        done: list[dict[str, Any]] = []
+        done: list[Estimates] = []
         tol = AT_STEP / self.rate
         while True:
             t = self._t0 + self._k / self.rate  # type: ignore[operator]
@@ -343,9 +343,8 @@ class OnlineEstimator:
         self._t0 = max(self._channels[n].t[0] for n in self._needed)
         return True
 
-    def _tick(self, t: float, stale: list[str]) -> dict[str, Any]:
-        """One step of the filter at ``t`` (the window of this sample after the previous):
-        its columns."""
+    def _tick(self, t: float, stale: list[str]) -> Estimates:
+        """One step of the filter at ``t``: the window of this sample after the previous."""
         row: dict[str, float] = {}
         flags: dict[str, float] = {}
         tol = AT_STEP / self.rate
@@ -371,14 +370,14 @@ class OnlineEstimator:
             row["gnss_fresh"] = float(any(v > 0.5 for v in fix.v[:n]))
             del fix.t[:n], fix.v[:n]
         now = {**row, **{f: flags.get(f, 1.0 - off) for f, off in _FLAGS.items()}}
-        columns = self._run(self._window(t, now))
+        est = self._run(self._window(t, now))
         self._remember(now)
         self._stepped = t
         self.counts["ticks"] += 1
         if stale:
             self.counts["stale"] += 1
-            columns.update(valid=np.zeros(1), reason=np.full(1, float(STALE)))
-        return columns
+            est = est.with_columns({"valid": [0.0], "reason": [float(STALE)]})
+        return est
 
     def _window(self, t: float, now: dict[str, float]) -> Recording:
         rows = [now] if self._previous is None else [self._previous, now]
@@ -390,8 +389,8 @@ class OnlineEstimator:
             rec = to_model_frame(rec, self.sensors, self.vehicle.gravity)[0]
         return rec
 
-    def _run(self, window: Recording) -> dict[str, Any]:
-        """The filter's step on ``window`` and the plausibility guard: the step's columns."""
+    def _run(self, window: Recording) -> Estimates:
+        """The filter's step on ``window`` and the plausibility guard."""
         if self._step is None:
             found = REGISTRY[self.method]
             steps = getattr(import_module(found.module), found.steps)
@@ -408,18 +407,17 @@ class OnlineEstimator:
         measured = measured_for_guard(window, self.vehicle).rows(slice(-1, None))
         bad, self._guard = implausible(est.t, est["beta"], est["vx"], est.valid, measured,
                                        self.vehicle, self._guard)
-        columns = dict(est.columns)
         if bad[0]:
-            columns.update(valid=np.zeros(1), reason=np.full(1, float(IMPLAUSIBLE)))
-        return columns
+            est = est.with_columns({"valid": [0.0], "reason": [float(IMPLAUSIBLE)]})
+        return est
 
-    def _joined(self, done: list[dict[str, Any]]) -> Estimates | None:
-        """The steps' columns as one :class:`~sideslip.estimates.Estimates` (None: none)."""
+    def _joined(self, done: list[Estimates]) -> Estimates | None:
+        """The steps as one :class:`~sideslip.estimates.Estimates` with the run's metadata
+        (None: no step)."""
         if not done:
             return None
-        columns = done[0] if len(done) == 1 else \
-            {name: np.concatenate([d[name] for d in done]) for name in done[0]}
-        return Estimates(columns=columns, metadata=self._metadata or {})
+        joined = done[0] if len(done) == 1 else Estimates.concatenate(done, extras=True)
+        return joined.with_metadata(self._metadata or {})
 
     def _remember(self, now: dict[str, float]) -> None:
         """The window's earlier sample for the next step, as the filters hold a lost input
