@@ -15,12 +15,17 @@ Run:  python bench/scale.py [--quick] [--method ekf] [--keep DIR]
   over the serial one, per log; the in-worker time is the tasks' own ``run_time_s``.
 * Short logs (default 1 000 logs of 10 s; ``--quick`` 100): one batch on 2 workers, its
   summary checked complete (one row per log, every one done).
+* A campaign of >= 500 runs (``--quick`` 100): five maneuvers x two vehicles x five truths
+  (the file, and its stiffness, friction, mass and relaxation off) x ten seeds, each simulated,
+  estimated by the EKF with the nominal file and scored with the baselines, on 2 workers
+  (``sideslip.campaign``); its wall time, runs/s and the table checked complete (a row per run
+  and estimator, the errors counted).
 * The logs are the truth simulator's paper-sine maneuver (4 seeds, cycled), sensor channels
   only, written as Parquet; the results as Parquet. Wall time on a shared machine counts the
   other load too: the load average is printed before and after.
 
 Floors (issue 20): 2 workers >= 1.8x one worker; overhead <= 5 % for logs of a minute or more;
-the 1 000-log batch finishes with its summary complete.
+the 1 000-log batch finishes with its summary complete; so does the campaign of >= 500 runs.
 """
 
 from __future__ import annotations
@@ -90,6 +95,55 @@ def on_cluster(logs: list[Path], out: Path, method: str, workers: int, repeat: i
     return best
 
 
+CAMPAIGN = """\
+[campaign]
+maneuvers = ["paper-sine", "step", "lane-change", "slalom", "circle"]
+vehicles = ["punto", "suv"]
+seeds = {seeds}
+methods = ["ekf"]
+
+[truth.nominal]
+[truth."stiffness x0.7"]
+tires = {{ cornering_stiffness_front = 0.7, cornering_stiffness_rear = 0.7 }}
+[truth."friction x0.6"]
+tires = {{ friction = 0.6 }}
+[truth."mass x1.2"]
+body = {{ mass = 1.2, yaw_inertia = 1.2 }}
+[truth."relaxation x2"]
+tires = {{ relaxation_length = 2.0 }}
+
+[sensors.default]
+"""
+
+
+def run_campaign(folder: Path, seeds: int) -> None:
+    """The campaign of :data:`CAMPAIGN` on a local cluster of 2 workers: wall time, runs/s and
+    whether its table is complete."""
+    import sideslip
+    from sideslip.scale.batch_run import connect
+    from sideslip.scale.campaign import load_campaign
+
+    folder.mkdir(parents=True, exist_ok=True)
+    config = folder / "campaign.toml"
+    config.write_text(CAMPAIGN.format(seeds=seeds))
+    plan = load_campaign(config)
+    runs = len(plan.runs())
+    with connect(workers=2) as client:
+        start = time.perf_counter()
+        table = sideslip.campaign(plan, client=client, out=folder)
+        wall = time.perf_counter() - start
+    per_run = table.groupby(["maneuver", "vehicle", "truth", "sensors", "seed"]).size()
+    errors = int((table["error"] != "").sum())
+    complete = len(per_run) == runs and errors == 0
+    print(f"\ncampaign: {runs} runs (5 maneuvers x 2 vehicles x 5 truths x {seeds} seeds, "
+          f"ekf + 3 baselines), 2 workers: {wall:.1f} s, {runs / wall:.2f} runs/s")
+    print(f"  table: {len(table)} rows, {len(per_run)} runs, {errors} errors "
+          f"({'complete' if complete else 'INCOMPLETE'})")
+    means = table[table["error"] == ""].groupby("estimator")["beta_rmse_deg"].mean()
+    print("  mean beta RMSE [deg] (own simulator): "
+          + ", ".join(f"{k} {v:.3f}" for k, v in means.items()))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="8 one-minute logs, 100 short logs")
@@ -136,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
               f"time beyond the tasks' own {1e3 * work / n_short:.1f} ms")
         print(f"  summary: {rows} rows, {done} done "
               f"({'complete' if rows == done == n_short else 'INCOMPLETE'})")
+        run_campaign(base / "campaign", 2 if args.quick else 10)
         print(f"\nload average after (1, 5, 15 min): {load()}")
     finally:
         if args.keep is None:
