@@ -214,6 +214,25 @@ def test_sensor_offsets_are_removed_as_estimate_removes_them(run):
     assert_equal_estimates(got, want)
 
 
+@pytest.mark.parametrize("ratio", [15.0, [[5.0, 18.0], [30.0, 14.0]]])
+def test_a_steering_wheel_angle_with_its_ratio_equals_the_batch_estimate(run, ratio):
+    """A car's bus gives the steering-wheel angle: converted with the ratio at the speed
+    measured at each step, as sideslip.estimate converts a log's."""
+    channels = {n: run[n] for n in SENSORS if n != "steer"}
+    channels["steering_wheel"] = 15.0 * run["steer"]
+    rec = Recording(run.t, channels, metadata={"steering_ratio": ratio})
+    got, _ = online(rec, tuple(channels), method="ekf", steering_ratio=ratio)
+    with pytest.warns(UserWarning, match="road-wheel angle from steering_wheel"):
+        want = sideslip.estimate(rec, method="ekf", noise=NOISE)
+    assert_equal_estimates(got, want)
+
+
+def test_a_steering_wheel_angle_without_a_ratio_is_a_one_line_error(run):
+    est = OnlineEstimator("punto", method="ekf")
+    with pytest.raises(SideslipError, match="'steering_wheel' needs the steering ratio"):
+        est.push(0.0, steering_wheel=0.1, yaw_rate=0.0, ax=0.0, ay=0.0, vx=15.0)
+
+
 @pytest.mark.parametrize(("kwargs", "push", "message"), [
     ({}, {"yawrate": 0.1}, "unknown channel 'yawrate'"),
     ({}, {"true_beta": 0.1}, "unknown channel 'true_beta'"),

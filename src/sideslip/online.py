@@ -4,7 +4,9 @@ they come (any subset, any order, each at its own rate) and runs the filter a st
 Time base
     The filter steps on ``t0 + k / rate``, ``t0`` the time by which every channel the filter
     needs (steer, yaw_rate, ax, ay and a speed: ``omega_rl`` and ``omega_rr``, else ``vx``) has
-    a sample, as :mod:`sideslip.io.resample` puts a log on its grid. The channels of the run
+    a sample, as :mod:`sideslip.io.resample` puts a log on its grid. A ``steering_wheel``
+    channel stands for ``steer`` when given its ``steering_ratio``: converted at each step at
+    the speed measured then, as :func:`sideslip.estimate` converts a log's. The channels of the run
     are those seen by then; a pose (``pos_x``, ``pos_y`` and ``heading`` or ``quat_*``) makes
     the robust filter fuse it. A step is taken once every needed channel has a sample at or
     after its time, or has gone silent (below): a needed channel's value is interpolated
@@ -41,13 +43,14 @@ import bisect
 import dataclasses
 import math
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from importlib import import_module
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sideslip.derived_channels import check_steering_ratio, road_wheel_angle
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.filter_policy import Reason
@@ -57,6 +60,7 @@ from sideslip.params.loader import load_vehicle
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.sensors import Sensors, load_sensors
 from sideslip.params.vehicle import VehicleParams
+from sideslip.physics.kinematics import speed_from_rear_wheels
 from sideslip.recording import CHANNEL_UNITS, SENSOR_FLAGS, Recording
 from sideslip.sensor_frame import to_model_frame
 from sideslip.timebase import DEFAULT_MAX_GAP, gap_threshold
@@ -182,6 +186,9 @@ class OnlineEstimator:
         channel (the others 0.5 s).
     clock_jump : float
         [s] a sample's time may be ahead of the clock or behind it before it is a clock jump.
+    steering_ratio : float or sequence of (speed, ratio), optional
+        For a ``steering_wheel`` channel instead of ``steer``: the ratio, constant or over
+        the speed [m/s] (:func:`sideslip.derived_channels.road_wheel_angle`).
 
     Examples
     --------
@@ -196,12 +203,16 @@ class OnlineEstimator:
     def __init__(self, vehicle: str | Path | VehicleParams = "punto",
                  method: str = DEFAULT_METHOD, *, noise: NoiseSpec | None = None,
                  sensors: str | Path | Sensors | None = None, rate: float = 100.0,
-                 watchdog: float | Mapping[str, float] = 0.5, clock_jump: float = 1.0) -> None:
+                 watchdog: float | Mapping[str, float] = 0.5, clock_jump: float = 1.0,
+                 steering_ratio: float | Sequence[Sequence[float]] | None = None) -> None:
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
         if not (math.isfinite(rate) and rate > 0):
             raise SideslipError(f"rate must be a positive number of Hz, got {rate!r}")
         self.method, self.rate = method, float(rate)
+        self.steering_ratio = None if steering_ratio is None else check_steering_ratio(
+            steering_ratio if isinstance(steering_ratio, (int, float)) else
+            tuple(tuple(r) for r in steering_ratio), "OnlineEstimator: steering_ratio")
         self.vehicle = load_vehicle(vehicle)
         self.sensors = None if sensors is None else load_sensors(sensors)
         if self.sensors is not None and any(self.sensors.imu_position):
@@ -336,9 +347,14 @@ class OnlineEstimator:
         have = set(self._channels)
         speed = (("omega_rl", "omega_rr") if {"omega_rl", "omega_rr"} <= have else
                  ("vx",) if "vx" in have else None)
-        needed = ("steer", "yaw_rate", "ax", "ay")
+        steer = "steer" if "steer" in have or "steering_wheel" not in have else "steering_wheel"
+        needed = (steer, "yaw_rate", "ax", "ay")
         if speed is None or not set(needed) <= have:
             return False
+        if steer == "steering_wheel" and self.steering_ratio is None:
+            raise SideslipError("OnlineEstimator: channel 'steering_wheel' needs the steering "
+                                "ratio (steering_ratio=, a number or [[speed m/s, ratio], ...]),"
+                                " or push 'steer' (the road-wheel angle)")
         self._needed = needed + speed
         self._t0 = max(self._channels[n].t[0] for n in self._needed)
         return True
@@ -357,8 +373,15 @@ class OnlineEstimator:
                 value, lost = ch.at(t)
             row[name] = value
             if lost:
-                flag, off = SENSOR_FLAGS[name]
+                flag, off = SENSOR_FLAGS["steer" if name == "steering_wheel" else name]
                 flags[flag] = off
+        if "steering_wheel" in row:  # as sideslip.estimate: from the speed measured now
+            speed = (np.array([row["vx"]]) if "vx" in row else
+                     speed_from_rear_wheels(np.array([row["omega_rl"]]),
+                                            np.array([row["omega_rr"]]),
+                                            self.vehicle.tires.wheel_radius))
+            wheel = np.array([row.pop("steering_wheel")])
+            row["steer"] = float(road_wheel_angle(wheel, speed, self.steering_ratio)[0])  # type: ignore[arg-type]
         for name in POSE:
             if name in self._channels:
                 newest = self._channels[name].last(t + tol)
