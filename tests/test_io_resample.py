@@ -62,6 +62,11 @@ def test_gap_flag_and_threshold_rules() -> None:
     steer = [_lin("steer", t), _lin("yaw_rate", np.arange(0.0, 4.0, 0.01))]
     res3 = resample(steer, rate=100.0, max_gap=0.1, required=["steer"], where="x")
     assert (res3.channels["gap"] > 0.5)[(res3.t > 2.0) & (res3.t < 2.3)].all()
+    # the steering-wheel angle the steer is made from: its hole is the filter's gap too
+    wheel = [_lin("steering_wheel", t), _lin("yaw_rate", np.arange(0.0, 4.0, 0.01))]
+    res4 = resample(wheel, rate=100.0, max_gap=0.1, required=["steering_wheel"], where="x")
+    lost = res4.channels["gap"] > 0.5
+    assert lost[(res4.t > 2.0) & (res4.t < 2.3)].all() and not lost[res4.t < 1.99].any()
 
 
 def test_previous_interpolation_and_unwrap() -> None:

@@ -373,7 +373,7 @@ class OnlineEstimator:
                 value, lost = ch.at(t)
             row[name] = value
             if lost:
-                flag, off = SENSOR_FLAGS["steer" if name == "steering_wheel" else name]
+                flag, off = SENSOR_FLAGS[name]
                 flags[flag] = off
         if "steering_wheel" in row:  # as sideslip.estimate: from the speed measured now
             speed = (np.array([row["vx"]]) if "vx" in row else

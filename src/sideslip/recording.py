@@ -82,10 +82,11 @@ CHANNEL_UNITS: Mapping[str, str] = MappingProxyType(
 REQUIRED_CHANNELS: tuple[str, ...] = ("steer", "yaw_rate", "ax", "ay")
 
 #: Where an unusable sample of a sensor channel is marked: ``(flag channel, value)``. ``steer``
-#: is an input with no measurement of its own, so its loss is a ``gap``; ``vx`` and the rear
-#: wheel speeds are the measured Vx.
+#: (or the ``steering_wheel`` angle it is made from) is an input with no measurement of its own,
+#: so its loss is a ``gap``; ``vx`` and the rear wheel speeds are the measured Vx.
 SENSOR_FLAGS: Mapping[str, tuple[str, float]] = MappingProxyType({
     "steer": ("gap", 1.0),
+    "steering_wheel": ("gap", 1.0),
     "yaw_rate": ("avail_yaw_rate", 0.0),
     "ax": ("avail_ax", 0.0),
     "ay": ("avail_ay", 0.0),
