@@ -74,6 +74,11 @@ STALE = 8
 #: held value), as the filters hold them (:func:`sideslip.estimators.filter_io.hold_last`).
 HELD = ("steer", "yaw_rate", "ax", "ay", "omega_rl", "omega_rr", "vx")
 POSE = ("pos_x", "pos_y", "heading", "quat_w", "quat_x", "quat_y", "quat_z")
+#: The flag channels of a step and their "lost" value (:data:`sideslip.recording.SENSOR_FLAGS`),
+#: and the held channels each flag holds.
+_FLAGS = {flag: off for flag, off in SENSOR_FLAGS.values()}
+_HELD_BY = {flag: tuple(n for n in HELD if SENSOR_FLAGS[n][0] == flag) for flag in _FLAGS}
+IMPLAUSIBLE = int(Reason.IMPLAUSIBLE)
 #: Intervals a channel's rate and gap threshold are taken over.
 RECENT = 64
 #: A sample this fraction of a step interval from a step's time is at it (a logger's
@@ -381,7 +386,9 @@ class OnlineEstimator:
                                             np.array([row["omega_rr"]]),
                                             self.vehicle.tires.wheel_radius))
             wheel = np.array([row.pop("steering_wheel")])
-            row["steer"] = float(road_wheel_angle(wheel, speed, self.steering_ratio)[0])  # type: ignore[arg-type]
+            ratio = self.steering_ratio
+            assert ratio is not None  # _begin refuses a steering wheel without one
+            row["steer"] = float(road_wheel_angle(wheel, speed, ratio)[0])
         for name in POSE:
             if name in self._channels:
                 newest = self._channels[name].last(t + tol)
@@ -465,10 +472,3 @@ def _known(name: str) -> str:
         raise SideslipError(f"OnlineEstimator: unknown channel '{name}' (canonical names "
                             "only, as sideslip.recording.CHANNEL_UNITS lists them)")
     return name
-
-
-#: The flag channels of a step and their "lost" value (:data:`sideslip.recording.SENSOR_FLAGS`),
-#: and the held channels each flag holds.
-_FLAGS = {flag: off for flag, off in SENSOR_FLAGS.values()}
-_HELD_BY = {flag: tuple(n for n in HELD if SENSOR_FLAGS[n][0] == flag) for flag in _FLAGS}
-IMPLAUSIBLE = int(Reason.IMPLAUSIBLE)
