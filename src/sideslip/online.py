@@ -146,11 +146,12 @@ class _Channel:
         """The value at ``t`` (linear between the samples either side) and whether it
         bridges a gap (:func:`sideslip.timebase.gap_mask`); samples before the one at or
         before ``t`` are dropped."""
-        ts = self.t
-        value = float(np.interp(t, ts, self.v))
+        ts, vs = self.t, self.v
         i = bisect.bisect_left(ts, t)  # the first sample at or after t
+        exact = i < len(ts) and ts[i] == t
+        value = vs[i] if exact else _interp(t, ts, vs, i)
         gap = False
-        if not (i < len(ts) and ts[i] == t):
+        if not exact:
             after = ts[i] - t if i < len(ts) else math.inf
             before = t - ts[i - 1] if i > 0 else math.inf
             limit = self.threshold()
@@ -464,6 +465,23 @@ class OnlineEstimator:
                 if name in now and not ok and was:
                     prev[name] = old[name]  # type: ignore[index]
         self._previous = prev
+
+
+def _interp(t: float, ts: list[float], vs: list[float], i: int) -> float:
+    """``np.interp(t, ts, vs)`` for ``t`` not a sample time, ``i`` the first sample after it:
+    numpy's formula and order of operations, so the same float (the resampler's)."""
+    if i == 0:
+        return vs[0]
+    if i == len(ts):
+        return vs[-1]
+    j = i - 1
+    slope = (vs[i] - vs[j]) / (ts[i] - ts[j])
+    value = slope * (t - ts[j]) + vs[j]
+    if math.isnan(value):  # numpy tries the other end, then a flat segment
+        value = slope * (t - ts[i]) + vs[i]
+        if math.isnan(value) and vs[j] == vs[i]:
+            value = vs[j]
+    return value
 
 
 def _known(name: str) -> str:
