@@ -2,7 +2,7 @@
 overhead per task, and a batch of 1 000 short logs. Prints every figure and ratio measured in
 this run, with the machine and its load.
 
-Run:  python bench/scale.py [--quick] [--method ekf] [--keep DIR]
+Run:  python bench/scale.py [--quick] [--method ekf] [--keep DIR] [--campaign-only]
 
 * Long logs (default 24 logs of 5 min at 100 Hz; ``--quick`` 8 of 1 min): the serial path
   (``sideslip.estimate_to_file`` on each log in turn, in this process, warm, with
@@ -151,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", type=Path, default=None, help="keep the logs and results here")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs of the long logs on "
                     "each path; the best wall time is reported (default 3)")
+    ap.add_argument("--campaign-only", action="store_true", help="only the campaign")
     args = ap.parse_args(argv)
     os.environ["SIDESLIP_BANK_THREADS"] = "0"  # the serial path does the workers' work
     n_long, long_s = (8, 60.0) if args.quick else (24, 300.0)
@@ -160,6 +161,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{os.cpu_count()} cores; load average (1, 5, 15 min) {load()}")
     print(f"method {args.method}; logs in {base}")
     try:
+        if args.campaign_only:
+            run_campaign(base / "campaign", 2 if args.quick else 10)
+            return 0
         logs, n = write_logs(base / "long", n_long, long_s)
         samples = n * len(logs)
         out = base / "out-long"
