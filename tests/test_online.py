@@ -57,6 +57,10 @@ def test_equals_the_batch_estimate_on_the_same_samples(run, method):
     got, est = online(run, SENSORS + POSE, method=method)
     want = sideslip.estimate(run, method=method, noise=NOISE)
     assert_equal_estimates(got, want)
+    # the vehicle recorded as the batch estimates record it: evaluate finds it
+    assert got.metadata["vehicle_params"] == want.metadata["vehicle_params"]
+    assert sideslip.evaluate(got, run).values["beta_rmse_deg"] == pytest.approx(
+        sideslip.evaluate(want, run).values["beta_rmse_deg"], rel=1e-6)
     assert est.counts["ticks"] == len(run)
     assert got.valid.mean() > 0.8
     assert got.metadata.get("gnss", False) == (method == "robust")  # the pose fused
@@ -102,8 +106,7 @@ def test_multirate_channels_equal_the_resampled_batch_estimate(run):
     arrivals = [arrivals[i] for i in np.argsort(arrival_time)]
     est = OnlineEstimator("punto", method="ekf", noise=NOISE)
     got = push_signals(est, arrivals)
-    # close() gives the steps after the last sample of a channel that the grid does not have
-    assert_equal_estimates(got.rows(0, len(want)), want)
+    assert_equal_estimates(got, want)  # the grid's end too: the earliest last sample
     assert est.counts["out_of_order"] > 5 and est.counts["late"] == 0
 
 

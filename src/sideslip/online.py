@@ -28,8 +28,8 @@ Faults
       last value held, flagged as in a gap), and are ``valid = 0`` with reason ``stale``
       (:data:`STALE`) until it speaks again.
     * A sample more than ``clock_jump`` [s] ahead of the clock or behind it is a clock jump:
-      the run so far is closed (its waiting steps given, as :meth:`OnlineEstimator.close`
-      does) and a new run starts at the new time, the filter from its start (``clock_jumps``).
+      the run so far is closed (as :meth:`OnlineEstimator.close` closes it) and a new run
+      starts at the new time, the filter from its start (``clock_jumps``).
 Noise
     The filter's R is the ``noise`` given, else the ``sensors`` description's levels over the
     paper's (:class:`~sideslip.params.NoiseSpec`); a live estimator cannot measure the log's
@@ -267,7 +267,7 @@ class OnlineEstimator:
             raise SideslipError(f"OnlineEstimator: time {t!r} s is not finite")
         done: list[Estimates] = []
         if self.clock > -math.inf and abs(t - self.clock) > self.clock_jump:
-            done += self._flush()
+            done += self._due()
             self.counts["clock_jumps"] += 1
             self._start_run()
         samples = {_known(name): float(value) for name, value in channels.items()}
@@ -280,13 +280,14 @@ class OnlineEstimator:
                 ch = self._channels[name] = _Channel()
             ch.add(t, v, self._stepped, self.counts)
         self.clock = max(self.clock, t)
-        done += self._due(final=False)
+        done += self._due()
         return self._joined(done)
 
     def close(self) -> Estimates | None:
-        """End the run: the steps up to the clock still waiting, their silent channels stale;
-        later pushes are refused."""
-        done = self._flush()
+        """End the run; later pushes are refused. A step still waiting for a channel is not
+        taken (the resampler's grid ends at the earliest last sample of the needed channels
+        too), so this returns None unless a watchdog ran out since the last push."""
+        done = self._due()
         self._closed = True
         return self._joined(done)
 
@@ -323,11 +324,8 @@ class OnlineEstimator:
     def _watch(self, name: str) -> float:
         return self._watchdog.get(name, self._watchdog.get("", 0.5))
 
-    def _flush(self) -> list[Estimates]:
-        return self._due(final=True) if self._t0 is not None else []
-
-    def _due(self, *, final: bool) -> list[Estimates]:
-        """The steps the samples so far complete (``final``: every step up to the clock)."""
+    def _due(self) -> list[Estimates]:
+        """The steps the samples so far complete."""
         if self._t0 is None and not self._begin():
             return []
         done: list[Estimates] = []
@@ -341,7 +339,7 @@ class OnlineEstimator:
                 ch = self._channels[name]
                 if ch.newest >= t - tol:
                     continue
-                if final or self.clock - ch.newest > self._watch(name):
+                if self.clock - ch.newest > self._watch(name):
                     stale.append(name)
                 else:
                     return done
@@ -431,7 +429,9 @@ class OnlineEstimator:
             codes = {**est.metadata.get("reason_codes", {}), str(IMPLAUSIBLE): "implausible",
                      str(STALE): "stale"}
             self._metadata = {**est.metadata, "method": self.method,
-                              "vehicle": self.vehicle.name, "reason_codes": codes,
+                              "vehicle": self.vehicle.name,
+                              "vehicle_params": dataclasses.asdict(self.vehicle),
+                              "reason_codes": codes,
                               "noise": dataclasses.asdict(self.noise),
                               "online": {"rate": self.rate, "clock_jump": self.clock_jump,
                                          "watchdog": self._watchdog}}
