@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
 from sideslip.io.channel_map import (
@@ -188,24 +189,8 @@ def _assemble(path: Path, cmap: ChannelMap, signals: list[Signal],
     file_units: dict[str, str] = info.get("units", {})
     converted: list[Signal] = []
     for sig in signals:
-        spec = cmap.channels[sig.name]
-        canonical = CHANNEL_UNITS[sig.name]
-        label = f"{cmap.path}: {spec.entry}"
-        unit = spec.unit
-        stored = file_units.get(sig.name, "").strip()
-        if unit is None:
-            if stored and stored not in UNITS:
-                raise SideslipError(f"{label}: the log gives unit '{stored}' for "
-                                    f"'{spec.source}', which sideslip does not know; set unit "
-                                    "in the map")
-            unit = stored if stored else canonical
-        elif stored and stored in UNITS and stored != unit and UNITS[stored] != UNITS[unit]:
-            notes.append(f"{sig.name}: the map says unit '{unit}', the log says '{stored}'; "
-                         "the map is used")
-        values = sig.values * factor(unit, canonical, f"{label} unit for '{sig.name}'")
-        values = values * spec.scale
-        if cmap.frame == "sae_j670" and sig.name in SAE_FLIPPED:
-            values = -values
+        unit = channel_unit(cmap, sig.name, file_units.get(sig.name, ""), notes)
+        values = to_canonical(cmap, sig.name, unit, sig.values)
         raw_warnings += check_time(np.asarray(sig.t), f"{sig.name} ({sig.source}) time")
         _count_dirt(sig.name, np.asarray(sig.t, dtype=float), np.asarray(values, dtype=float),
                     dirt)
@@ -240,6 +225,35 @@ def _assemble(path: Path, cmap: ChannelMap, signals: list[Signal],
         metadata["steering_ratio"] = wheel.steering_ratio
     rec = Recording(t=t, channels=channels, metadata=metadata, source=str(path))
     return _checked(rec, raw_warnings)
+
+
+def channel_unit(cmap: ChannelMap, name: str, stored: str, notes: list[str]) -> str:
+    """The unit of a channel's values as read: the map's ``unit``, else the log's own
+    (``stored``, "" when it has none), else the canonical unit; a note in ``notes`` where the
+    map and the log disagree."""
+    spec = cmap.channels[name]
+    stored = stored.strip()
+    if spec.unit is None:
+        if stored and stored not in UNITS:
+            raise SideslipError(f"{cmap.path}: {spec.entry}: the log gives unit '{stored}' for "
+                                f"'{spec.source}', which sideslip does not know; set unit in "
+                                "the map")
+        return stored if stored else CHANNEL_UNITS[name]
+    if stored and stored in UNITS and stored != spec.unit and UNITS[stored] != UNITS[spec.unit]:
+        notes.append(f"{name}: the map says unit '{spec.unit}', the log says '{stored}'; the "
+                     "map is used")
+    return spec.unit
+
+
+def to_canonical(cmap: ChannelMap, name: str, unit: str,
+                 values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A channel's values in ``unit`` (:func:`channel_unit`) in SI, times the map's ``scale``,
+    in ISO 8855 axes (a ``sae_j670`` map flips the channels of :data:`SAE_FLIPPED`)."""
+    spec = cmap.channels[name]
+    out = values * factor(unit, CHANNEL_UNITS[name], f"{cmap.path}: {spec.entry} unit for "
+                                                     f"'{name}'")
+    out = out * spec.scale
+    return -out if cmap.frame == "sae_j670" and name in SAE_FLIPPED else out
 
 
 def _count_dirt(name: str, t: np.ndarray, values: np.ndarray,
