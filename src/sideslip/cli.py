@@ -1,5 +1,5 @@
 """Command line: ``sideslip simulate | maneuvers | vehicles | info | estimate | report |
-batch | evaluate | demo``.
+identify | live | batch | campaign | evaluate | demo``.
 
 Thin by design: parse, call the library, write. Heavy imports live inside the subcommands so that
 ``sideslip --help`` starts fast. Bad input ends in one line on stderr and exit status 2 (usage
@@ -415,6 +415,41 @@ def _note_first_compile() -> None:
         typer.echo("note: compiling the filters for this machine, once (about a minute); later "
                    "runs start in seconds", err=True)
         compiled()
+
+
+@app.command()
+@_one_line_errors
+def live(
+    interface: str = typer.Option("socketcan", help="python-can interface: socketcan, pcan, "
+                                  "kvaser, vector, virtual (no hardware) ..."),
+    channel: str = typer.Option("can0", help="The interface's channel (can0, PCAN_USBBUS1, "
+                                "0; any name for virtual)."),
+    dbc: list[Path] = typer.Option([], "--dbc", help="DBC file that decodes the bus (repeat "
+                                   "for several); replaces the map's [input] dbc."),
+    channels: Path = typer.Option(..., "--channels", help="Channel map TOML with "
+                                  "'MESSAGE.SIGNAL' sources (docs/logs.md)."),
+    vehicle: str = typer.Option("punto", help="Preset name (see `sideslip vehicles`) or "
+                                "vehicle TOML file."),
+    method: Method = typer.Option("ekf", help="Estimator (a causal one; default the paper's "
+                                  "EKF). " + _METHOD_HELP),
+    sensors: Path | None = typer.Option(None, "--sensors", help="Sensors TOML: noise levels, "
+                                        "offsets, IMU position (docs/logs.md)."),
+    out: Path | None = typer.Option(None, help="Record the estimates: .csv, .parquet, .mcap or "
+                                    ".mf4, complete after Ctrl-C or SIGTERM."),
+    duration: float | None = typer.Option(None, help="Stop after this many seconds (default: "
+                                          "at Ctrl-C or SIGTERM)."),
+) -> None:
+    """Estimate live from a CAN bus: a live view on a terminal, a summary at the end.
+
+    Ctrl-C and SIGTERM end the run (exit status 0): the estimates so far are written.
+    """
+    from sideslip.live import live as run_live
+
+    summary = run_live(interface=interface, channel=channel, channels=channels, dbc=dbc,
+                       vehicle=vehicle, method=method.value, sensors=sensors, out=out,
+                       duration=duration)
+    for line in summary.lines():
+        typer.echo(line)
 
 
 @app.command()

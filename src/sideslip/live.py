@@ -1,0 +1,415 @@
+"""``sideslip live``: estimating from a CAN bus as the frames arrive.
+
+The loop takes each frame from a python-can bus (``bus.recv``), decodes it into canonical
+samples (:class:`sideslip.io.can_frames.FrameDecoder`) and pushes them, with the frame's time
+stamp, into a :class:`sideslip.online.OnlineEstimator`; the rows of the filter steps a push
+completes are the estimates. Around it:
+
+- a live view (rich) at ~10 Hz on a terminal: beta and beta_std [deg], mu_y per tire, valid
+  and the reason, each channel's rate and age, and the frames left out;
+- the recording (``out``): the rows written through :class:`sideslip.io.writers.EstimatesWriter`
+  in pieces of :data:`PIECE_ROWS`, so the file is complete when the run ends, by its duration,
+  the end of the frames, Ctrl-C or SIGTERM (those two stop the loop, they do not abort it);
+- the summary: frames, steps, valid fraction, and the latency of the pushes that ran a filter
+  step and of the decoding of a frame, each measured with ``time.perf_counter`` around the
+  call (median and 99th percentile from a fixed-memory histogram, :class:`Durations`).
+
+Time: the estimator gets the frame time stamps minus an origin, the first frame's time stamp
+rounded down to the second (an exact subtraction for Unix times); the file's ``time_offset``
+is that origin, so its rows line up with a log of the same bus.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sideslip.errors import SideslipError, first_line
+from sideslip.estimates import Estimates
+from sideslip.io.can_frames import COUNTS, FrameDecoder, live_channel_map
+from sideslip.io.writers import EstimatesWriter, WrittenEstimates
+from sideslip.physics.wheels import WHEELS
+
+#: Rows gathered before they are written as one piece (10 s at 100 Hz).
+PIECE_ROWS = 1000
+#: Seconds between two refreshes of the live view (~10 Hz).
+VIEW_PERIOD = 0.1
+#: Longest wait [s] in ``bus.recv``: the loop looks at its stop flag this often on a quiet bus.
+RECV_TIMEOUT = 0.05
+
+
+class Durations:
+    """Durations [s] in a fixed-memory histogram: 1000 logarithmic bins from 100 ns to 10 s
+    (each 1.9 % wide), so a run of any length keeps 8 kB; the quantiles are the bins' geometric
+    centres."""
+
+    LOW, HIGH, BINS = 1e-7, 10.0, 1000
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.BINS, dtype=np.int64)
+        self._per_log = self.BINS / math.log(self.HIGH / self.LOW)
+
+    def add(self, seconds: float) -> None:
+        """Count one duration (clipped to the histogram's range)."""
+        k = int(math.log(max(seconds, self.LOW) / self.LOW) * self._per_log)
+        self.counts[min(k, self.BINS - 1)] += 1
+
+    def __len__(self) -> int:
+        return int(self.counts.sum())
+
+    def quantile(self, q: float) -> float | None:
+        """The ``q`` quantile [s] (0 < q < 1); None before the first duration."""
+        total = len(self)
+        if not total:
+            return None
+        k = int(np.searchsorted(np.cumsum(self.counts), q * total))
+        return self.LOW * math.exp((k + 0.5) / self._per_log)
+
+
+@dataclass
+class Stop:
+    """Why the loop ends: None while it runs, then ``"duration"``, ``"end of frames"``,
+    ``"SIGINT"`` or ``"SIGTERM"`` (the first reason given wins)."""
+
+    reason: str | None = None
+
+    def set(self, reason: str) -> None:
+        """Ask the loop to end, for ``reason``."""
+        if self.reason is None:
+            self.reason = reason
+
+
+@dataclass(frozen=True)
+class LiveSummary:
+    """What a live run did.
+
+    Parameters
+    ----------
+    frames : dict of str to int
+        The decoder's counts (:data:`sideslip.io.can_frames.COUNTS`).
+    estimator : dict of str to int
+        The estimator's counts: ticks, late, duplicates, out_of_order, clock_jumps.
+    rows, valid : int
+        Estimate rows (filter steps) and those with ``valid`` set.
+    push_median, push_p99, decode_median, decode_p99 : float or None
+        Latency [s] of a push that ran a filter step and of decoding a frame.
+    stopped : str
+        Why the run ended (:class:`Stop`).
+    written : WrittenEstimates or None
+        The file of the estimates, when one was asked for and rows came.
+    """
+
+    frames: dict[str, int]
+    estimator: dict[str, int]
+    rows: int
+    valid: int
+    push_median: float | None
+    push_p99: float | None
+    decode_median: float | None
+    decode_p99: float | None
+    stopped: str
+    written: WrittenEstimates | None = None
+
+    def lines(self) -> list[str]:
+        """The summary as the CLI prints it."""
+        def us(x: float | None) -> str:
+            return "-" if x is None else f"{x * 1e6:.1f}"
+
+        left = ", ".join(f"{self.frames[k]} {k}" for k in COUNTS[2:] if self.frames[k])
+        share = f"{self.valid / self.rows:.1%}" if self.rows else "-"
+        est = ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in self.estimator.items()
+                        if k != "ticks" and v)
+        out = [f"stopped: {self.stopped}",
+               f"frames: {self.frames['frames']} ({self.frames['decoded']} decoded"
+               + (f"; left out: {left}" if left else "") + ")",
+               f"estimates: {self.rows} steps, {share} valid" + (f"; {est}" if est else ""),
+               f"latency per step (push): median {us(self.push_median)} us, p99 "
+               f"{us(self.push_p99)} us; decode per frame: median {us(self.decode_median)} "
+               f"us, p99 {us(self.decode_p99)} us"]
+        if self.written is not None:
+            out.append(f"wrote {self.written.path}: {self.written.rows} rows, "
+                       f"{self.written.valid} valid")
+        return out
+
+
+@dataclass
+class LiveSession:
+    """Frames in, estimates out: the decoder, the estimator and the recording of one run.
+
+    Parameters
+    ----------
+    decoder : FrameDecoder
+    estimator : sideslip.online.OnlineEstimator
+        Fed ``push(t, **samples)`` with ``t`` [s] from the origin (module docstring).
+    out : Path or None
+        Where the estimates go (``.csv``, ``.parquet``, ``.mcap``, ``.mf4``); None keeps none.
+    """
+
+    decoder: FrameDecoder
+    estimator: Any
+    out: Path | None = None
+    #: The last estimate row (column -> value), None before the first.
+    latest: dict[str, float] | None = None
+    #: Metadata of the estimates (reason codes for the view).
+    metadata: dict[str, Any] = field(default_factory=dict)
+    origin: float | None = None
+    rows: int = 0
+    valid: int = 0
+    push_times: Durations = field(default_factory=Durations)
+    decode_times: Durations = field(default_factory=Durations)
+    _pieces: list[Estimates] = field(default_factory=list)
+    _buffered: int = 0
+    _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
+    _writer: EstimatesWriter | None = None
+
+    def feed(self, frame: Any) -> Estimates | None:
+        """Decode one frame and push its samples; the estimate rows it completed, or None."""
+        start = time.perf_counter()
+        samples = self.decoder.decode(frame)
+        self.decode_times.add(time.perf_counter() - start)
+        if not samples:
+            return None
+        if self.origin is None:
+            self.origin = float(math.floor(frame.timestamp))
+        t = frame.timestamp - self.origin
+        start = time.perf_counter()
+        rows = self.estimator.push(t, **samples)
+        took = time.perf_counter() - start
+        if rows is not None and len(rows):
+            self.push_times.add(took)
+            self._keep(rows)
+        return rows
+
+    def _keep(self, rows: Estimates) -> None:
+        if not self.metadata:
+            self.metadata = dict(rows.metadata)
+        self.latest = {name: float(col[-1]) for name, col in rows.columns.items()}
+        self.rows += len(rows)
+        self.valid += int(np.count_nonzero(rows.valid))
+        if self.out is None:
+            return
+        self._pieces.append(rows)
+        self._buffered += len(rows)
+        if self._buffered >= PIECE_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pieces:
+            return
+        if self._writer is None:
+            assert self.out is not None and self.origin is not None
+            self._writer = self._stack.enter_context(
+                EstimatesWriter(self.out, time_offset=self.origin))
+        self._writer.write(Estimates.concatenate(self._pieces))
+        self._pieces, self._buffered = [], 0
+
+    def close(self, stopped: str) -> LiveSummary:
+        """End the run: the estimator's waiting steps, the file completed; the summary."""
+        with self._stack:
+            rows = self.estimator.close()
+            if rows is not None and len(rows):
+                self._keep(rows)
+            self._flush()
+        return LiveSummary(
+            frames=dict(self.decoder.counts), estimator=dict(self.estimator.counts),
+            rows=self.rows, valid=self.valid, push_median=self.push_times.quantile(0.5),
+            push_p99=self.push_times.quantile(0.99), decode_median=self.decode_times.quantile(0.5),
+            decode_p99=self.decode_times.quantile(0.99), stopped=stopped,
+            written=None if self._writer is None else self._writer.summary)
+
+    def abort(self) -> None:
+        """End the run on an error: no file is left (the writer's temporary is removed)."""
+        self._stack.__exit__(SideslipError, SideslipError("aborted"), None)
+
+
+def run(frames: Iterable[Any], session: LiveSession, stop: Stop | None = None,
+        view: Callable[[LiveSession], None] | None = None) -> LiveSummary:
+    """Feed every frame to the session until the frames end or ``stop`` is set.
+
+    Parameters
+    ----------
+    frames : iterable of can.Message or None
+        :func:`bus_frames` (None when the bus was quiet for a while), or any python-can
+        reader (``can.BLFReader(path)``).
+    session : LiveSession
+    stop : Stop, optional
+        Set by a signal handler (:func:`stopping_on_signals`) or by :func:`bus_frames`.
+    view : callable, optional
+        Called with the session every :data:`VIEW_PERIOD` seconds (the live view).
+
+    Returns
+    -------
+    LiveSummary
+    """
+    stop = stop or Stop()
+    shown = 0.0
+    try:
+        for frame in frames:
+            if frame is not None:
+                session.feed(frame)
+            if view is not None and time.monotonic() - shown >= VIEW_PERIOD:
+                view(session)
+                shown = time.monotonic()
+            if stop.reason is not None:
+                break
+        else:
+            stop.set("end of frames")
+    except BaseException:
+        session.abort()
+        raise
+    summary = session.close(stop.reason or "end of frames")
+    if view is not None:
+        view(session)
+    return summary
+
+
+def bus_frames(bus: Any, stop: Stop, duration: float | None = None) -> Iterator[Any]:
+    """The frames of a python-can bus as they arrive, None after each quiet
+    :data:`RECV_TIMEOUT`; ends when ``stop`` is set or after ``duration`` [s] of wall time."""
+    end = math.inf if duration is None else time.monotonic() + duration
+    while stop.reason is None:
+        left = end - time.monotonic()
+        if left <= 0:
+            stop.set("duration")
+            return
+        try:
+            yield bus.recv(timeout=min(RECV_TIMEOUT, left))
+        except Exception as exc:  # python-can's CanOperationError and the interfaces' own
+            raise SideslipError(f"CAN bus {bus.channel_info}: {first_line(exc)}") from None
+
+
+@contextlib.contextmanager
+def stopping_on_signals(stop: Stop) -> Iterator[None]:
+    """Ctrl-C (SIGINT) and SIGTERM set ``stop`` instead of unwinding, so the loop ends between
+    two frames and the file is completed; a second signal acts as usual (ends at once). Only in
+    the main thread (elsewhere the handlers cannot be set, and nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    kinds = (signal.SIGINT, signal.SIGTERM)
+    previous = {kind: signal.getsignal(kind) for kind in kinds}
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set(signal.Signals(signum).name)
+        for kind in kinds:
+            signal.signal(kind, previous[kind])
+
+    for kind in kinds:
+        signal.signal(kind, on_signal)
+    try:
+        yield
+    finally:
+        for kind in kinds:
+            signal.signal(kind, previous[kind])
+
+
+def live(*, interface: str, channel: str, channels: str | Path,
+         dbc: Iterable[str | Path] = (), vehicle: str = "punto", method: str = "ekf",
+         sensors: str | Path | None = None, out: str | Path | None = None,
+         duration: float | None = None, show: bool | None = None) -> LiveSummary:
+    """Estimate from a CAN bus until ``duration`` [s], Ctrl-C or SIGTERM (``sideslip live``).
+
+    Parameters
+    ----------
+    interface, channel : str
+        The python-can bus: ``can.Bus(interface=..., channel=...)`` (``socketcan``/``can0``,
+        ``pcan``/``PCAN_USBBUS1``, ``virtual``/any name ...).
+    channels : str or Path
+        The channel map (TOML) with ``MESSAGE.SIGNAL`` sources.
+    dbc : iterable of str or Path
+        DBC files; when given they replace the map's ``[input] dbc``.
+    vehicle, method, sensors
+        As for :class:`sideslip.online.OnlineEstimator`.
+    out : str or Path, optional
+        Estimates file, complete when the run ends.
+    duration : float, optional
+        Wall time [s] to run; None runs until a signal.
+    show : bool, optional
+        The live view; None shows it when stdout is a terminal.
+
+    Returns
+    -------
+    LiveSummary
+
+    Raises
+    ------
+    SideslipError
+        A bad map or DBC, an output type not supported, a bus that cannot be opened.
+    """
+    from rich.console import Console
+
+    from sideslip.io.can import import_can
+    from sideslip.online import OnlineEstimator
+
+    if duration is not None and not duration > 0:
+        raise SideslipError(f"--duration must be > 0 [s], got {duration}")
+    cmap = live_channel_map(channels, dbc)
+    decoder = FrameDecoder(cmap)
+    estimator = OnlineEstimator(vehicle, method=method, sensors=sensors, rate=cmap.rate)
+    if out is not None:
+        EstimatesWriter(out)  # checks the suffix before the bus is opened
+    can, _ = import_can()
+    try:
+        bus = can.Bus(interface=interface, channel=channel)
+    except Exception as exc:  # python-can raises CanError, ImportError, OSError, ValueError
+        raise SideslipError(f"--interface {interface} --channel {channel}: cannot open the "
+                            f"bus ({first_line(exc)})") from None
+    console = Console()
+    show = console.is_terminal if show is None else show
+    session = LiveSession(decoder, estimator, None if out is None else Path(out))
+    stop = Stop()
+    with contextlib.ExitStack() as stack:
+        stack.callback(bus.shutdown)
+        stack.enter_context(stopping_on_signals(stop))
+        view = None
+        if show:
+            from rich.live import Live
+
+            screen = stack.enter_context(Live(console=console, auto_refresh=False))
+
+            def view(s: LiveSession) -> None:
+                screen.update(live_view(s), refresh=True)
+
+        return run(bus_frames(bus, stop, duration), session, stop, view)
+
+
+def live_view(session: LiveSession) -> Any:
+    """The live view of a session: a rich renderable (module docstring)."""
+    from rich.console import Group
+    from rich.table import Table
+
+    row = session.latest or {}
+
+    def deg(name: str) -> str:
+        return f"{math.degrees(row[name]):+.2f}" if name in row else "-"
+
+    top = Table(title="sideslip live", show_header=True)
+    for head in ("t [s]", "beta [deg]", "beta_std [deg]", *(f"mu_y {w}" for w in WHEELS),
+                 "valid", "reason"):
+        top.add_column(head, justify="right")
+    codes = session.metadata.get("reason_codes", {})
+    reason = row.get("reason")
+    top.add_row(f"{row['t']:.2f}" if "t" in row else "-", deg("beta"), deg("beta_std"),
+                *(f"{row[f'mu_y_{w}']:.2f}" if f"mu_y_{w}" in row else "-" for w in WHEELS),
+                "-" if "valid" not in row else ("yes" if row["valid"] > 0.5 else "no"),
+                "-" if reason is None or not math.isfinite(reason)
+                else str(codes.get(str(int(reason)), int(reason))))
+    chans = Table(show_header=True)
+    for head in ("channel", "samples", "rate [Hz]", "age [s]", "late", "duplicates"):
+        chans.add_column(head, justify="right")
+    for name, st in session.estimator.status().items():
+        chans.add_row(name, str(st.samples), f"{st.rate:.1f}", f"{st.age:.3f}", str(st.late),
+                      str(st.duplicates))
+    counts = {**session.decoder.counts, **session.estimator.counts}
+    tail = Table.grid(padding=(0, 2))
+    tail.add_row(*(f"{k.replace('_', ' ')}: {v}" for k, v in counts.items()))
+    return Group(top, chans, tail)
