@@ -1,7 +1,7 @@
 """``sideslip live`` (sideslip.live, sideslip.io.can_frames): CAN frames decoded one by one and
 estimated as they arrive.
 
-The DBC and the frames are test_io_can's (cantools and python-can, from a simulated run): an
+The DBC and the frames are tests/can_logs.py's (cantools and python-can, from a simulated run): an
 Intel and a Motorola message, an extended id, a multiplexed signal. The references are
 independent of the loop under test: the file reader (``sideslip.read`` of a BLF of the same
 frames) for the decoding, and an :class:`OnlineEstimator` fed the decoded samples directly for
@@ -27,6 +27,7 @@ can = pytest.importorskip("can")
 cantools = pytest.importorskip("cantools")
 
 import sideslip  # noqa: E402
+from can_logs import car_dbc, channel_map, frames, write_log  # noqa: E402
 from cli_runner import cli_runner  # noqa: E402
 from sideslip.errors import SideslipError  # noqa: E402
 from sideslip.io.can_frames import FrameDecoder  # noqa: E402
@@ -34,7 +35,6 @@ from sideslip.io.channel_map import parse_channel_map  # noqa: E402
 from sideslip.io.writers import read_estimates  # noqa: E402
 from sideslip.live import Durations, LiveSession, live_view, run  # noqa: E402
 from sideslip.online import OnlineEstimator  # noqa: E402
-from test_io_can import car_dbc, channel_map, frames, write_log  # noqa: E402
 from waiting import wait_for  # noqa: E402
 
 DURATION = 12.0  # [s] of the simulated run
@@ -283,7 +283,7 @@ SIGTERM_SCRIPT = """
 import sys, threading, time, can, cantools
 sys.path.insert(0, {tests!r})
 import sideslip
-from test_io_can import frames
+from can_logs import frames
 from sideslip.cli import main
 
 drive = sideslip.simulate("paper-sine", "punto", seed=3, duration=4.0)

@@ -83,7 +83,7 @@ def describe_dbc(db: Any) -> str:
     return "DBC messages: " + ("; ".join(shown) or "none") + more
 
 
-def _message(db: Any, source: str, label: str) -> tuple[Any, Any]:
+def dbc_signal(db: Any, source: str, label: str) -> tuple[Any, Any]:
     """(cantools Message, Signal) of a ``MESSAGE.SIGNAL`` source."""
     name, dot, signal = source.rpartition(".")
     if not dot or not name or not signal:
@@ -187,7 +187,7 @@ def decode(msg: Any, sig: Any, payloads: list[bytes] | NDArray[np.uint8]
     return values, np.isfinite(values)
 
 
-def _bus(value: Any) -> Any:
+def bus_key(value: Any) -> Any:
     """A frame's or a map's bus, comparable: ints as ints, names as text."""
     try:
         return int(value)
@@ -230,7 +230,7 @@ def _gather(frame: Any, routes: dict[int, list[tuple[Any, _Frames]]], known: set
         counts["unknown"] += frame.arbitration_id not in known
         return
     for bus, got in route:
-        if bus is not None and _bus(frame.channel) != bus:
+        if bus is not None and bus_key(frame.channel) != bus:
             continue
         if len(frame.data) < got.length:
             got.short += 1
@@ -255,9 +255,9 @@ def read_can(path: Path, cmap: ChannelMap, bar: Bar) -> tuple[list[Signal], dict
     cmap.require_estimator_inputs(offers)
     wanted: dict[tuple[int, Any], list[tuple[ChannelSpec, Any, Any]]] = {}
     for spec in cmap.channels.values():
-        msg, sig = _message(db, spec.source, f"{cmap.path}: {spec.entry} source "
+        msg, sig = dbc_signal(db, spec.source, f"{cmap.path}: {spec.entry} source "
                                              f"'{spec.source}'")
-        wanted.setdefault((msg.frame_id, _bus(spec.can_channel)), []).append((spec, msg, sig))
+        wanted.setdefault((msg.frame_id, bus_key(spec.can_channel)), []).append((spec, msg, sig))
     known = {m.frame_id for m in db.messages}
     frames = {key: _Frames(length=entries[0][1].length) for key, entries in wanted.items()}
     routes: dict[int, list[tuple[Any, _Frames]]] = {}
@@ -316,7 +316,7 @@ def can_log_info(path: Path, dbc: tuple[Path, ...], bar: Bar) -> Any:
         if frame.is_error_frame or frame.is_remote_frame:
             counts["error" if frame.is_error_frame else "remote"] += 1
             continue
-        got = by_id.setdefault((frame.arbitration_id, _bus(frame.channel)), _Frames(length=0))
+        got = by_id.setdefault((frame.arbitration_id, bus_key(frame.channel)), _Frames(length=0))
         got.times.append(frame.timestamp)
         got.data.append(bytes(frame.data))
     entries, notes, times = [], [], []

@@ -31,7 +31,14 @@ import numpy as np
 
 from sideslip.derived_channels import road_wheel_angle
 from sideslip.errors import SideslipError
-from sideslip.io.can import _bus, _message, decode, describe_dbc, load_dbc, payload_matrix
+from sideslip.io.can import (
+    bus_key,
+    dbc_signal,
+    decode,
+    describe_dbc,
+    load_dbc,
+    payload_matrix,
+)
 from sideslip.io.channel_map import ChannelMap, load_channel_map
 from sideslip.io.reader import channel_unit, to_canonical
 
@@ -94,7 +101,7 @@ class FrameDecoder:
         self._routes: dict[int, list[_Route]] = {}
         notes: list[str] = []
         for spec in cmap.channels.values():
-            msg, sig = _message(db, spec.source, f"{cmap.path}: {spec.entry} source "
+            msg, sig = dbc_signal(db, spec.source, f"{cmap.path}: {spec.entry} source "
                                                  f"'{spec.source}'")
             ratio: float | None = None
             if spec.name == "steering_wheel":
@@ -105,7 +112,7 @@ class FrameDecoder:
                 ratio = spec.steering_ratio
             unit = channel_unit(cmap, spec.name, str(sig.unit or ""), notes)
             self._routes.setdefault(msg.frame_id, []).append(
-                _Route(spec.name, msg, sig, _bus(spec.can_channel), unit, ratio))
+                _Route(spec.name, msg, sig, bus_key(spec.can_channel), unit, ratio))
         self._known = {m.frame_id for m in db.messages}
         #: Notes on the map against the DBC (a unit the map overrides).
         self.notes = tuple(notes)
@@ -141,7 +148,7 @@ class FrameDecoder:
             counts["short"] += 1
             return {}
         out: dict[str, float] = {}
-        bus = _bus(frame.channel)
+        bus = bus_key(frame.channel)
         payload: Any = payload_matrix([data]) if msg.length <= 8 else [data]
         for route in routes:
             if route.bus is not None and bus != route.bus:
