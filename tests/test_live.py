@@ -58,12 +58,13 @@ def bus(drive: sideslip.Recording, dbc_file: Path) -> list:
     return frames(drive, cantools.database.load_file(str(dbc_file)))
 
 
-def map_toml(path: Path, dbc: Path | None, extra: str = "") -> Path:
-    """test_io_can's map as a TOML file."""
+def map_toml(path: Path, dbc: Path | None, bus: int | None = None) -> Path:
+    """can_logs' map as a TOML file; ``bus``: every channel from that bus (``channel =``)."""
     lines = ["[input]", "rate = 100.0"] + ([f"dbc = '{dbc}'"] if dbc else [])
     for name, entry in channel_map(dbc or Path("x"))["channels"].items():
         lines += [f"[channels.{name}]", f"source = '{entry['source']}'"]
-    path.write_text("\n".join(lines) + "\n" + extra)
+        lines += [] if bus is None else [f"channel = {bus}"]
+    path.write_text("\n".join(lines) + "\n")
     return path
 
 
@@ -218,7 +219,7 @@ def test_the_live_view_shows_the_last_estimate_in_degrees(bus: list, dbc_file: P
     console = Console(record=True, width=160)
     console.print(live_view(session))
     text = console.export_text()
-    assert "+1.50" in text and "+0.57" in text  # 0.01 rad = 0.573 deg
+    assert "+1.50 deg" in text and "0.57 deg" in text  # 0.01 rad = 0.573 deg
     for channel in ("steer", "yaw_rate", "ay", "vx"):
         assert channel in text
 
@@ -244,10 +245,12 @@ def _virtual_receivers(channel: str) -> list:
 def test_live_command_on_a_virtual_bus_and_ctrl_c(bus: list, dbc_file: Path,
                                                   tmp_path: Path) -> None:
     """The frames sent once the command listens; Ctrl-C (SIGINT) when it has taken them all:
-    the summary, and the file complete, equal to the reference."""
+    the summary, and the file complete, equal to the reference. The map's ``channel = 1``
+    (a log's bus number) names the one bus listened to, whose frames python-can names by
+    its channel ("cli")."""
     from sideslip.cli import app
 
-    cmap_file = map_toml(tmp_path / "map.toml", dbc_file)
+    cmap_file = map_toml(tmp_path / "map.toml", dbc_file, bus=1)
     out = tmp_path / "live.parquet"
     extra = [can.Message(timestamp=bus[-1].timestamp, arbitration_id=0x7FF, data=bytes(8)),
              can.Message(timestamp=bus[-1].timestamp, is_error_frame=True)]
@@ -337,6 +340,8 @@ def test_sigterm_ends_the_run_with_the_file_complete(dbc_file: Path, tmp_path: P
                    "'Nope'"),
     ("bad interface", r"--interface nope --channel x: cannot open the bus"),
     ("bad out", r"output must end in"),
+    ("two buses", r"the channels come from 2 buses \(channel = 1, 2\); live estimation reads "
+                  "one bus"),
 ])
 def test_bad_input_is_a_one_line_error(dbc_file: Path, tmp_path: Path, case: str,
                                        message: str) -> None:
@@ -351,6 +356,10 @@ def test_bad_input_is_a_one_line_error(dbc_file: Path, tmp_path: Path, case: str
         cmap.write_text(cmap.read_text().replace("IMU.YawRate", "IMU.Nope"))
     elif case == "bad interface":
         args[2] = "nope"
+    elif case == "two buses":
+        map_toml(cmap, dbc_file, bus=1)
+        cmap.write_text(cmap.read_text().replace("IMU.YawRate'\nchannel = 1",
+                                                 "IMU.YawRate'\nchannel = 2"))
     elif case == "bad out":
         args += ["--out", str(tmp_path / "est.txt")]
     result = cli_runner().invoke(app, args)

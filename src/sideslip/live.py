@@ -353,7 +353,7 @@ def live(*, interface: str, channel: str, channels: str | Path,
     if duration is not None and not duration > 0:
         raise SideslipError(f"--duration must be > 0 [s], got {duration}")
     cmap = live_channel_map(channels, dbc)
-    decoder = FrameDecoder(cmap)
+    decoder = FrameDecoder(cmap, one_bus=True)
     estimator = OnlineEstimator(vehicle, method=method, sensors=sensors, rate=cmap.rate)
     if out is not None:
         EstimatesWriter(out)  # checks the suffix before the bus is opened
@@ -384,32 +384,36 @@ def live(*, interface: str, channel: str, channels: str | Path,
 
 def live_view(session: LiveSession) -> Any:
     """The live view of a session: a rich renderable (module docstring)."""
+    from rich import box
     from rich.console import Group
     from rich.table import Table
+    from rich.text import Text
 
     row = session.latest or {}
 
-    def deg(name: str) -> str:
-        return f"{math.degrees(row[name]):+.2f}" if name in row else "-"
+    def deg(name: str, spec: str = "+.2f") -> str:
+        return f"{math.degrees(row[name]):{spec}} deg" if name in row else "-"
 
-    top = Table(title="sideslip live", show_header=True)
-    for head in ("t [s]", "beta [deg]", "beta_std [deg]", *(f"mu_y {w}" for w in WHEELS),
-                 "valid", "reason"):
-        top.add_column(head, justify="right")
     codes = session.metadata.get("reason_codes", {})
     reason = row.get("reason")
-    top.add_row(f"{row['t']:.2f}" if "t" in row else "-", deg("beta"), deg("beta_std"),
-                *(f"{row[f'mu_y_{w}']:.2f}" if f"mu_y_{w}" in row else "-" for w in WHEELS),
-                "-" if "valid" not in row else ("yes" if row["valid"] > 0.5 else "no"),
-                "-" if reason is None or not math.isfinite(reason)
-                else str(codes.get(str(int(reason)), int(reason))))
-    chans = Table(show_header=True)
+    why = "" if reason is None or not math.isfinite(reason) else \
+        f" ({codes.get(str(int(reason)), int(reason))})"
+    valid = "-" if "valid" not in row else ("yes" if row["valid"] > 0.5 else "no") + why
+    est = Table.grid(padding=(0, 2))
+    est.add_row("t", f"{row['t']:.2f} s" if "t" in row else "-", "valid", valid)
+    est.add_row("beta", deg("beta"), "beta_std", deg("beta_std", ".2f"))
+    est.add_row("mu_y", "  ".join(f"{w} {row[f'mu_y_{w}']:.2f}" if f"mu_y_{w}" in row
+                                  else f"{w} -" for w in WHEELS))
+    chans = Table(box=box.SIMPLE_HEAD, padding=(0, 1))
     for head in ("channel", "samples", "rate [Hz]", "age [s]", "late", "duplicates"):
-        chans.add_column(head, justify="right")
+        chans.add_column(head, justify="left" if head == "channel" else "right")
     for name, st in session.estimator.status().items():
-        chans.add_row(name, str(st.samples), f"{st.rate:.1f}", f"{st.age:.3f}", str(st.late),
-                      str(st.duplicates))
+        chans.add_row(name, str(st.samples), _number(st.rate, ".1f"), _number(st.age, ".3f"),
+                      str(st.late), str(st.duplicates))
     counts = {**session.decoder.counts, **session.estimator.counts}
-    tail = Table.grid(padding=(0, 2))
-    tail.add_row(*(f"{k.replace('_', ' ')}: {v}" for k, v in counts.items()))
-    return Group(top, chans, tail)
+    tail = Text("counts: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in counts.items()))
+    return Group(Text("sideslip live", style="bold"), est, chans, tail)
+
+
+def _number(x: float | None, spec: str) -> str:
+    return "-" if x is None or not math.isfinite(x) else format(x, spec)

@@ -256,7 +256,7 @@ def read_can(path: Path, cmap: ChannelMap, bar: Bar) -> tuple[list[Signal], dict
     wanted: dict[tuple[int, Any], list[tuple[ChannelSpec, Any, Any]]] = {}
     for spec in cmap.channels.values():
         msg, sig = dbc_signal(db, spec.source, f"{cmap.path}: {spec.entry} source "
-                                             f"'{spec.source}'")
+                                                f"'{spec.source}'")
         wanted.setdefault((msg.frame_id, bus_key(spec.can_channel)), []).append((spec, msg, sig))
     known = {m.frame_id for m in db.messages}
     frames = {key: _Frames(length=entries[0][1].length) for key, entries in wanted.items()}

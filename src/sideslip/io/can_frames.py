@@ -80,12 +80,18 @@ class FrameDecoder:
     ----------
     cmap : ChannelMap
         A CAN map: its DBC files, ``MESSAGE.SIGNAL`` sources, units, scales and axes.
+    one_bus : bool
+        The frames come from one bus (a live bus): the map's ``channel = N`` names that bus
+        and is not compared with the frames' channel (python-can names a live bus's frames
+        by its interface channel, ``can0``); a map that takes channels from two buses is
+        refused.
 
     Raises
     ------
     SideslipError
         A DBC that is missing or unreadable, a source the DBC does not have, an estimator
-        input the map does not give, a unit that does not fit, a steering ratio table.
+        input the map does not give, a unit that does not fit, a steering ratio table, two
+        buses with ``one_bus``.
 
     Examples
     --------
@@ -94,15 +100,20 @@ class FrameDecoder:
     {'yaw_rate': 0.0123, 'ax': 0.41}
     """
 
-    def __init__(self, cmap: ChannelMap) -> None:
+    def __init__(self, cmap: ChannelMap, *, one_bus: bool = False) -> None:
         self.cmap = cmap
+        buses = {bus_key(c.can_channel) for c in cmap.channels.values()} - {None}
+        if one_bus and len(buses) > 1:
+            raise SideslipError(f"{cmap.path}: the channels come from {len(buses)} buses "
+                                f"(channel = {', '.join(sorted(map(str, buses)))}); live "
+                                "estimation reads one bus")
         db = load_dbc(cmap.dbc, cmap.path)
         cmap.require_estimator_inputs(describe_dbc(db))
         self._routes: dict[int, list[_Route]] = {}
         notes: list[str] = []
         for spec in cmap.channels.values():
             msg, sig = dbc_signal(db, spec.source, f"{cmap.path}: {spec.entry} source "
-                                                 f"'{spec.source}'")
+                                                    f"'{spec.source}'")
             ratio: float | None = None
             if spec.name == "steering_wheel":
                 if not isinstance(spec.steering_ratio, float):
@@ -112,7 +123,8 @@ class FrameDecoder:
                 ratio = spec.steering_ratio
             unit = channel_unit(cmap, spec.name, str(sig.unit or ""), notes)
             self._routes.setdefault(msg.frame_id, []).append(
-                _Route(spec.name, msg, sig, bus_key(spec.can_channel), unit, ratio))
+                _Route(spec.name, msg, sig, None if one_bus else bus_key(spec.can_channel), unit,
+                       ratio))
         self._known = {m.frame_id for m in db.messages}
         #: Notes on the map against the DBC (a unit the map overrides).
         self.notes = tuple(notes)
