@@ -11,8 +11,9 @@ completes are the estimates. Around it:
   in pieces of :data:`PIECE_ROWS`, so the file is complete when the run ends, by its duration,
   the end of the frames, Ctrl-C or SIGTERM (those two stop the loop, they do not abort it);
 - the summary: frames, steps, valid fraction, and the latency of the pushes that ran a filter
-  step and of the decoding of a frame, each measured with ``time.perf_counter`` around the
-  call (median and 99th percentile from a fixed-memory histogram, :class:`Durations`).
+  step and of the decoding of a frame that gave samples, each measured with
+  ``time.perf_counter`` around the call (median and 99th percentile from a fixed-memory
+  histogram, :class:`Durations`).
 
 Time: the estimator gets the frame time stamps minus an origin, the first frame's time stamp
 rounded down to the second (an exact subtraction for Unix times); the file's ``time_offset``
@@ -101,7 +102,8 @@ class LiveSummary:
     rows, valid : int
         Estimate rows (filter steps) and those with ``valid`` set.
     push_median, push_p99, decode_median, decode_p99 : float or None
-        Latency [s] of a push that ran a filter step and of decoding a frame.
+        Latency [s] of a push that ran a filter step and of decoding a frame that gave
+        samples.
     stopped : str
         Why the run ended (:class:`Stop`).
     written : WrittenEstimates or None
@@ -133,8 +135,8 @@ class LiveSummary:
                + (f"; left out: {left}" if left else "") + ")",
                f"estimates: {self.rows} steps, {share} valid" + (f"; {est}" if est else ""),
                f"latency per step (push): median {us(self.push_median)} us, p99 "
-               f"{us(self.push_p99)} us; decode per frame: median {us(self.decode_median)} "
-               f"us, p99 {us(self.decode_p99)} us"]
+               f"{us(self.push_p99)} us; decode per decoded frame: median "
+               f"{us(self.decode_median)} us, p99 {us(self.decode_p99)} us"]
         if self.written is not None:
             out.append(f"wrote {self.written.path}: {self.written.rows} rows, "
                        f"{self.written.valid} valid")
@@ -175,9 +177,9 @@ class LiveSession:
         """Decode one frame and push its samples; the estimate rows it completed, or None."""
         start = time.perf_counter()
         samples = self.decoder.decode(frame)
-        self.decode_times.add(time.perf_counter() - start)
-        if not samples:
+        if not samples:  # a frame left out or not mapped costs ~1 us, not the figure wanted
             return None
+        self.decode_times.add(time.perf_counter() - start)
         if self.origin is None:
             self.origin = float(math.floor(frame.timestamp))
         t = frame.timestamp - self.origin
