@@ -208,6 +208,24 @@ def test_a_python_can_reader_feeds_the_loop_as_a_bus_does(bus: list, dbc_file: P
     assert session.latest is not None and session.latest["beta"] == want["beta"][-1]
 
 
+def test_an_error_in_the_loop_leaves_no_file(bus: list, dbc_file: Path, tmp_path: Path) -> None:
+    """Past the first piece written (its temporary file open), a bus error: raised, and
+    neither the file nor its temporary is left (only a stop completes the file)."""
+    cmap = parse_channel_map(channel_map(dbc_file))
+    session = LiveSession(FrameDecoder(cmap), OnlineEstimator("punto", method="ekf",
+                                                              rate=cmap.rate),
+                          tmp_path / "live.parquet")
+
+    def failing() -> object:
+        yield from bus[:len(bus) // 2]
+        assert list(tmp_path.glob(".*.part")), "the first piece is written by now"
+        raise SideslipError("CAN bus virtual: the interface went down")
+
+    with pytest.raises(SideslipError, match="went down"):
+        run(failing(), session)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_the_live_view_shows_the_last_estimate_in_degrees(bus: list, dbc_file: Path) -> None:
     from rich.console import Console
 

@@ -28,7 +28,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -143,7 +143,6 @@ class LiveSummary:
         return out
 
 
-@dataclass
 class LiveSession:
     """Frames in, estimates out: the decoder, the estimator and the recording of one run.
 
@@ -152,26 +151,38 @@ class LiveSession:
     decoder : FrameDecoder
     estimator : sideslip.online.OnlineEstimator
         Fed ``push(t, **samples)`` with ``t`` [s] from the origin (module docstring).
-    out : Path or None
+    out : str or Path, optional
         Where the estimates go (``.csv``, ``.parquet``, ``.mcap``, ``.mf4``); None keeps none.
+
+    Attributes
+    ----------
+    latest : dict of str to float or None
+        The last estimate row (column -> value), None before the first.
+    metadata : dict
+        The estimates' metadata (its reason codes name the view's reason).
+    origin : float or None
+        The time stamp [s] that is t = 0, None before the first frame with samples.
+    rows, valid : int
+        Estimate rows so far, and those with ``valid`` set.
+    push_times, decode_times : Durations
+        Of the pushes that ran a filter step, and of decoding the frames that gave samples.
     """
 
-    decoder: FrameDecoder
-    estimator: Any
-    out: Path | None = None
-    #: The last estimate row (column -> value), None before the first.
-    latest: dict[str, float] | None = None
-    #: Metadata of the estimates (reason codes for the view).
-    metadata: dict[str, Any] = field(default_factory=dict)
-    origin: float | None = None
-    rows: int = 0
-    valid: int = 0
-    push_times: Durations = field(default_factory=Durations)
-    decode_times: Durations = field(default_factory=Durations)
-    _pieces: list[Estimates] = field(default_factory=list)
-    _buffered: int = 0
-    _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
-    _writer: EstimatesWriter | None = None
+    def __init__(self, decoder: FrameDecoder, estimator: Any,
+                 out: str | Path | None = None) -> None:
+        self.decoder = decoder
+        self.estimator = estimator
+        self.out = None if out is None else Path(out)
+        self.latest: dict[str, float] | None = None
+        self.metadata: dict[str, Any] = {}
+        self.origin: float | None = None
+        self.rows = 0
+        self.valid = 0
+        self.push_times = Durations()
+        self.decode_times = Durations()
+        self._pieces: list[Estimates] = []
+        self._buffered = 0
+        self._writer: EstimatesWriter | None = None
 
     def feed(self, frame: Any) -> Estimates | None:
         """Decode one frame and push its samples; the estimate rows it completed, or None."""
@@ -207,20 +218,24 @@ class LiveSession:
     def _flush(self) -> None:
         if not self._pieces:
             return
-        if self._writer is None:
+        if self._writer is None:  # opened at the first rows: the origin is known by then
             assert self.out is not None and self.origin is not None
-            self._writer = self._stack.enter_context(
-                EstimatesWriter(self.out, time_offset=self.origin))
+            self._writer = EstimatesWriter(self.out, time_offset=self.origin).__enter__()
         self._writer.write(Estimates.concatenate(self._pieces))
         self._pieces, self._buffered = [], 0
 
     def close(self, stopped: str) -> LiveSummary:
         """End the run: the estimator's waiting steps, the file completed; the summary."""
-        with self._stack:
+        try:
             rows = self.estimator.close()
             if rows is not None and len(rows):
                 self._keep(rows)
             self._flush()
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+        if self._writer is not None:
+            self._writer.__exit__(None, None, None)
         return LiveSummary(
             frames=dict(self.decoder.counts), estimator=dict(self.estimator.counts),
             rows=self.rows, valid=self.valid, push_median=self.push_times.quantile(0.5),
@@ -228,9 +243,10 @@ class LiveSession:
             decode_p99=self.decode_times.quantile(0.99), stopped=stopped,
             written=None if self._writer is None else self._writer.summary)
 
-    def abort(self) -> None:
-        """End the run on an error: no file is left (the writer's temporary is removed)."""
-        self._stack.__exit__(SideslipError, SideslipError("aborted"), None)
+    def abort(self, exc: BaseException) -> None:
+        """End the run on ``exc``: the file's temporary is removed, no file is left."""
+        if self._writer is not None:
+            self._writer.__exit__(type(exc), exc, exc.__traceback__)
 
 
 def run(frames: Iterable[Any], session: LiveSession, stop: Stop | None = None,
@@ -265,8 +281,8 @@ def run(frames: Iterable[Any], session: LiveSession, stop: Stop | None = None,
                 break
         else:
             stop.set("end of frames")
-    except BaseException:
-        session.abort()
+    except BaseException as exc:
+        session.abort(exc)
         raise
     summary = session.close(stop.reason or "end of frames")
     if view is not None:
@@ -367,7 +383,7 @@ def live(*, interface: str, channel: str, channels: str | Path,
                             f"bus ({first_line(exc)})") from None
     console = Console()
     show = console.is_terminal if show is None else show
-    session = LiveSession(decoder, estimator, None if out is None else Path(out))
+    session = LiveSession(decoder, estimator, out)
     stop = Stop()
     with contextlib.ExitStack() as stack:
         stack.callback(bus.shutdown)
