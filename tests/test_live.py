@@ -217,7 +217,7 @@ def test_an_error_in_the_loop_leaves_no_file(bus: list, dbc_file: Path, tmp_path
                           tmp_path / "live.parquet")
 
     def failing() -> object:
-        yield from bus[:len(bus) // 2]
+        yield from bus[:len(bus) * 9 // 10]  # 10.8 s: past the 1000 rows of a piece
         assert list(tmp_path.glob(".*.part")), "the first piece is written by now"
         raise SideslipError("CAN bus virtual: the interface went down")
 
