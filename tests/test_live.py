@@ -33,7 +33,7 @@ from sideslip.errors import SideslipError  # noqa: E402
 from sideslip.io.can_frames import FrameDecoder  # noqa: E402
 from sideslip.io.channel_map import parse_channel_map  # noqa: E402
 from sideslip.io.writers import read_estimates  # noqa: E402
-from sideslip.live import Durations, LiveSession, live_view, run  # noqa: E402
+from sideslip.live import Durations, LiveSession, Stop, bus_frames, live_view, run  # noqa: E402
 from sideslip.online import OnlineEstimator  # noqa: E402
 from waiting import wait_for  # noqa: E402
 
@@ -240,6 +240,25 @@ def test_the_live_view_shows_the_last_estimate_in_degrees(bus: list, dbc_file: P
     assert "+1.50 deg" in text and "0.57 deg" in text  # 0.01 rad = 0.573 deg
     for channel in ("steer", "yaw_rate", "ay", "vx"):
         assert channel in text
+
+
+def test_bus_frames_ends_after_its_duration_and_names_a_failing_bus() -> None:
+    stop = Stop()
+    with can.Bus(interface="virtual", channel="quiet") as quiet:
+        start = time.monotonic()
+        got = list(bus_frames(quiet, stop, duration=0.3))
+    assert stop.reason == "duration" and 0.3 <= time.monotonic() - start < 5.0
+    assert got and all(frame is None for frame in got)
+
+    class Broken:
+        channel_info = "socketcan channel 'can0'"
+
+        def recv(self, timeout: float) -> None:
+            raise can.CanOperationError("Network is down [Error Code 100]")
+
+    with pytest.raises(SideslipError, match=r"^CAN bus socketcan channel 'can0': Network is "
+                       r"down \[Error Code 100\]$"):
+        next(bus_frames(Broken(), Stop()))
 
 
 def test_durations_quantiles_from_the_histogram() -> None:

@@ -300,9 +300,10 @@ def bus_frames(bus: Any, stop: Stop, duration: float | None = None) -> Iterator[
             stop.set("duration")
             return
         try:
-            yield bus.recv(timeout=min(RECV_TIMEOUT, left))
+            frame = bus.recv(timeout=min(RECV_TIMEOUT, left))
         except Exception as exc:  # python-can's CanOperationError and the interfaces' own
             raise SideslipError(f"CAN bus {bus.channel_info}: {first_line(exc)}") from None
+        yield frame
 
 
 @contextlib.contextmanager
@@ -314,7 +315,8 @@ def stopping_on_signals(stop: Stop) -> Iterator[None]:
         yield
         return
     kinds = (signal.SIGINT, signal.SIGTERM)
-    previous = {kind: signal.getsignal(kind) for kind in kinds}
+    # None: a handler not set from Python, which cannot be put back; the default then
+    previous = {kind: signal.getsignal(kind) or signal.SIG_DFL for kind in kinds}
 
     def on_signal(signum: int, frame: Any) -> None:
         stop.set(signal.Signals(signum).name)
