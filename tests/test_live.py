@@ -261,6 +261,18 @@ def test_bus_frames_ends_after_its_duration_and_names_a_failing_bus() -> None:
         next(bus_frames(Broken(), Stop()))
 
 
+def test_a_quiet_bus_with_the_view_ends_after_its_duration(dbc_file: Path, tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture) -> None:
+    from sideslip.live import live
+
+    summary = live(interface="virtual", channel="idle", channels=map_toml(
+        tmp_path / "map.toml", dbc_file), out=tmp_path / "est.csv", duration=0.3, show=True)
+    assert (summary.stopped, summary.rows, summary.written) == ("duration", 0, None)
+    assert summary.lines()[-1] == f"no estimates: nothing written to {tmp_path / 'est.csv'}"
+    assert "sideslip live" in capsys.readouterr().out  # the view was drawn
+    assert list(tmp_path.iterdir()) == [tmp_path / "map.toml"]  # no rows, no file
+
+
 def test_durations_quantiles_from_the_histogram() -> None:
     d = Durations()
     assert d.quantile(0.5) is None

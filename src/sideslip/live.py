@@ -108,6 +108,8 @@ class LiveSummary:
         Why the run ended (:class:`Stop`).
     written : WrittenEstimates or None
         The file of the estimates, when one was asked for and rows came.
+    out : Path or None
+        The file asked for.
     """
 
     frames: dict[str, int]
@@ -120,6 +122,7 @@ class LiveSummary:
     decode_p99: float | None
     stopped: str
     written: WrittenEstimates | None = None
+    out: Path | None = None
 
     def lines(self) -> list[str]:
         """The summary as the CLI prints it."""
@@ -140,6 +143,8 @@ class LiveSummary:
         if self.written is not None:
             out.append(f"wrote {self.written.path}: {self.written.rows} rows, "
                        f"{self.written.valid} valid")
+        elif self.out is not None:
+            out.append(f"no estimates: nothing written to {self.out}")
         return out
 
 
@@ -241,7 +246,7 @@ class LiveSession:
             rows=self.rows, valid=self.valid, push_median=self.push_times.quantile(0.5),
             push_p99=self.push_times.quantile(0.99), decode_median=self.decode_times.quantile(0.5),
             decode_p99=self.decode_times.quantile(0.99), stopped=stopped,
-            written=None if self._writer is None else self._writer.summary)
+            written=None if self._writer is None else self._writer.summary, out=self.out)
 
     def abort(self, exc: BaseException) -> None:
         """End the run on ``exc``: the file's temporary is removed, no file is left."""
