@@ -85,7 +85,8 @@ class Estimates:
             if col.shape != (n,):
                 raise SideslipError(f"estimates: column '{name}' has shape {col.shape}, "
                                     f"expected ({n},)")
-            col.setflags(write=False)
+            if col.flags.writeable:  # another Estimates' column is read-only already
+                col.setflags(write=False)
             cols[name] = col
         object.__setattr__(self, "columns", MappingProxyType(cols))
         object.__setattr__(self, "metadata", MappingProxyType(dict(self.metadata)))
@@ -160,6 +161,15 @@ class Estimates:
         new = {k: np.asarray(v, dtype=float) for k, v in columns.items()}
         return Estimates(columns={**self.columns, **new}, metadata=self.metadata,
                          extras=self.extras)
+
+    def with_metadata(self, metadata: Mapping[str, Any]) -> Estimates:
+        """The same columns and extras (shared: the columns are read-only, and checked when
+        they were made) with ``metadata``."""
+        new = object.__new__(Estimates)
+        object.__setattr__(new, "columns", self.columns)
+        object.__setattr__(new, "metadata", MappingProxyType(dict(metadata)))
+        object.__setattr__(new, "extras", self.extras)
+        return new
 
     def to_pandas(self) -> pd.DataFrame:
         """A DataFrame of the columns; metadata in ``DataFrame.attrs``."""
