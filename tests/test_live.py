@@ -27,13 +27,21 @@ can = pytest.importorskip("can")
 cantools = pytest.importorskip("cantools")
 
 import sideslip  # noqa: E402
-from can_logs import car_dbc, channel_map, frames, write_log  # noqa: E402
+from can_logs import RES, car_dbc, channel_map, frames, write_log  # noqa: E402
 from cli_runner import cli_runner  # noqa: E402
 from sideslip.errors import SideslipError  # noqa: E402
 from sideslip.io.can_frames import FrameDecoder  # noqa: E402
 from sideslip.io.channel_map import parse_channel_map  # noqa: E402
 from sideslip.io.writers import read_estimates  # noqa: E402
-from sideslip.live import Durations, LiveSession, Stop, bus_frames, live_view, run  # noqa: E402
+from sideslip.live import (  # noqa: E402
+    Durations,
+    LiveSession,
+    Stop,
+    bus_frames,
+    live_session,
+    live_view,
+    run,
+)
 from sideslip.online import OnlineEstimator  # noqa: E402
 from waiting import wait_for  # noqa: E402
 
@@ -137,26 +145,6 @@ def test_left_out_frames_are_counted_never_fatal(bus: list, dbc_file: Path) -> N
             counts["remote"], counts["short"]) == (6, 1, 1, 1, 1, 1)
 
 
-def test_a_constant_steering_ratio_gives_the_road_wheel_angle(bus: list, dbc_file: Path) -> None:
-    data = channel_map(dbc_file)
-    data["channels"]["steering_wheel"] = {**data["channels"].pop("steer"),
-                                          "steering_ratio": 16.0}
-    wheel = decoded(bus, parse_channel_map(data))
-    road = decoded(bus, parse_channel_map(channel_map(dbc_file)))
-    steer_w = [s["steer"] for _, s in wheel if "steer" in s]
-    steer_r = [s["steer"] for _, s in road if "steer" in s]
-    np.testing.assert_allclose(np.array(steer_w) * 16.0, steer_r, rtol=1e-15, atol=0)
-
-
-def test_a_steering_ratio_table_is_refused_live(dbc_file: Path) -> None:
-    data = channel_map(dbc_file)
-    data["channels"]["steering_wheel"] = {**data["channels"].pop("steer"),
-                                          "steering_ratio": [[0.0, 16.0], [30.0, 14.0]]}
-    with pytest.raises(SideslipError, match=r"\[channels.steering_wheel\]: live estimation "
-                       "needs a constant steering_ratio"):
-        FrameDecoder(parse_channel_map(data))
-
-
 # -- the loop ----------------------------------------------------------------------------------
 
 def test_the_loop_gives_the_online_estimator_fed_the_decoded_samples(
@@ -196,6 +184,30 @@ def test_the_loop_gives_the_online_estimator_fed_the_decoded_samples(
     assert summary.push_median is not None and summary.push_p99 >= summary.push_median > 0
 
 
+def test_live_estimates_are_sideslip_estimate_of_the_bus_log_within_the_dbc_resolution(
+        bus: list, dbc_file: Path, tmp_path: Path) -> None:
+    """The loop's estimates (the reference, equal to them above) against the file path: the
+    same frames as a BLF, `sideslip.read` and `sideslip.estimate` with the same noise. Both
+    put Unix time stamps (2.4e-7 s apart at 1.7e9 s) on a 100 Hz grid, so their inputs differ
+    by interpolation over that rounding, far below one step of the DBC's resolution; beta then
+    differs by less than the steering angle's resolution (beta follows delta with a gain
+    below 1 here, and the yaw rate's resolution acts less)."""
+    from sideslip.params import NoiseSpec
+
+    cmap = parse_channel_map(channel_map(dbc_file))
+    live = reference(bus, cmap)
+    rec = sideslip.read(write_log(tmp_path / "drive.blf", bus), channel_map(dbc_file))
+    batch = sideslip.estimate(rec, "punto", method="ekf", noise=NoiseSpec())
+    assert len(live) == len(batch) > 1000
+    np.testing.assert_allclose(live.t + math.floor(bus[0].timestamp),
+                               batch.t + rec.metadata["time_offset"], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(live.valid, batch.valid)
+    steer_lsb = math.radians(RES["SteerAngle"])
+    assert np.max(np.abs(live["beta"] - batch["beta"])) < steer_lsb
+    assert np.max(np.abs(batch["beta"])) > 1000 * steer_lsb  # the run turns
+    np.testing.assert_allclose(live["beta_std"], batch["beta_std"], rtol=1e-3)
+
+
 def test_a_python_can_reader_feeds_the_loop_as_a_bus_does(bus: list, dbc_file: Path,
                                                           tmp_path: Path) -> None:
     cmap = parse_channel_map(channel_map(dbc_file))
@@ -205,6 +217,20 @@ def test_a_python_can_reader_feeds_the_loop_as_a_bus_does(bus: list, dbc_file: P
     summary = run(can.BLFReader(str(log)), session)
     want = reference(bus, cmap)
     assert summary.rows == len(want) and summary.written is None
+    assert session.latest is not None and session.latest["beta"] == want["beta"][-1]
+
+
+def test_a_steering_wheel_channel_reaches_the_estimator_with_its_ratio(
+        bus: list, dbc_file: Path, tmp_path: Path) -> None:
+    """The steering angle as a steering-wheel angle 16 times it (scale = 16, a power of two:
+    exact) with steering_ratio = 16: the estimates of the road-wheel map, exactly."""
+    data = channel_map(dbc_file)
+    data["channels"]["steering_wheel"] = {**data["channels"].pop("steer"), "scale": 16.0,
+                                          "steering_ratio": 16.0}
+    session = live_session(parse_channel_map(data))
+    run(bus, session)
+    want = reference(bus, parse_channel_map(channel_map(dbc_file)))
+    assert session.rows == len(want) > 1000
     assert session.latest is not None and session.latest["beta"] == want["beta"][-1]
 
 
@@ -391,6 +417,8 @@ def test_sigterm_ends_the_run_with_the_file_complete(dbc_file: Path, tmp_path: P
     ("bad out", r"output must end in"),
     ("two buses", r"the channels come from 2 buses \(channel = 1, 2\); live estimation reads "
                   "one bus"),
+    ("no ax", r"map.toml: no \[channels.ax\]: live estimation needs the longitudinal "
+              "acceleration"),
 ])
 def test_bad_input_is_a_one_line_error(dbc_file: Path, tmp_path: Path, case: str,
                                        message: str) -> None:
@@ -409,6 +437,8 @@ def test_bad_input_is_a_one_line_error(dbc_file: Path, tmp_path: Path, case: str
         map_toml(cmap, dbc_file, bus=1)
         cmap.write_text(cmap.read_text().replace("IMU.YawRate'\nchannel = 1",
                                                  "IMU.YawRate'\nchannel = 2"))
+    elif case == "no ax":
+        cmap.write_text(cmap.read_text().replace("[channels.ax]\nsource = '0x100.AccX'\n", ""))
     elif case == "bad out":
         args += ["--out", str(tmp_path / "est.txt")]
     result = cli_runner().invoke(app, args)

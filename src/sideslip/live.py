@@ -37,6 +37,7 @@ import numpy as np
 from sideslip.errors import SideslipError, first_line
 from sideslip.estimates import Estimates
 from sideslip.io.can_frames import COUNTS, FrameDecoder, live_channel_map
+from sideslip.io.channel_map import ChannelMap
 from sideslip.io.writers import EstimatesWriter, WrittenEstimates
 from sideslip.physics.wheels import WHEELS
 
@@ -373,15 +374,13 @@ def live(*, interface: str, channel: str, channels: str | Path,
     from rich.console import Console
 
     from sideslip.io.can import import_can
-    from sideslip.online import OnlineEstimator
 
     if duration is not None and not duration > 0:
         raise SideslipError(f"--duration must be > 0 [s], got {duration}")
-    cmap = live_channel_map(channels, dbc)
-    decoder = FrameDecoder(cmap, one_bus=True)
-    estimator = OnlineEstimator(vehicle, method=method, sensors=sensors, rate=cmap.rate)
     if out is not None:
         EstimatesWriter(out)  # checks the suffix before the bus is opened
+    session = live_session(live_channel_map(channels, dbc), vehicle=vehicle, method=method,
+                           sensors=sensors, out=out)
     can, _ = import_can()
     try:
         bus = can.Bus(interface=interface, channel=channel)
@@ -390,7 +389,6 @@ def live(*, interface: str, channel: str, channels: str | Path,
                             f"bus ({first_line(exc)})") from None
     console = Console()
     show = console.is_terminal if show is None else show
-    session = LiveSession(decoder, estimator, out)
     stop = Stop()
     with contextlib.ExitStack() as stack:
         stack.callback(bus.shutdown)
@@ -405,6 +403,32 @@ def live(*, interface: str, channel: str, channels: str | Path,
                 screen.update(live_view(s), refresh=True)
 
         return run(bus_frames(bus, stop, duration), session, stop, view)
+
+
+def live_session(cmap: ChannelMap, *, vehicle: str | Path = "punto", method: str = "ekf",
+                 sensors: str | Path | None = None, out: str | Path | None = None
+                 ) -> LiveSession:
+    """The session of a live bus read through ``cmap``: its decoder (one bus) and an
+    :class:`~sideslip.online.OnlineEstimator` at the map's rate, given the map's
+    ``steering_ratio`` for a ``steering_wheel`` channel.
+
+    Raises
+    ------
+    SideslipError
+        A bad map or DBC (:class:`FrameDecoder`), a map without ``ax`` (the file reader
+        derives it from the speed over a centred window, which looks ahead).
+    """
+    from sideslip.online import OnlineEstimator
+
+    decoder = FrameDecoder(cmap, one_bus=True)
+    if "ax" not in cmap.channels:
+        raise SideslipError(f"{cmap.path}: no [channels.ax]: live estimation needs the "
+                            "longitudinal acceleration (a log's is derived from the speed "
+                            "over a centred window, which looks ahead)")
+    wheel = cmap.channels.get("steering_wheel")
+    estimator = OnlineEstimator(vehicle, method=method, sensors=sensors, rate=cmap.rate,
+                                steering_ratio=None if wheel is None else wheel.steering_ratio)
+    return LiveSession(decoder, estimator, out)
 
 
 def live_view(session: LiveSession) -> Any:

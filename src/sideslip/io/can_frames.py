@@ -14,9 +14,8 @@ message and frames that fail to decode are counted in :attr:`FrameDecoder.counts
 Frames of ids the DBC knows but the map does not use are counted as ``unused``; a non-finite
 value (a NaN float signal) is counted as ``nonfinite`` and not passed on.
 
-A ``steering_wheel`` channel is turned into ``steer`` with its constant ``steering_ratio``
-(:func:`sideslip.derived_channels.road_wheel_angle`); a ratio table over the speed is refused:
-it needs the speed at each steering frame, which the bus gives in other frames.
+A ``steering_wheel`` channel stays the steering-wheel angle: the estimator converts it with the
+map's ``steering_ratio`` at each step's measured speed (:class:`sideslip.OnlineEstimator`).
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from typing import Any
 
 import numpy as np
 
-from sideslip.derived_channels import road_wheel_angle
 from sideslip.errors import SideslipError
 from sideslip.io.can import (
     bus_key,
@@ -45,7 +43,6 @@ from sideslip.io.reader import channel_unit, to_canonical
 #: The counts of :attr:`FrameDecoder.counts`, in the order a summary lists them.
 COUNTS = ("frames", "decoded", "error", "remote", "unknown", "unused", "short", "failed",
           "nonfinite")
-_NO_SPEED = np.full(1, np.nan)
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +54,6 @@ class _Route:
     sig: Any
     bus: Any
     unit: str
-    ratio: float | None  # steering_wheel -> steer
 
 
 def live_channel_map(path: str | Path, dbc: Iterable[str | Path] = ()) -> ChannelMap:
@@ -90,8 +86,7 @@ class FrameDecoder:
     ------
     SideslipError
         A DBC that is missing or unreadable, a source the DBC does not have, an estimator
-        input the map does not give, a unit that does not fit, a steering ratio table, two
-        buses with ``one_bus``.
+        input the map does not give, a unit that does not fit, two buses with ``one_bus``.
 
     Examples
     --------
@@ -114,17 +109,9 @@ class FrameDecoder:
         for spec in cmap.channels.values():
             msg, sig = dbc_signal(db, spec.source, f"{cmap.path}: {spec.entry} source "
                                                     f"'{spec.source}'")
-            ratio: float | None = None
-            if spec.name == "steering_wheel":
-                if not isinstance(spec.steering_ratio, float):
-                    raise SideslipError(f"{cmap.path}: {spec.entry}: live estimation needs a "
-                                        "constant steering_ratio (a table over the speed is "
-                                        "for logs) or a 'steer' channel")
-                ratio = spec.steering_ratio
             unit = channel_unit(cmap, spec.name, str(sig.unit or ""), notes)
             self._routes.setdefault(msg.frame_id, []).append(
-                _Route(spec.name, msg, sig, None if one_bus else bus_key(spec.can_channel), unit,
-                       ratio))
+                _Route(spec.name, msg, sig, None if one_bus else bus_key(spec.can_channel), unit))
         self._known = {m.frame_id for m in db.messages}
         #: Notes on the map against the DBC (a unit the map overrides).
         self.notes = tuple(notes)
@@ -133,9 +120,8 @@ class FrameDecoder:
 
     @property
     def channels(self) -> tuple[str, ...]:
-        """The canonical channels the frames give (``steer`` for ``steering_wheel``)."""
-        return tuple(dict.fromkeys("steer" if r.ratio is not None else r.name
-                                   for routes in self._routes.values() for r in routes))
+        """The canonical channels the frames give."""
+        return tuple(dict.fromkeys(r.name for routes in self._routes.values() for r in routes))
 
     def decode(self, frame: Any) -> dict[str, float]:
         """The samples one frame carries, by canonical channel, in SI; {} for none.
@@ -172,11 +158,7 @@ class FrameDecoder:
                 return {}
             if not present[0]:
                 continue
-            value = to_canonical(self.cmap, route.name, route.unit, values)
-            if route.ratio is None:
-                out[route.name] = float(value[0])
-            else:  # a constant ratio: the speed is not read
-                out["steer"] = float(road_wheel_angle(value, _NO_SPEED, route.ratio)[0])
+            out[route.name] = float(to_canonical(self.cmap, route.name, route.unit, values)[0])
         finite = {k: v for k, v in out.items() if np.isfinite(v)}
         counts["nonfinite"] += len(out) - len(finite)
         counts["decoded"] += bool(finite)
