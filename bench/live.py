@@ -3,10 +3,11 @@
 Run:  python bench/live.py [--minutes 10] [--method ekf] [--virtual]
 
 The bus of bench/canbus.py (the drive of bench/throughput.py, 8 messages at 100 Hz, 4 of them
-mapped) as python-can messages, fed through `sideslip.live.run` and a `LiveSession` (the
-FrameDecoder and an OnlineEstimator), as fast as the loop takes them. Printed: the frames, the
+mapped) as python-can messages, fed through `sideslip.live.run` and `sideslip.live.live_session`
+(the FrameDecoder and an OnlineEstimator), as fast as the loop takes them. Printed: the frames, the
 loop's rate, and the summary's latencies: decoding a frame, and a push that ran a filter step
-(median and 99th percentile, measured with time.perf_counter around each call in the loop).
+(median and 99th percentile, measured with time.perf_counter around each call in the loop;
+the push's p99 also in the thread's CPU time, time.thread_time).
 `--virtual` sends the frames through a python-can virtual bus from a thread (the bus's copy and
 queue, and the sender's share of the GIL, in the figures). Floor (issue 21): p99 <= 1 ms per
 step with the EKF.
@@ -64,10 +65,8 @@ def through_virtual_bus(frames: list):
 
 
 def main() -> int:
-    import sideslip
-    from sideslip.io.can_frames import FrameDecoder
     from sideslip.io.channel_map import parse_channel_map
-    from sideslip.live import LiveSession, run
+    from sideslip.live import live_session, run
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=10.0)
@@ -82,12 +81,9 @@ def main() -> int:
         path.write_text(dbc().as_dbc_string())
         cmap = parse_channel_map({"input": {"dbc": str(path), "rate": 100.0},
                                   "channels": {ch: {"source": s} for ch, s in MAP.items()}})
-        # a first, short run compiles the filter (numba's cache) outside the timing
-        run(frames[:800], LiveSession(FrameDecoder(cmap, one_bus=True),
-                                      sideslip.OnlineEstimator("punto", method=args.method)))
-        session = LiveSession(FrameDecoder(cmap, one_bus=True),
-                              sideslip.OnlineEstimator("punto", method=args.method),
-                              out=Path(folder) / "live.parquet")
+        # a first, short run loads the compiled filter (numba's cache) outside the timing
+        run(frames[:800], live_session(cmap, method=args.method))
+        session = live_session(cmap, method=args.method, out=Path(folder) / "live.parquet")
         source = through_virtual_bus(frames) if args.virtual else frames
         t0 = time.perf_counter()
         summary = run(source, session)
@@ -98,10 +94,14 @@ def main() -> int:
           f"({len(frames) / wall / (100 * len(MESSAGES)):.0f}x the bus's rate)")
     for line in summary.lines()[1:]:
         print(line)
-    p99 = summary.push_p99
-    if p99 is not None and args.method == "ekf":
-        print(f"floor p99 <= 1 ms per step: {'met' if p99 <= 1e-3 else 'NOT met'}")
+    if summary.push_p99 is not None and args.method == "ekf":
+        print(f"floor p99 <= 1 ms per step: wall {_met(summary.push_p99)}, thread CPU "
+              f"{_met(summary.push_cpu_p99)}")
     return 0
+
+
+def _met(p99: float | None) -> str:
+    return "met" if p99 is not None and p99 <= 1e-3 else "NOT met"
 
 
 if __name__ == "__main__":

@@ -103,8 +103,11 @@ class LiveSummary:
     rows, valid : int
         Estimate rows (filter steps) and those with ``valid`` set.
     push_median, push_p99, decode_median, decode_p99 : float or None
-        Latency [s] of a push that ran a filter step and of decoding a frame that gave
-        samples.
+        Latency [s] (wall time) of a push that ran a filter step and of decoding a frame that
+        gave samples.
+    push_cpu_p99 : float or None
+        The push's 99th percentile in the thread's CPU time [s]: on a shared machine the wall
+        time's tail is other processes'.
     stopped : str
         Why the run ended (:class:`Stop`).
     written : WrittenEstimates or None
@@ -119,6 +122,7 @@ class LiveSummary:
     valid: int
     push_median: float | None
     push_p99: float | None
+    push_cpu_p99: float | None
     decode_median: float | None
     decode_p99: float | None
     stopped: str
@@ -139,7 +143,8 @@ class LiveSummary:
                + (f"; left out: {left}" if left else "") + ")",
                f"estimates: {self.rows} steps, {share} valid" + (f"; {est}" if est else ""),
                f"latency per step (push): median {us(self.push_median)} us, p99 "
-               f"{us(self.push_p99)} us; decode per decoded frame: median "
+               f"{us(self.push_p99)} us (CPU {us(self.push_cpu_p99)} us); decode per decoded "
+               f"frame: median "
                f"{us(self.decode_median)} us, p99 {us(self.decode_p99)} us"]
         if self.written is not None:
             out.append(f"wrote {self.written.path}: {self.written.rows} rows, "
@@ -170,8 +175,9 @@ class LiveSession:
         The time stamp [s] that is t = 0, None before the first frame with samples.
     rows, valid : int
         Estimate rows so far, and those with ``valid`` set.
-    push_times, decode_times : Durations
-        Of the pushes that ran a filter step, and of decoding the frames that gave samples.
+    push_times, push_cpu, decode_times : Durations
+        Of the pushes that ran a filter step (wall and thread CPU time), and of decoding the
+        frames that gave samples.
     """
 
     def __init__(self, decoder: FrameDecoder, estimator: Any,
@@ -185,6 +191,7 @@ class LiveSession:
         self.rows = 0
         self.valid = 0
         self.push_times = Durations()
+        self.push_cpu = Durations()
         self.decode_times = Durations()
         self._pieces: list[Estimates] = []
         self._buffered = 0
@@ -200,11 +207,12 @@ class LiveSession:
         if self.origin is None:
             self.origin = float(math.floor(frame.timestamp))
         t = frame.timestamp - self.origin
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         rows = self.estimator.push(t, **samples)
-        took = time.perf_counter() - start
+        took, cpu = time.perf_counter() - start, time.thread_time() - cpu
         if rows is not None and len(rows):
             self.push_times.add(took)
+            self.push_cpu.add(cpu)
             self._keep(rows)
         return rows
 
@@ -245,7 +253,8 @@ class LiveSession:
         return LiveSummary(
             frames=dict(self.decoder.counts), estimator=dict(self.estimator.counts),
             rows=self.rows, valid=self.valid, push_median=self.push_times.quantile(0.5),
-            push_p99=self.push_times.quantile(0.99), decode_median=self.decode_times.quantile(0.5),
+            push_p99=self.push_times.quantile(0.99), push_cpu_p99=self.push_cpu.quantile(0.99),
+            decode_median=self.decode_times.quantile(0.5),
             decode_p99=self.decode_times.quantile(0.99), stopped=stopped,
             written=None if self._writer is None else self._writer.summary, out=self.out)
 
