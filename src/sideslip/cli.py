@@ -425,7 +425,7 @@ def live(
     channel: str = typer.Option("can0", help="The interface's channel (can0, PCAN_USBBUS1, "
                                 "0; any name for virtual)."),
     dbc: list[Path] = typer.Option([], "--dbc", help="DBC file that decodes the bus (repeat "
-                                   "for several); replaces the map's [input] dbc."),
+                                   "for several); replaces the dbc of the map's input table."),
     channels: Path = typer.Option(..., "--channels", help="Channel map TOML with "
                                   "'MESSAGE.SIGNAL' sources (docs/logs.md)."),
     vehicle: str = typer.Option("punto", help="Preset name (see `sideslip vehicles`) or "
