@@ -74,6 +74,11 @@ STALE = 8
 #: held value), as the filters hold them (:func:`sideslip.estimators.filter_io.hold_last`).
 HELD = ("steer", "yaw_rate", "ax", "ay", "omega_rl", "omega_rr", "vx")
 POSE = ("pos_x", "pos_y", "heading", "quat_w", "quat_x", "quat_y", "quat_z")
+#: The flag channels of a step and their "lost" value (:data:`sideslip.recording.SENSOR_FLAGS`),
+#: and the held channels each flag holds.
+_FLAGS = {flag: off for flag, off in SENSOR_FLAGS.values()}
+_HELD_BY = {flag: tuple(n for n in HELD if SENSOR_FLAGS[n][0] == flag) for flag in _FLAGS}
+IMPLAUSIBLE = int(Reason.IMPLAUSIBLE)
 #: Intervals a channel's rate and gap threshold are taken over.
 RECENT = 64
 #: A sample this fraction of a step interval from a step's time is at it (a logger's
@@ -141,11 +146,12 @@ class _Channel:
         """The value at ``t`` (linear between the samples either side) and whether it
         bridges a gap (:func:`sideslip.timebase.gap_mask`); samples before the one at or
         before ``t`` are dropped."""
-        ts = self.t
-        value = float(np.interp(t, ts, self.v))
+        ts, vs = self.t, self.v
         i = bisect.bisect_left(ts, t)  # the first sample at or after t
+        exact = i < len(ts) and ts[i] == t
+        value = vs[i] if exact else _interp(t, ts, vs, i)
         gap = False
-        if not (i < len(ts) and ts[i] == t):
+        if not exact:
             after = ts[i] - t if i < len(ts) else math.inf
             before = t - ts[i - 1] if i > 0 else math.inf
             limit = self.threshold()
@@ -373,7 +379,7 @@ class OnlineEstimator:
                 value, lost = ch.at(t)
             row[name] = value
             if lost:
-                flag, off = SENSOR_FLAGS["steer" if name == "steering_wheel" else name]
+                flag, off = SENSOR_FLAGS[name]
                 flags[flag] = off
         if "steering_wheel" in row:  # as sideslip.estimate: from the speed measured now
             speed = (np.array([row["vx"]]) if "vx" in row else
@@ -381,7 +387,9 @@ class OnlineEstimator:
                                             np.array([row["omega_rr"]]),
                                             self.vehicle.tires.wheel_radius))
             wheel = np.array([row.pop("steering_wheel")])
-            row["steer"] = float(road_wheel_angle(wheel, speed, self.steering_ratio)[0])  # type: ignore[arg-type]
+            ratio = self.steering_ratio
+            assert ratio is not None  # _begin refuses a steering wheel without one
+            row["steer"] = float(road_wheel_angle(wheel, speed, ratio)[0])
         for name in POSE:
             if name in self._channels:
                 newest = self._channels[name].last(t + tol)
@@ -459,16 +467,26 @@ class OnlineEstimator:
         self._previous = prev
 
 
+def _interp(t: float, ts: list[float], vs: list[float], i: int) -> float:
+    """``np.interp(t, ts, vs)`` for ``t`` not a sample time, ``i`` the first sample after it:
+    numpy's formula and order of operations, so the same float (the resampler's)."""
+    if i == 0:
+        return vs[0]
+    if i == len(ts):
+        return vs[-1]
+    j = i - 1
+    slope = (vs[i] - vs[j]) / (ts[i] - ts[j])
+    value = slope * (t - ts[j]) + vs[j]
+    if math.isnan(value):  # numpy tries the other end, then a flat segment
+        value = slope * (t - ts[i]) + vs[i]
+        if math.isnan(value) and vs[j] == vs[i]:
+            value = vs[j]
+    return value
+
+
 def _known(name: str) -> str:
     """``name`` if it is a canonical sensor channel, else a one-line error."""
     if name not in CHANNEL_UNITS or name.startswith("true_"):
         raise SideslipError(f"OnlineEstimator: unknown channel '{name}' (canonical names "
                             "only, as sideslip.recording.CHANNEL_UNITS lists them)")
     return name
-
-
-#: The flag channels of a step and their "lost" value (:data:`sideslip.recording.SENSOR_FLAGS`),
-#: and the held channels each flag holds.
-_FLAGS = {flag: off for flag, off in SENSOR_FLAGS.values()}
-_HELD_BY = {flag: tuple(n for n in HELD if SENSOR_FLAGS[n][0] == flag) for flag in _FLAGS}
-IMPLAUSIBLE = int(Reason.IMPLAUSIBLE)
