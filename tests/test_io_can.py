@@ -181,20 +181,84 @@ def test_only_the_named_bus_is_read(run, dbc_file: Path, tmp_path: Path) -> None
     np.testing.assert_allclose(rec2["yaw_rate"], -want[:len(rec2)], atol=tol)
 
 
-def test_error_frames_unknown_ids_and_short_frames_are_counted(run, dbc_file: Path,
-                                                               tmp_path: Path) -> None:
-    msgs = frames(run, cantools.database.load_file(str(dbc_file)))
+def dirty_frames(run: sideslip.Recording, db: Database) -> list:
+    """The run's frames on buses 1 and 2 (bus 2's yaw rate negated) with, just after the first
+    frame, an error frame of no id, one carrying IMU's id and a payload, a remote frame of
+    IMU's id, a frame of an id the DBC does not know and a 1-byte IMU frame."""
+    other = run.with_channels({"yaw_rate": -np.asarray(run["yaw_rate"])})
+    msgs = frames(run, db, 1) + frames(other, db, 2)
     t0 = msgs[0].timestamp
     extra = [can.Message(timestamp=t0 + 0.0005, is_error_frame=True, channel=1),
-             can.Message(timestamp=t0 + 0.0006, arbitration_id=0x7FF, data=b"\1\2", channel=1),
-             can.Message(timestamp=t0 + 0.0007, arbitration_id=0x100, data=b"\1", channel=1)]
-    log = write_log(tmp_path / "dirty.blf", sorted(msgs + extra, key=lambda m: m.timestamp))
-    rec = sideslip.read(log, channel_map(dbc_file))
-    notes = " ".join(rec.metadata["notes"])
-    assert "1 error" in notes and "1 unknown" in notes
+             can.Message(timestamp=t0 + 0.0006, arbitration_id=0x100, is_error_frame=True,
+                         data=b"\x7f" * 8, channel=1),
+             can.Message(timestamp=t0 + 0.0007, arbitration_id=0x100, is_remote_frame=True,
+                         dlc=8, channel=1),
+             can.Message(timestamp=t0 + 0.0008, arbitration_id=0x7FF, data=b"\1\2", channel=1),
+             can.Message(timestamp=t0 + 0.0009, arbitration_id=0x100, data=b"\1", channel=1)]
+    return sorted(msgs + extra, key=lambda m: m.timestamp)
+
+
+def test_error_frames_remote_frames_unknown_ids_and_short_frames_are_counted(
+        run, dbc_file: Path, tmp_path: Path) -> None:
+    log = write_log(tmp_path / "dirty.blf", dirty_frames(run, cantools.database.load_file(
+        str(dbc_file))))
+    rec = sideslip.read(log, channel_map(dbc_file, channel=1))
+    notes = rec.metadata["notes"]
+    assert f"{8 * len(run) + 5} frames read; left out: 2 error, 1 remote, 1 unknown" in notes
     assert "IMU: 1 frames shorter than the DBC's 8 bytes left out" in notes
     np.testing.assert_allclose(rec["yaw_rate"], expected(run)["yaw_rate"][:len(rec)],
                                atol=0.5 * _si_resolution("yaw_rate"))
+
+
+def test_no_faulty_frame_reaches_a_signal(run, dbc_file: Path, tmp_path: Path) -> None:
+    """IMU's signals hold exactly its data frames of bus 1: one per sample, at the sample's
+    time, none of the error, remote or short frames carrying its id."""
+    from sideslip.io.can import read_can
+    from sideslip.io.channel_map import parse_channel_map
+    from sideslip.io.progress import Bar
+
+    log = write_log(tmp_path / "dirty.blf", dirty_frames(run, cantools.database.load_file(
+        str(dbc_file))))
+    signals, _ = read_can(log, parse_channel_map(channel_map(dbc_file, channel=1)), Bar(None))
+    yaw = next(s for s in signals if s.name == "yaw_rate")
+    np.testing.assert_allclose(yaw.t, UNIX_START + np.asarray(run.t), rtol=0, atol=1e-5)
+    np.testing.assert_allclose(np.radians(yaw.values), expected(run)["yaw_rate"], rtol=0,
+                               atol=0.5 * _si_resolution("yaw_rate"))
+
+
+def test_info_counts_each_bus_and_every_fault(run, dbc_file: Path, tmp_path: Path) -> None:
+    from sideslip.io.can import can_log_info
+    from sideslip.io.progress import Bar
+
+    log = write_log(tmp_path / "dirty.blf", dirty_frames(run, cantools.database.load_file(
+        str(dbc_file))))
+    info = can_log_info(log, (dbc_file,), Bar(None))
+    found = {(e.name, e.type): e for e in info.entries}
+    for bus in (1, 2):
+        assert found["IMU.YawRate", f"0x100 on channel {bus}"].count == len(run)
+        assert found["LAT.AccY", f"0x300 on channel {bus}"].count == (len(run) + 1) // 2
+    assert found["0x7ff", "frame on channel 1, not in the DBC"].count == 1
+    assert f"{8 * len(run) + 5} frames; 2 error, 1 remote" in info.notes
+    assert "IMU (0x100 on channel 1): 1 frames shorter than the DBC's 8 bytes left out" \
+        in info.notes
+    assert info.duration == pytest.approx(float(run.t[-1] - run.t[0]), abs=1e-5)
+
+
+def test_a_log_read_in_many_small_chunks_reads_the_same(run, dbc_file: Path, tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The frames are taken from python-can in chunks: 7-frame chunks (ids, buses and faults
+    split across their edges) give the same recording and notes as one chunk."""
+    import sideslip.io.can as can_io
+
+    log = write_log(tmp_path / "dirty.blf", dirty_frames(run, cantools.database.load_file(
+        str(dbc_file))))
+    whole = sideslip.read(log, channel_map(dbc_file, channel=1))
+    monkeypatch.setattr(can_io, "_CHUNK", 7)
+    pieces = sideslip.read(log, channel_map(dbc_file, channel=1))
+    assert pieces.metadata["notes"] == whole.metadata["notes"]
+    for name in whole.channels:
+        np.testing.assert_array_equal(pieces[name], whole[name], err_msg=name)
+    np.testing.assert_array_equal(pieces.t, whole.t)
 
 
 @pytest.mark.parametrize(("change", "message"), [

@@ -22,6 +22,7 @@ from __future__ import annotations
 import io
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -104,14 +105,98 @@ def _message(db: Any, source: str, label: str) -> tuple[Any, Any]:
                             f"{', '.join(s.name for s in msg.signals)})") from None
 
 
+#: Frames taken from the reader at a time: per frame only python-can's work and a few list
+#: comprehensions reading its attributes; the rest runs on numpy arrays of the whole chunk.
+_CHUNK = 16_384
+
+
+class _Chunk:
+    """A run of consecutive frames as columns: times [s], ids, payloads, fault flags, buses."""
+
+    def __init__(self, frames: list[Any]) -> None:
+        # One comprehension per attribute: CPython specialises each one's attribute load,
+        # several times faster than attrgetter tuples transposed with zip(*rows).
+        self.size = len(frames)
+        self.t = np.array([f.timestamp for f in frames], dtype=float)
+        self.ids = np.array([f.arbitration_id for f in frames], dtype=np.int64)
+        self.data: list[bytes | bytearray] = [f.data for f in frames]
+        self.lengths = np.array([len(d) for d in self.data], dtype=np.int64)
+        self.error = np.array([f.is_error_frame for f in frames], dtype=bool)
+        self.remote = np.array([f.is_remote_frame for f in frames], dtype=bool) & ~self.error
+        self.channel = [f.channel for f in frames]
+        #: Data frames: neither error nor remote frames.
+        self.carries = ~(self.error | self.remote)
+        self._buffer: NDArray[np.uint8] | None = None
+        self._starts = np.zeros(0, dtype=np.int64)
+        self._buses: tuple[NDArray[np.int64], list[Any]] | None = None
+
+    def tally(self, counts: dict[str, int]) -> None:
+        """Add the chunk's frames, error frames and remote frames to ``counts``."""
+        counts["frames"] += self.size
+        counts["error"] += int(np.count_nonzero(self.error))
+        counts["remote"] += int(np.count_nonzero(self.remote))
+
+    def on_bus(self, bus: Any) -> NDArray[np.bool_]:
+        """The frames on ``bus`` (a map's bus, compared as :func:`_bus` says)."""
+        code, buses = self._bus_codes()
+        return np.isin(code, [i for i, b in enumerate(buses) if b == bus])
+
+    def buses(self) -> list[Any]:
+        """The distinct buses of the chunk's frames (as :func:`_bus` gives them)."""
+        return list(dict.fromkeys(self._bus_codes()[1]))
+
+    def _bus_codes(self) -> tuple[NDArray[np.int64], list[Any]]:
+        """Each frame's index into the chunk's distinct channel values, and those values'
+        buses: a chunk holds a few buses, so :func:`_bus` runs a few times, not per frame."""
+        if self._buses is None:
+            index = {raw: i for i, raw in enumerate(dict.fromkeys(self.channel))}
+            self._buses = (np.array([index[raw] for raw in self.channel], dtype=np.int64),
+                           [_bus(raw) for raw in index])
+        return self._buses
+
+    def payloads(self, rows: NDArray[np.intp], length: int
+                 ) -> NDArray[np.uint8] | list[bytes]:
+        """The payloads of ``rows``: an (n, 8) zero-padded matrix for classic CAN messages
+        (``length`` <= 8, the bytes past 8 dropped), the bytes themselves for CAN FD."""
+        if length > 8:
+            return [bytes(self.data[i]) for i in rows.tolist()]
+        if self._buffer is None:
+            self._buffer = np.frombuffer(b"".join(self.data) + bytes(8), dtype=np.uint8)
+            self._starts = np.cumsum(self.lengths) - self.lengths
+        at = self._starts[rows][:, None] + np.arange(8)  # inside the buffer: it has 8 to spare
+        inside = np.arange(8) < self.lengths[rows][:, None]
+        return np.where(inside, self._buffer[at], np.uint8(0))
+
+
 @dataclass
 class _Frames:
-    """The frames of one message (on one bus or all) gathered while the log is read."""
+    """The frames of one message (on one bus or all) gathered while the log is read; with
+    ``length`` None their times only."""
 
-    length: int
-    times: list[float] = field(default_factory=list)
-    data: list[bytes] = field(default_factory=list)
+    length: int | None
+    times: list[NDArray[np.float64]] = field(default_factory=list)
+    data: list[NDArray[np.uint8] | list[bytes]] = field(default_factory=list)
     short: int = 0
+
+    def add(self, chunk: _Chunk, rows: NDArray[np.intp]) -> None:
+        """File the frames ``rows`` of ``chunk``, counting those too short for the message."""
+        if self.length is not None:
+            whole = chunk.lengths[rows] >= self.length
+            self.short += int(rows.size - np.count_nonzero(whole))
+            rows = rows[whole]
+            self.data.append(chunk.payloads(rows, self.length))
+        self.times.append(chunk.t[rows])
+
+    def t(self) -> NDArray[np.float64]:
+        """[s] every frame's time stamp."""
+        return np.concatenate(self.times) if self.times else np.zeros(0)
+
+    def payloads(self) -> NDArray[np.uint8] | list[bytes]:
+        """Every frame's payload, as :meth:`_Chunk.payloads` gives them."""
+        if self.length is not None and self.length > 8:
+            return [p for part in self.data for p in part]
+        return (np.concatenate(self.data) if self.data  # type: ignore[arg-type]
+                else np.zeros((0, 8), dtype=np.uint8))
 
 
 def signal_values(sig: Any, data: NDArray[np.uint8]) -> NDArray[np.float64]:
@@ -195,8 +280,8 @@ def _bus(value: Any) -> Any:
         return None if value is None else str(value)
 
 
-def frames_of(path: Path, bar: Bar) -> Iterator[Any]:
-    """The frames (python-can Messages) of a CAN log, the bar advanced by the bytes read; a
+def chunks_of(path: Path, bar: Bar) -> Iterator[_Chunk]:
+    """The frames of a CAN log, a chunk at a time, the bar advanced by the bytes read; a
     one-line error for a file its reader cannot parse."""
     can, _ = import_can()
     bar.start(path.stat().st_size, f"reading {path.name}", unit="bytes")
@@ -205,10 +290,11 @@ def frames_of(path: Path, bar: Bar) -> Iterator[Any]:
             reader_name, text = _READERS[path.suffix.lower()]
             source: Any = io.TextIOWrapper(raw, encoding="utf-8", errors="replace") if text \
                 else raw
+            frames = iter(getattr(can, reader_name)(source))
             done = 0
-            for i, frame in enumerate(getattr(can, reader_name)(source)):
-                yield frame
-                if i % 16_384 == 0:
+            while chunk := list(islice(frames, _CHUNK)):
+                yield _Chunk(chunk)
+                if not raw.closed:
                     bar.advance(raw.tell() - done)
                     done = raw.tell()
             bar.advance(path.stat().st_size - done)  # the reader may have closed the file
@@ -218,25 +304,15 @@ def frames_of(path: Path, bar: Bar) -> Iterator[Any]:
         raise SideslipError(f"{path}: not a readable CAN log ({first_line(exc)})") from None
 
 
-def _gather(frame: Any, routes: dict[int, list[tuple[Any, _Frames]]], known: set[int],
-            counts: dict[str, int]) -> None:
-    """File one frame under the messages (and buses) that need it, or count it as left out."""
-    counts["frames"] += 1
-    if frame.is_error_frame or frame.is_remote_frame:
-        counts["error" if frame.is_error_frame else "remote"] += 1
-        return
-    route = routes.get(frame.arbitration_id)
-    if route is None:
-        counts["unknown"] += frame.arbitration_id not in known
-        return
-    for bus, got in route:
-        if bus is not None and _bus(frame.channel) != bus:
-            continue
-        if len(frame.data) < got.length:
-            got.short += 1
-        else:
-            got.times.append(frame.timestamp)
-            got.data.append(bytes(frame.data))
+def _gather(chunk: _Chunk, routes: dict[int, list[tuple[Any, _Frames]]],
+            known: NDArray[np.int64], counts: dict[str, int]) -> None:
+    """File a chunk's frames under the messages (and buses) that need them; count the rest."""
+    chunk.tally(counts)
+    counts["unknown"] += int(np.count_nonzero(chunk.carries & ~np.isin(chunk.ids, known)))
+    for frame_id, route in routes.items():
+        mine = chunk.carries & (chunk.ids == frame_id)
+        for bus, got in route:
+            got.add(chunk, np.flatnonzero(mine if bus is None else mine & chunk.on_bus(bus)))
 
 
 def read_can(path: Path, cmap: ChannelMap, bar: Bar) -> tuple[list[Signal], dict[str, Any]]:
@@ -258,22 +334,21 @@ def read_can(path: Path, cmap: ChannelMap, bar: Bar) -> tuple[list[Signal], dict
         msg, sig = _message(db, spec.source, f"{cmap.path}: {spec.entry} source "
                                              f"'{spec.source}'")
         wanted.setdefault((msg.frame_id, _bus(spec.can_channel)), []).append((spec, msg, sig))
-    known = {m.frame_id for m in db.messages}
+    known = np.array([m.frame_id for m in db.messages], dtype=np.int64)
     frames = {key: _Frames(length=entries[0][1].length) for key, entries in wanted.items()}
     routes: dict[int, list[tuple[Any, _Frames]]] = {}
     for (frame_id, bus), got in frames.items():
         routes.setdefault(frame_id, []).append((bus, got))
     counts = {"frames": 0, "error": 0, "remote": 0, "unknown": 0}
-    for frame in frames_of(path, bar):
-        _gather(frame, routes, known, counts)
+    for chunk in chunks_of(path, bar):
+        _gather(chunk, routes, known, counts)
     signals, units, notes = [], {}, []
     for key, entries in wanted.items():
         got = frames[key]
         if got.short:
             notes.append(f"{entries[0][1].name}: {got.short} frames shorter than the DBC's "
                          f"{got.length} bytes left out")
-        t = np.asarray(got.times, dtype=float)
-        payloads = payload_matrix(got.data) if entries[0][1].length <= 8 else got.data
+        t, payloads = got.t(), got.payloads()
         for spec, msg, sig in entries:
             if t.size == 0:
                 bus = "" if key[1] is None else f" on channel {key[1]}"
@@ -311,18 +386,23 @@ def can_log_info(path: Path, dbc: tuple[Path, ...], bar: Bar) -> Any:
     db = load_dbc(dbc, "--dbc") if dbc else None
     by_id: dict[tuple[int, Any], _Frames] = {}
     counts = {"frames": 0, "error": 0, "remote": 0}
-    for frame in frames_of(path, bar):
-        counts["frames"] += 1
-        if frame.is_error_frame or frame.is_remote_frame:
-            counts["error" if frame.is_error_frame else "remote"] += 1
-            continue
-        got = by_id.setdefault((frame.arbitration_id, _bus(frame.channel)), _Frames(length=0))
-        got.times.append(frame.timestamp)
-        got.data.append(bytes(frame.data))
-    entries, notes, times = [], [], []
+    first, last = np.inf, -np.inf
+    for chunk in chunks_of(path, bar):
+        chunk.tally(counts)
+        t = chunk.t[chunk.carries]
+        if t.size:
+            first, last = min(first, float(t.min())), max(last, float(t.max()))
+        for fid in np.unique(chunk.ids[chunk.carries]).tolist():
+            mine = chunk.carries & (chunk.ids == fid)
+            for bus in chunk.buses():
+                rows = np.flatnonzero(mine & chunk.on_bus(bus))
+                if rows.size:
+                    msg = _known(db, fid)
+                    by_id.setdefault((fid, bus), _Frames(
+                        length=None if msg is None else msg.length)).add(chunk, rows)
+    entries, notes = [], []
     for (fid, bus), got in sorted(by_id.items(), key=lambda kv: (str(kv[0][1]), kv[0][0])):
-        t = np.asarray(got.times, dtype=float)
-        times.append(t)
+        t = got.t()
         where = f"{fid:#x} on channel {bus}"
         msg = _known(db, fid)
         if msg is None:
@@ -330,14 +410,15 @@ def can_log_info(path: Path, dbc: tuple[Path, ...], bar: Bar) -> Any:
                                  + ("" if db is None else ", not in the DBC"),
                                  count=t.size, rate=median_rate(t)))
             continue
-        short = [len(p) < msg.length for p in got.data]
-        payloads = [p for p, s in zip(got.data, short, strict=True) if not s]
-        kept = t[~np.asarray(short, dtype=bool)]
+        if got.short:
+            notes.append(f"{msg.name} ({where}): {got.short} frames shorter than the DBC's "
+                         f"{msg.length} bytes left out")
+        payloads = got.payloads()
         for sig in msg.signals:
             values, present = decode(msg, sig, payloads)
             ok = values[present & np.isfinite(values)]
             entries.append(Entry(name=f"{msg.name}.{sig.name}", type=where, count=int(ok.size),
-                                 rate=median_rate(kept[present]), unit=sig.unit or None,
+                                 rate=median_rate(t[present]), unit=sig.unit or None,
                                  minimum=float(ok.min()) if ok.size else None,
                                  maximum=float(ok.max()) if ok.size else None))
     if db is None:
@@ -346,8 +427,7 @@ def can_log_info(path: Path, dbc: tuple[Path, ...], bar: Bar) -> Any:
     if left:
         notes.append(f"{counts['frames']} frames; " + ", ".join(f"{v} {k}" for k, v in
                                                                 left.items()))
-    every = np.concatenate(times) if times else np.zeros(0)
-    duration = float(every.max() - every.min()) if every.size else None
+    duration = float(last - first) if last >= first else None
     return LogInfo(path=path, format=f"can-{path.suffix.lower().lstrip('.')}",
                    entries=tuple(entries), duration=duration, notes=tuple(notes), dbc=dbc)
 
