@@ -1,6 +1,6 @@
 """CAN benchmark: an hour of a 100 Hz, 8-message bus decoded with a DBC and estimated.
 
-Run:  python bench/canbus.py [--hours 1.0] [--formats blf,asc,log] [--keep DIR]
+Run:  python bench/canbus.py [--hours 1.0] [--formats blf,asc,log] [--keep DIR [--reuse]]
 
 (Not bench/can.py: the script's folder comes first on sys.path, and that name would hide
 python-can.)
@@ -9,9 +9,13 @@ Builds the simulated drive of bench/throughput.py (sensor channels only), encode
 bus would carry it (IMU, steering, wheel speeds and vehicle speed, plus four messages the map
 does not use, each at 100 Hz: 8 frames per sample) with a DBC written here by cantools, writes it
 with python-can's writers, then times, per format: python-can's reader alone (frames/s), the
-whole `sideslip.read` with the map (frames/s), and `sideslip.estimate_to_file` with the EKF to
-Parquet from the bus log (wall time). Floor (issue 21): an hour of bus log decoded and
-estimated in <= 30 s.
+whole `sideslip.read` with the map (frames/s) and what of it is sideslip's own (its time less the
+reader's), and `sideslip.read` + `sideslip.estimate_to_file` with the EKF to Parquet from the
+bus log (wall time). The estimator's compiled code is loaded from numba's disk cache before the
+timing, on a short run, and that load is printed on its own (a process pays it once; a fresh
+install compiles first). `--reuse` times the logs an earlier `--keep DIR` run left there, so two
+versions of sideslip can be timed on the same files. Floor (issue 21): an hour of bus log
+decoded and estimated in <= 30 s.
 """
 
 from __future__ import annotations
@@ -115,26 +119,39 @@ def main() -> int:
     parser.add_argument("--hours", type=float, default=1.0)
     parser.add_argument("--formats", default="blf,asc,log")
     parser.add_argument("--keep", type=Path, default=None)
+    parser.add_argument("--reuse", action="store_true",
+                        help="with --keep: time the logs already in DIR (not written anew)")
     args = parser.parse_args()
+    if args.reuse and args.keep is None:
+        parser.error("--reuse needs --keep DIR")
 
     folder = args.keep or Path(tempfile.mkdtemp(prefix="sideslip-can-"))
     folder.mkdir(parents=True, exist_ok=True)
     try:
-        rec = long_recording(args.hours)
-        (folder / "car.dbc").write_text(dbc().as_dbc_string())
+        rec = None if args.reuse else long_recording(args.hours)
+        if rec is not None:
+            (folder / "car.dbc").write_text(dbc().as_dbc_string())
+            print(f"bus: {len(rec)} samples ({len(rec) / 360_000:.2f} h at 100 Hz), "
+                  f"{len(MESSAGES)} messages at 100 Hz")
+        else:
+            print(f"bus: the logs in {folder}")
         cmap = {"input": {"dbc": str(folder / "car.dbc"), "rate": 100.0},
                 "channels": {ch: {"source": src} for ch, src in MAP.items()}}
-        print(f"bus: {len(rec)} samples ({len(rec) / 360_000:.2f} h at 100 Hz), "
-              f"{len(MESSAGES)} messages at 100 Hz")
+        t0 = time.perf_counter()
+        sideslip.estimate(sideslip.simulate("paper-sine", "punto", seed=1), vehicle="punto",
+                          method="ekf")
+        print(f"estimator loaded (and a 11 s run estimated) in {time.perf_counter() - t0:.1f} s"
+              f"; sideslip from {Path(sideslip.__file__).parent}")
         print("\n| format | frames | file [MB] | python-can read [frames/s] | sideslip.read "
-              "[frames/s] | read + estimate (ekf, to Parquet) [s] |")
-        print("|---|---|---|---|---|---|")
+              "[frames/s] | sideslip's own share of the read [s] | read + estimate (ekf, to "
+              "Parquet) [s] |")
+        print("|---|---|---|---|---|---|---|")
         for suffix in ("." + f for f in args.formats.split(",")):
             log = folder / f"bus{suffix}"
-            frames = write_bus_log(log, rec)
+            if rec is not None:
+                write_bus_log(log, rec)
             t0 = time.perf_counter()
-            for _ in can.LogReader(str(log)):
-                pass
+            frames = sum(1 for _ in can.LogReader(str(log)))
             alone = time.perf_counter() - t0
             t0 = time.perf_counter()
             sideslip.read(log, cmap)
@@ -143,11 +160,12 @@ def main() -> int:
             sideslip.estimate_to_file(sideslip.read(log, cmap), folder / "est.parquet",
                                       vehicle="punto", method="ekf")
             total = time.perf_counter() - t0
-            floor = "" if args.hours != 1.0 else (" (floor 30 s: "
-                                                  f"{'met' if total <= 30 else 'NOT met'})")
+            hours = frames / (len(MESSAGES) * 360_000)
+            floor = "" if abs(hours - 1.0) > 1e-3 else (" (floor 30 s: "
+                                                        f"{'met' if total <= 30 else 'NOT met'})")
             print(f"| {suffix[1:]} | {frames:,} | {log.stat().st_size / 1e6:.0f} | "
-                  f"{frames / alone:,.0f} | {frames / read:,.0f} | {total:.1f}{floor} |",
-                  flush=True)
+                  f"{frames / alone:,.0f} | {frames / read:,.0f} | {read - alone:.1f} | "
+                  f"{total:.1f}{floor} |", flush=True)
     finally:
         if args.keep is None:
             shutil.rmtree(folder, ignore_errors=True)
