@@ -261,6 +261,29 @@ def test_a_log_read_in_many_small_chunks_reads_the_same(run, dbc_file: Path, tmp
     np.testing.assert_array_equal(pieces.t, whole.t)
 
 
+def test_a_can_fd_message_longer_than_8_bytes(run, tmp_path: Path) -> None:
+    """a_x in bytes 12-13 of a 16-byte CAN FD message, decoded by cantools frame by frame; an
+    FD frame of 8 bytes only is counted as short."""
+    fd = Message(0x500, "FD", 16, [_sig("AccX", 96, 16, scale=RES["AccX"], unit="m/s^2")],
+                 is_fd=True)
+    db = Database([*car_dbc().messages, fd])
+    dbc = tmp_path / "fd.dbc"
+    dbc.write_text(db.as_dbc_string())
+    msgs = frames(run, db) + [
+        can.Message(timestamp=UNIX_START + float(t), arbitration_id=0x500, is_fd=True,
+                    channel=1, data=fd.encode({"AccX": float(ax)}, strict=False))
+        for t, ax in zip(np.asarray(run.t), np.asarray(run["ax"]), strict=True)]
+    msgs.append(can.Message(timestamp=UNIX_START + 0.0005, arbitration_id=0x500, is_fd=True,
+                            channel=1, data=bytes(8)))
+    log = write_log(tmp_path / "fd.blf", sorted(msgs, key=lambda m: m.timestamp))
+    cmap = channel_map(dbc)
+    cmap["channels"]["ax"] = {"source": "FD.AccX"}
+    rec = sideslip.read(log, cmap)
+    assert "FD: 1 frames shorter than the DBC's 16 bytes left out" in rec.metadata["notes"]
+    np.testing.assert_allclose(rec["ax"], expected(run)["ax"][:len(rec)], rtol=0,
+                               atol=0.5 * RES["AccX"])
+
+
 @pytest.mark.parametrize(("change", "message"), [
     ({"input": {"dbc": "missing.dbc"}}, "missing.dbc': file not found"),
     ({"channels": {"yaw_rate": {"source": "IMU"}}}, "a CAN source is 'MESSAGE.SIGNAL'"),

@@ -8,13 +8,15 @@ entry takes it from that bus only (python-can's channel of the frame: 1-based fo
 ``can0`` for candump), otherwise from any bus. The DBC's own factor and offset are applied, then
 the map's ``unit`` (the DBC's unit when the map gives none) and ``scale``, as for every format.
 
-Decoding is vectorised: the frames of each needed message are gathered while the log is read
-(the only per-frame Python is the reader's own), and each signal is cut out of all its frames
-at once with the DBC's bit layout (start bit, length, Intel or Motorola byte order, sign, IEEE
-float), scaled, and, for a multiplexed signal, kept only in the frames whose multiplexer selects
-it. cantools' own per-frame decoder is the tests' oracle. Error frames, frames of ids the DBC
-does not know, remote frames and frames too short for their message are counted and reported
-in the recording's notes, never fatal.
+Decoding is vectorised: the frames come from the reader in chunks whose time stamps, ids,
+payloads and flags are read into numpy arrays, each needed message's frames are picked out of a
+chunk by array masks (per frame, only python-can's own work and the list comprehensions that
+read its attributes), and each signal is cut out of all its frames at once with the DBC's bit
+layout (start bit, length, Intel or Motorola byte order, sign, IEEE float), scaled, and, for a
+multiplexed signal, kept only in the frames whose multiplexer selects it. cantools' own
+per-frame decoder is the tests' oracle. Error frames, frames of ids the DBC does not know,
+remote frames and frames too short for their message are counted and reported in the
+recording's notes, never fatal.
 """
 
 from __future__ import annotations
