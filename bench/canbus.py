@@ -9,13 +9,13 @@ Builds the simulated drive of bench/throughput.py (sensor channels only), encode
 bus would carry it (IMU, steering, wheel speeds and vehicle speed, plus four messages the map
 does not use, each at 100 Hz: 8 frames per sample) with a DBC written here by cantools, writes it
 with python-can's writers, then times, per format: python-can's reader alone (frames/s), the
-whole `sideslip.read` with the map (frames/s) and what of it is sideslip's own (its time less the
-reader's), and `sideslip.read` + `sideslip.estimate_to_file` with the EKF to Parquet from the
-bus log (wall time). The estimator's compiled code is loaded from numba's disk cache before the
-timing, on a short run, and that load is printed on its own (a process pays it once; a fresh
-install compiles first). `--reuse` times the logs an earlier `--keep DIR` run left there, so two
-versions of sideslip can be timed on the same files. Floor (issue 21): an hour of bus log
-decoded and estimated in <= 30 s.
+whole `sideslip.read` with the map (frames/s) and what of it is sideslip's own (its CPU time
+less the reader's), and `sideslip.read` + `sideslip.estimate_to_file` with the EKF to Parquet
+from the bus log (wall and CPU time). The estimator's compiled code is loaded from numba's disk
+cache before the timing, on a short run, and that load is printed on its own (a process pays it
+once; a fresh install compiles first). `--reuse` times the logs an earlier `--keep DIR` run left
+there, so two versions of sideslip can be timed on the same files. Floor (issue 21): an hour of
+bus log decoded and estimated in <= 30 s.
 """
 
 from __future__ import annotations
@@ -110,6 +110,14 @@ def write_bus_log(path: Path, rec) -> int:
     return written
 
 
+def timed(work):
+    """(work(), wall-clock [s], this process's CPU time [s]): on a machine shared with other
+    jobs the CPU time says what the work costs, the wall time what a user waits."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    out = work()
+    return out, time.perf_counter() - wall, time.process_time() - cpu
+
+
 def main() -> int:
     import can
 
@@ -143,29 +151,25 @@ def main() -> int:
         print(f"estimator loaded (and a 11 s run estimated) in {time.perf_counter() - t0:.1f} s"
               f"; sideslip from {Path(sideslip.__file__).parent}")
         print("\n| format | frames | file [MB] | python-can read [frames/s] | sideslip.read "
-              "[frames/s] | sideslip's own share of the read [s] | read + estimate (ekf, to "
-              "Parquet) [s] |")
-        print("|---|---|---|---|---|---|---|")
+              "[frames/s] | sideslip's own CPU in the read [s] | read + estimate (ekf, to "
+              "Parquet) [s] | its CPU [s] |")
+        print("|---|---|---|---|---|---|---|---|")
         for suffix in ("." + f for f in args.formats.split(",")):
             log = folder / f"bus{suffix}"
             if rec is not None:
                 write_bus_log(log, rec)
-            t0 = time.perf_counter()
-            frames = sum(1 for _ in can.LogReader(str(log)))
-            alone = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            sideslip.read(log, cmap)
-            read = time.perf_counter() - t0
-            t0 = time.perf_counter()
-            sideslip.estimate_to_file(sideslip.read(log, cmap), folder / "est.parquet",
-                                      vehicle="punto", method="ekf")
-            total = time.perf_counter() - t0
+            frames, alone, alone_cpu = timed(lambda log=log: sum(
+                1 for _ in can.LogReader(str(log))))
+            _, read, read_cpu = timed(lambda log=log: sideslip.read(log, cmap))
+            _, total, total_cpu = timed(lambda log=log: sideslip.estimate_to_file(
+                sideslip.read(log, cmap), folder / "est.parquet", vehicle="punto",
+                method="ekf"))
             hours = frames / (len(MESSAGES) * 360_000)
             floor = "" if abs(hours - 1.0) > 1e-3 else (" (floor 30 s: "
                                                         f"{'met' if total <= 30 else 'NOT met'})")
             print(f"| {suffix[1:]} | {frames:,} | {log.stat().st_size / 1e6:.0f} | "
-                  f"{frames / alone:,.0f} | {frames / read:,.0f} | {read - alone:.1f} | "
-                  f"{total:.1f}{floor} |", flush=True)
+                  f"{frames / alone:,.0f} | {frames / read:,.0f} | {read_cpu - alone_cpu:.1f} | "
+                  f"{total:.1f}{floor} | {total_cpu:.1f} |", flush=True)
     finally:
         if args.keep is None:
             shutil.rmtree(folder, ignore_errors=True)

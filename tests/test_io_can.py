@@ -246,13 +246,15 @@ def test_info_counts_each_bus_and_every_fault(run, dbc_file: Path, tmp_path: Pat
 
 def test_a_log_read_in_many_small_chunks_reads_the_same(run, dbc_file: Path, tmp_path: Path,
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
-    """The frames are taken from python-can in chunks: 7-frame chunks (ids, buses and faults
-    split across their edges) give the same recording and notes as one chunk."""
+    """The frames are taken from python-can in pieces and filed in chunks: 3-frame pieces and
+    9-frame chunks (ids, buses and faults split across their edges) give the same recording
+    and notes as one chunk."""
     import sideslip.io.can as can_io
 
     log = write_log(tmp_path / "dirty.blf", dirty_frames(run, cantools.database.load_file(
         str(dbc_file))))
     whole = sideslip.read(log, channel_map(dbc_file, channel=1))
+    monkeypatch.setattr(can_io, "_PIECE", 3)
     monkeypatch.setattr(can_io, "_CHUNK", 7)
     pieces = sideslip.read(log, channel_map(dbc_file, channel=1))
     assert pieces.metadata["notes"] == whole.metadata["notes"]

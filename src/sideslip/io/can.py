@@ -9,14 +9,14 @@ entry takes it from that bus only (python-can's channel of the frame: 1-based fo
 the map's ``unit`` (the DBC's unit when the map gives none) and ``scale``, as for every format.
 
 Decoding is vectorised: the frames come from the reader in chunks whose time stamps, ids,
-payloads and flags are read into numpy arrays, each needed message's frames are picked out of a
-chunk by array masks (per frame, only python-can's own work and the list comprehensions that
-read its attributes), and each signal is cut out of all its frames at once with the DBC's bit
-layout (start bit, length, Intel or Motorola byte order, sign, IEEE float), scaled, and, for a
-multiplexed signal, kept only in the frames whose multiplexer selects it. cantools' own
-per-frame decoder is the tests' oracle. Error frames, frames of ids the DBC does not know,
-remote frames and frames too short for their message are counted and reported in the
-recording's notes, never fatal.
+payloads and flags are read into numpy arrays (a few hundred frames at a time), each needed
+message's frames are picked out of a chunk by array masks (per frame, only python-can's own
+work and the list comprehensions that read its attributes), and each signal is cut out of all
+its frames at once with the DBC's bit layout (start bit, length, Intel or Motorola byte order,
+sign, IEEE float), scaled, and, for a multiplexed signal, kept only in the frames whose
+multiplexer selects it. cantools' own per-frame decoder is the tests' oracle. Error frames,
+frames of ids the DBC does not know, remote frames and frames too short for their message are
+counted and reported in the recording's notes, never fatal.
 """
 
 from __future__ import annotations
@@ -107,25 +107,49 @@ def _message(db: Any, source: str, label: str) -> tuple[Any, Any]:
                             f"{', '.join(s.name for s in msg.signals)})") from None
 
 
-#: Frames taken from the reader at a time: per frame only python-can's work and a few list
-#: comprehensions reading its attributes; the rest runs on numpy arrays of the whole chunk.
+#: Frames filed at a time: the masks and the payload matrix run on numpy arrays this long.
 _CHUNK = 16_384
+#: Frames (python-can Messages) held at a time while their attributes are read. Few, so that
+#: they die young: thousands alive at once reach the GC's oldest generation and make it sweep
+#: the whole heap again and again (measured: +60 % CPU on a BLF log at 16 384).
+_PIECE = 512
+
+
+class _Columns:
+    """Frames' attributes as Python lists (floats, ints, bytes: nothing the GC tracks), filled
+    a few frames at a time; one comprehension per attribute, whose attribute load CPython
+    specialises (several times faster than attrgetter tuples transposed with zip)."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.ids: list[int] = []
+        self.data: list[bytes | bytearray] = []
+        self.error: list[bool] = []
+        self.remote: list[bool] = []
+        self.channel: list[Any] = []
+
+    def add(self, frames: list[Any]) -> None:
+        """Append the attributes of ``frames``."""
+        self.t += [f.timestamp for f in frames]
+        self.ids += [f.arbitration_id for f in frames]
+        self.data += [f.data for f in frames]
+        self.error += [f.is_error_frame for f in frames]
+        self.remote += [f.is_remote_frame for f in frames]
+        self.channel += [f.channel for f in frames]
 
 
 class _Chunk:
-    """A run of consecutive frames as columns: times [s], ids, payloads, fault flags, buses."""
+    """A run of consecutive frames as arrays: times [s], ids, payloads, fault flags, buses."""
 
-    def __init__(self, frames: list[Any]) -> None:
-        # One comprehension per attribute: CPython specialises each one's attribute load,
-        # several times faster than attrgetter tuples transposed with zip(*rows).
-        self.size = len(frames)
-        self.t = np.array([f.timestamp for f in frames], dtype=float)
-        self.ids = np.array([f.arbitration_id for f in frames], dtype=np.int64)
-        self.data: list[bytes | bytearray] = [f.data for f in frames]
+    def __init__(self, columns: _Columns) -> None:
+        self.size = len(columns.t)
+        self.t = np.array(columns.t, dtype=float)
+        self.ids = np.array(columns.ids, dtype=np.int64)
+        self.data = columns.data
         self.lengths = np.array([len(d) for d in self.data], dtype=np.int64)
-        self.error = np.array([f.is_error_frame for f in frames], dtype=bool)
-        self.remote = np.array([f.is_remote_frame for f in frames], dtype=bool) & ~self.error
-        self.channel = [f.channel for f in frames]
+        self.error = np.array(columns.error, dtype=bool)
+        self.remote = np.array(columns.remote, dtype=bool) & ~self.error
+        self.channel = columns.channel
         #: Data frames: neither error nor remote frames.
         self.carries = ~(self.error | self.remote)
         self._buffer: NDArray[np.uint8] | None = None
@@ -293,12 +317,17 @@ def chunks_of(path: Path, bar: Bar) -> Iterator[_Chunk]:
             source: Any = io.TextIOWrapper(raw, encoding="utf-8", errors="replace") if text \
                 else raw
             frames = iter(getattr(can, reader_name)(source))
-            done = 0
-            while chunk := list(islice(frames, _CHUNK)):
-                yield _Chunk(chunk)
-                if not raw.closed:
-                    bar.advance(raw.tell() - done)
-                    done = raw.tell()
+            done, columns = 0, _Columns()
+            while piece := list(islice(frames, _PIECE)):
+                columns.add(piece)
+                if len(columns.t) >= _CHUNK:
+                    yield _Chunk(columns)
+                    columns = _Columns()
+                    if not raw.closed:
+                        bar.advance(raw.tell() - done)
+                        done = raw.tell()
+            if columns.t:
+                yield _Chunk(columns)
             bar.advance(path.stat().st_size - done)  # the reader may have closed the file
     except SideslipError:
         raise
