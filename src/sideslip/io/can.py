@@ -111,7 +111,8 @@ def _message(db: Any, source: str, label: str) -> tuple[Any, Any]:
 _CHUNK = 16_384
 #: Frames (python-can Messages) held at a time while their attributes are read. Few, so that
 #: they die young: thousands alive at once reach the GC's oldest generation and make it sweep
-#: the whole heap again and again (measured: +60 % CPU on a BLF log at 16 384).
+#: the whole heap again and again (measured on the bench's BLF hour, 16 384 at a time: the
+#: reader's CPU time +50 %).
 _PIECE = 512
 
 
