@@ -21,8 +21,10 @@ UNIX_START = 1.7e9
 RES = {"YawRate": 0.005, "AccX": 0.001, "AccY": 0.001, "SteerAngle": 0.0005, "Speed": 0.01}
 
 
-def _sig(name: str, start: int, length: int, order: str = "little_endian", signed: bool = True,
-         scale: float = 1.0, unit: str | None = None, **kw: object) -> Signal:
+def can_signal(name: str, start: int, length: int, order: str = "little_endian",
+               signed: bool = True, scale: float = 1.0, unit: str | None = None,
+               **kw: object) -> Signal:
+    """A DBC signal of the tests' car (cantools)."""
     return Signal(name, start, length, order, signed, unit=unit,
                   conversion=BaseConversion.factory(scale=scale, offset=0.0), **kw)
 
@@ -31,18 +33,18 @@ def car_dbc() -> Database:
     """IMU (Intel, standard id), STEER (Motorola), SPEED (extended id) and a multiplexed
     message carrying a_y on one mux page and a float on the other."""
     imu = Message(0x100, "IMU", 8, [
-        _sig("YawRate", 0, 16, scale=RES["YawRate"], unit="deg/s"),
-        _sig("AccX", 16, 16, scale=RES["AccX"], unit="m/s^2")])
+        can_signal("YawRate", 0, 16, scale=RES["YawRate"], unit="deg/s"),
+        can_signal("AccX", 16, 16, scale=RES["AccX"], unit="m/s^2")])
     steer = Message(0x200, "STEER", 8, [
-        _sig("SteerAngle", 7, 16, "big_endian", scale=RES["SteerAngle"], unit="deg")])
+        can_signal("SteerAngle", 7, 16, "big_endian", scale=RES["SteerAngle"], unit="deg")])
     speed = Message(0x18FF0300, "SPEED", 8, [
-        _sig("Speed", 0, 16, signed=False, scale=RES["Speed"], unit="km/h")],
+        can_signal("Speed", 0, 16, signed=False, scale=RES["Speed"], unit="km/h")],
         is_extended_frame=True)
     muxed = Message(0x300, "LAT", 8, [
-        _sig("Page", 0, 8, signed=False, is_multiplexer=True),
-        _sig("AccY", 8, 16, scale=RES["AccY"], unit="m/s^2", multiplexer_ids=[1],
+        can_signal("Page", 0, 8, signed=False, is_multiplexer=True),
+        can_signal("AccY", 8, 16, scale=RES["AccY"], unit="m/s^2", multiplexer_ids=[1],
              multiplexer_signal="Page"),
-        _sig("Spare", 8, 16, scale=1.0, multiplexer_ids=[0], multiplexer_signal="Page")])
+        can_signal("Spare", 8, 16, scale=1.0, multiplexer_ids=[0], multiplexer_signal="Page")])
     return Database([imu, steer, speed, muxed])
 
 
