@@ -102,6 +102,28 @@ def test_the_estimate_of_a_bus_log_is_that_of_its_decoded_signals(run, dbc_file:
     assert bus.metadata["time_offset"] == pytest.approx(UNIX_START, abs=1e-3)
 
 
+@pytest.mark.parametrize("suffix", [".blf", ".asc", ".log", ".trc", ".mf4"])
+def test_each_format_estimates_as_the_decoded_signals_do(run, dbc_file: Path, tmp_path: Path,
+                                                         suffix: str) -> None:
+    """The EKF on a bus log of each format against the EKF on the run's own signals at the
+    DBC's resolution (a_y where the multiplexer sends it, every other frame, linear between):
+    the same valid samples, beta within one step of the steering angle's resolution (the
+    logs' Unix time stamps round at ~1e-7 s)."""
+    log = write_log(tmp_path / f"drive{suffix}", frames(run, cantools.database.load_file(
+        str(dbc_file))))
+    decoded = expected(run)
+    t = np.asarray(run.t)
+    decoded["ay"] = np.interp(t, t[::2], decoded["ay"][::2])
+    noise = sideslip.NoiseSpec()
+    want = sideslip.estimate(sideslip.Recording(t, decoded), method="ekf", noise=noise)
+    got = sideslip.estimate(sideslip.read(log, channel_map(dbc_file)), method="ekf",
+                            noise=noise)
+    assert len(got) == len(want)
+    np.testing.assert_array_equal(got.valid, want.valid)
+    np.testing.assert_allclose(got["beta"], want["beta"], rtol=0,
+                               atol=_si_resolution("steer"))
+
+
 def test_only_the_named_bus_is_read(run, dbc_file: Path, tmp_path: Path) -> None:
     """The same ids on two buses: bus 2 carries other values, `channel = 1` ignores them."""
     db = cantools.database.load_file(str(dbc_file))
