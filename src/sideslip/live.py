@@ -99,7 +99,7 @@ class LiveSummary:
     frames : dict of str to int
         The decoder's counts (:data:`sideslip.io.can_frames.COUNTS`).
     estimator : dict of str to int
-        The estimator's counts: ticks, late, duplicates, out_of_order, clock_jumps.
+        The estimator's counts: ticks, late, duplicates, out_of_order, clock_jumps, stale.
     rows, valid : int
         Estimate rows (filter steps) and those with ``valid`` set.
     push_median, push_p99, decode_median, decode_p99 : float or None
@@ -239,7 +239,8 @@ class LiveSession:
         self._pieces, self._buffered = [], 0
 
     def close(self, stopped: str) -> LiveSummary:
-        """End the run: the estimator's waiting steps, the file completed; the summary."""
+        """End the run: the estimator closed (a step still waiting for a channel is not
+        taken), the file completed; the summary."""
         try:
             rows = self.estimator.close()
             if rows is not None and len(rows):

@@ -79,6 +79,9 @@ POSE = ("pos_x", "pos_y", "heading", "quat_w", "quat_x", "quat_y", "quat_z")
 _FLAGS = {flag: off for flag, off in SENSOR_FLAGS.values()}
 _HELD_BY = {flag: tuple(n for n in HELD if SENSOR_FLAGS[n][0] == flag) for flag in _FLAGS}
 IMPLAUSIBLE = int(Reason.IMPLAUSIBLE)
+#: [s] a needed channel may be silent before the steps go on without it (TUM's state
+#: estimator watches its topics for 500 ms), unless the estimator is given its own.
+WATCHDOG = 0.5
 #: Intervals a channel's rate and gap threshold are taken over.
 RECENT = 64
 #: A sample this fraction of a step interval from a step's time is at it (a logger's
@@ -189,7 +192,7 @@ class OnlineEstimator:
         [Hz] of the filter's steps.
     watchdog : float or mapping of str to float
         [s] after which a silent needed channel makes the steps stale: one for all, or per
-        channel (the others 0.5 s).
+        channel (the others :data:`WATCHDOG`).
     clock_jump : float
         [s] a sample's time may be ahead of the clock or behind it before it is a clock jump.
     steering_ratio : float or sequence of (speed, ratio), optional
@@ -209,7 +212,7 @@ class OnlineEstimator:
     def __init__(self, vehicle: str | Path | VehicleParams = "punto",
                  method: str = DEFAULT_METHOD, *, noise: NoiseSpec | None = None,
                  sensors: str | Path | Sensors | None = None, rate: float = 100.0,
-                 watchdog: float | Mapping[str, float] = 0.5, clock_jump: float = 1.0,
+                 watchdog: float | Mapping[str, float] = WATCHDOG, clock_jump: float = 1.0,
                  steering_ratio: float | Sequence[Sequence[float]] | None = None) -> None:
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
@@ -322,7 +325,7 @@ class OnlineEstimator:
         self._guard = guard_start()
 
     def _watch(self, name: str) -> float:
-        return self._watchdog.get(name, self._watchdog.get("", 0.5))
+        return self._watchdog.get(name, self._watchdog.get("", WATCHDOG))
 
     def _due(self) -> list[Estimates]:
         """The steps the samples so far complete."""

@@ -162,10 +162,6 @@ def friction_use(fy: Array, fy_var: Array, fy_cross: Array, fz: Array,
                    np.ascontiguousarray(fy_cross, dtype=np.float64),
                    np.ascontiguousarray(fz, dtype=np.float64), d_ax, fz_var, float(accel_std),
                    float(min_load), split_error_factor(split_exponent), out)
-    names = (*(f"mu_y_{w}" for w in WHEELS), *(f"fy_{w}_std" for w in WHEELS),
-             *(f"mu_y_{w}_std" for w in WHEELS), *(f"fy_{a}" for a in AXLES),
-             *(f"fy_{a}_std" for a in AXLES), *(f"mu_y_{a}" for a in AXLES),
-             *(f"mu_y_{a}_std" for a in AXLES))
-    cols = dict(zip(names, out.T, strict=True))
-    return {name: cols[name] for name in (*(f"mu_y_{w}" for w in WHEELS),
-                                          *FRICTION_USE_COLUMNS)}
+    # the kernel's column order is mu_y_<w>, then FRICTION_USE_COLUMNS'
+    names = (*(f"mu_y_{w}" for w in WHEELS), *FRICTION_USE_COLUMNS)
+    return dict(zip(names, out.T, strict=True))
