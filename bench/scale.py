@@ -6,13 +6,17 @@ Run:  python bench/scale.py [--quick] [--method ekf] [--keep DIR] [--campaign-on
 
 * Long logs (default 24 logs of 5 min at 100 Hz; ``--quick`` 8 of 1 min): the serial path
   (``sideslip.estimate_to_file`` on each log in turn, in this process, warm, with
-  ``SIDESLIP_BANK_THREADS=0`` as in the workers: one thread per log), then
-  ``sideslip.batch`` on a ``LocalCluster`` of 1 and of 2 worker processes (one thread each,
-  ``SIDESLIP_BANK_THREADS=0``), each cluster warmed by a batch of one log first (the workers
-  load the compiled filters from numba's cache), then timed on every log (``force=True``);
-  each path ``--repeat`` times (default 3), the best wall time reported.
-  Logs/s and samples/s are wall-clock; the overhead per task is the 1-worker batch's wall time
-  over the serial one, per log; the in-worker time is the tasks' own ``run_time_s``.
+  ``SIDESLIP_BANK_THREADS=0`` and ``ARROW_DEFAULT_MEMORY_POOL=system`` as in the workers and
+  in ``sideslip estimate``: one thread per log), and ``sideslip.batch`` on a ``LocalCluster``
+  of 1 and of 2 worker processes (one thread each, the same environment), both clusters up
+  and warmed by a batch of one log first (the workers load the compiled filters from numba's
+  cache), every log timed (``force=True``). The three paths take turns, ``--repeat`` rounds
+  (default 5): serial, 1 worker, 2 workers, again. A round's ratios compare runs seconds
+  apart, so the machine's drift (other jobs, a shared host) cancels out of them; the median
+  over the rounds is the figure, the best wall time of each path is printed too.
+  Logs/s and samples/s are wall-clock. The overhead of a batch is the 1-worker batch's wall
+  time over the serial one; it splits into Dask's share (the batch's wall time beyond the
+  tasks' own ``run_time_s``) and the worker's (the tasks' own time over the serial time).
 * Short logs (default 1 000 logs of 10 s; ``--quick`` 100): one batch on 2 workers, its
   summary checked complete (one row per log, every one done).
 * A campaign of >= 500 runs (``--quick`` 100): five maneuvers x two vehicles x five truths
@@ -37,6 +41,9 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 
 def load() -> str:
@@ -59,40 +66,60 @@ def write_logs(folder: Path, count: int, seconds: float) -> tuple[list[Path], in
     return paths, len(recs[0])
 
 
-def serial(logs: list[Path], out: Path, method: str, repeat: int) -> float:
-    """Best wall time [s] of ``estimate_to_file`` on every log in turn (after one warm-up)."""
+def serial_once(logs: list[Path], out: Path, method: str) -> float:
+    """Wall time [s] of ``estimate_to_file`` on every log in turn."""
     import sideslip
 
-    sideslip.estimate_to_file(str(logs[0]), out / "warm.parquet", method=method)
-    best = float("inf")
-    for _ in range(repeat):
-        start = time.perf_counter()
-        for log in logs:
-            sideslip.estimate_to_file(str(log), out / f"{log.name}.parquet", method=method)
-        best = min(best, time.perf_counter() - start)
-    return best
+    start = time.perf_counter()
+    for log in logs:
+        sideslip.estimate_to_file(str(log), out / f"{log.name}.parquet", method=method)
+    return time.perf_counter() - start
 
 
-def on_cluster(logs: list[Path], out: Path, method: str, workers: int, repeat: int = 1
+def batch_once(client: Any, logs: list[Path], out: Path, method: str
                ) -> tuple[float, float, int, int]:
-    """(best wall time [s], that run's summed task run time [s], rows, rows done) of a batch
-    of ``logs`` on a fresh local cluster of ``workers`` processes, warmed by a batch of one
-    log; ``repeat`` timed batches."""
+    """(wall time [s], the tasks' summed run time [s], rows, rows done) of one batch."""
+    import sideslip
+
+    start = time.perf_counter()
+    summary = sideslip.batch([str(p) for p in logs], out, method=method, client=client,
+                             force=True)
+    wall = time.perf_counter() - start
+    return (wall, float(summary["run_time_s"].sum()), len(summary),
+            int((summary["status"] == "done").sum()))
+
+
+def long_logs(logs: list[Path], out: Path, method: str, rounds: int
+              ) -> dict[str, list[tuple[float, float, int, int]]]:
+    """``rounds`` rounds of serial, 1-worker and 2-worker batches, taking turns (module
+    docstring): each path's results, a tuple per round as :func:`batch_once`'s."""
     import sideslip
     from sideslip.scale.batch_run import connect
 
-    best: tuple[float, float, int, int] = (float("inf"), 0.0, 0, 0)
+    runs: dict[str, list[tuple[float, float, int, int]]] = {"serial": [], "1": [], "2": []}
+    sideslip.estimate_to_file(str(logs[0]), out / "warm.parquet", method=method)
+    with connect(workers=1) as one, connect(workers=2) as two:
+        for name, client in (("1", one), ("2", two)):
+            sideslip.batch([logs[0]], out / f"warm{name}", method=method, client=client,
+                           force=True)
+        for _ in range(rounds):
+            wall = serial_once(logs, out, method)
+            runs["serial"].append((wall, wall, len(logs), len(logs)))
+            for name, client in (("1", one), ("2", two)):
+                runs[name].append(batch_once(client, logs, out / f"w{name}", method))
+    return runs
+
+
+def on_cluster(logs: list[Path], out: Path, method: str, workers: int
+               ) -> tuple[float, float, int, int]:
+    """:func:`batch_once` on a fresh local cluster of ``workers`` processes, warmed by a
+    batch of one log."""
+    import sideslip
+    from sideslip.scale.batch_run import connect
+
     with connect(workers=workers) as client:
         sideslip.batch([logs[0]], out / "warm", method=method, client=client, force=True)
-        for _ in range(repeat):
-            start = time.perf_counter()
-            summary = sideslip.batch([str(p) for p in logs], out / f"w{workers}", method=method,
-                                     client=client, force=True)
-            wall = time.perf_counter() - start
-            if wall < best[0]:
-                best = (wall, float(summary["run_time_s"].sum()), len(summary),
-                        int((summary["status"] == "done").sum()))
-    return best
+        return batch_once(client, logs, out / f"w{workers}", method)
 
 
 CAMPAIGN = """\
@@ -149,11 +176,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="8 one-minute logs, 100 short logs")
     ap.add_argument("--method", default="ekf", help="estimator (default ekf, the fastest)")
     ap.add_argument("--keep", type=Path, default=None, help="keep the logs and results here")
-    ap.add_argument("--repeat", type=int, default=3, help="timed runs of the long logs on "
-                    "each path; the best wall time is reported (default 3)")
+    ap.add_argument("--repeat", type=int, default=5, help="rounds of the long logs, the "
+                    "three paths taking turns (default 5)")
     ap.add_argument("--campaign-only", action="store_true", help="only the campaign")
     args = ap.parse_args(argv)
-    os.environ["SIDESLIP_BANK_THREADS"] = "0"  # the serial path does the workers' work
+    # the serial path runs as the workers and `sideslip estimate` do (before pyarrow loads)
+    os.environ["SIDESLIP_BANK_THREADS"] = "0"
+    os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     n_long, long_s = (8, 60.0) if args.quick else (24, 300.0)
     n_short, short_s = (100, 10.0) if args.quick else (1000, 10.0)
     base = args.keep or Path(tempfile.mkdtemp(prefix="sideslip-scale-"))
@@ -168,22 +197,32 @@ def main(argv: list[str] | None = None) -> int:
         samples = n * len(logs)
         out = base / "out-long"
         out.mkdir(parents=True, exist_ok=True)
-        t_serial = serial(logs, out, args.method, args.repeat)
-        print(f"\n{n_long} logs of {long_s:g} s ({n} samples each, {samples:,} in all)")
-        print(f"  serial (estimate_to_file in turn): {t_serial:7.2f} s  "
-              f"{n_long / t_serial:8.2f} logs/s  {samples / t_serial:12,.0f} samples/s")
-        walls = {}
-        for workers in (1, 2):
-            wall, work, rows, done = on_cluster(logs, out, args.method, workers, args.repeat)
-            walls[workers] = wall
-            print(f"  batch, {workers} worker{'s' if workers > 1 else ' '}:            "
-                  f"{wall:7.2f} s  {n_long / wall:8.2f} logs/s  {samples / wall:12,.0f} "
-                  f"samples/s  (tasks' own time {work:.2f} s; {done}/{rows} done)")
-        print(f"  2 workers / 1 worker: {walls[1] / walls[2]:.2f}x (floor 1.8x)")
-        over = walls[1] - t_serial
-        print(f"  overhead per task (1-worker batch vs serial): {1e3 * over / n_long:.1f} ms "
-              f"= {100.0 * over / t_serial:.1f} % of the serial time (floor 5 %)")
-        per_hour = 3600.0 * 100.0 * t_serial / samples
+        runs = long_logs(logs, out, args.method, args.repeat)
+        print(f"\n{n_long} logs of {long_s:g} s ({n} samples each, {samples:,} in all), "
+              f"{args.repeat} rounds; best wall time of each path:")
+        for name, label in (("serial", "serial (estimate_to_file in turn)"),
+                            ("1", "batch, 1 worker"), ("2", "batch, 2 workers")):
+            wall, work, rows, done = min(runs[name])
+            print(f"  {label:34s} {wall:7.2f} s  {n_long / wall:8.2f} logs/s  "
+                  f"{samples / wall:12,.0f} samples/s  (tasks' own time {work:.2f} s; "
+                  f"{done}/{rows} done)")
+        ser = np.array([r[0] for r in runs["serial"]])
+        w1 = np.array([r[0] for r in runs["1"]])
+        own1 = np.array([r[1] for r in runs["1"]])
+        w2 = np.array([r[0] for r in runs["2"]])
+        print("  per round (serial / 1 worker / 2 workers [s]): "
+              + "; ".join(f"{a:.2f} / {b:.2f} / {c:.2f}"
+                          for a, b, c in zip(ser, w1, w2, strict=True)))
+        print(f"  2 workers / 1 worker: median {np.median(w1 / w2):.2f}x over the rounds "
+              f"(range {np.min(w1 / w2):.2f}-{np.max(w1 / w2):.2f}; floor 1.8x)")
+        over = w1 / ser - 1.0
+        print(f"  overhead of a batch (1 worker vs serial): median {100 * np.median(over):.1f} % "
+              f"(range {100 * over.min():.1f} to {100 * over.max():.1f} %; floor 5 %), "
+              f"{1e3 * np.median(w1 - ser) / n_long:.1f} ms per log")
+        print(f"    Dask's share (wall beyond the tasks' own time): "
+              f"{1e3 * np.median(w1 - own1) / n_long:.1f} ms per log; the worker's (its "
+              f"tasks' own time over serial): {100 * np.median(own1 / ser - 1.0):+.1f} %")
+        per_hour = 3600.0 * 100.0 * float(np.median(ser)) / samples
         print(f"  cost: {per_hour:.2f} worker-seconds per hour of 100 Hz log (serial rate)")
 
         short, m = write_logs(base / "short", n_short, short_s)

@@ -53,6 +53,23 @@ def test_the_bar_shows_samples_percent_rate_and_time_left(screen: list[Console])
     assert len(frame) <= 80  # one line on an 80-column terminal
 
 
+def test_a_bar_of_unknown_total_shows_the_count_and_rate_below_the_first(
+        screen: list[Console]) -> None:
+    with bars.progress_bar(True) as logs:
+        logs.start(8, "estimating logs", unit="logs")
+        samples = logs.another()
+        samples.start(None, "samples estimated", unit="samples")
+        logs.advance(2)
+        samples.advance(120_000)
+    text = screen[0].export_text(clear=False)
+    first = _last_frame(screen[0], "estimating logs")
+    assert "2/8" in first and " 25%" in first
+    frame = _last_frame(screen[0], "samples estimated").rstrip()
+    assert "120,000" in frame and "%" not in frame and "/s" in frame
+    assert ":" not in frame.split("samples/s")[-1]  # no time left without a total
+    assert text.rfind("estimating logs") < text.rfind("samples estimated")  # below it
+
+
 def test_disabled_bar_draws_nothing_and_takes_counts(screen: list[Console]) -> None:
     with bars.sample_progress(10, "x", enabled=False) as progress:
         progress(5)

@@ -118,6 +118,20 @@ def test_two_workers_give_the_serial_results_and_a_complete_summary(
     assert [list(w) for w in stored["warnings"]] == [list(w) for w in summary["warnings"]]
 
 
+def test_the_workers_report_every_sample_they_estimate(
+        logs: Path, client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    reports: list[int] = []
+    out = tmp_path / "results"
+    summary = sideslip.batch(_pattern(logs), out, method=METHOD, client=client,
+                             on_samples=reports.append)
+    done = int(summary.loc[summary["status"] == "done", "samples"].sum())
+    assert done == len(GOOD) * 401
+    # the events travel worker -> scheduler -> client on their own: wait for the last ones
+    assert wait_for(lambda: sum(reports) >= done, 10.0), (sum(reports), done)
+    assert sum(reports) == done and min(reports) > 0
+    _assert_equals_serial(logs, out)  # reporting changes no result
+
+
 def test_a_rerun_skips_the_done_logs_and_redoes_what_changed(
         logs: Path, client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "results"

@@ -499,7 +499,10 @@ def batch(
                 typer.echo(f"dashboard: {link}", err=True)
         bar = stack.enter_context(progress_bar(not quiet))
         bar.start(len(the_plan.logs), "estimating logs", unit="logs")
-        summary = run(the_plan, client, on_result=lambda row: bar.advance(1))
+        samples = bar.another()
+        samples.start(None, "samples estimated", unit="samples")
+        summary = run(the_plan, client, on_result=lambda row: bar.advance(1),
+                      on_samples=samples.advance)
     if not quiet:
         from sideslip._console import print_batch
 

@@ -20,10 +20,16 @@ class Bar:
         self._progress = progress
         self._task: Any = None
 
-    def start(self, total: float, label: str, unit: str = "items") -> None:
-        """Begin a task of ``total`` units, named ``unit`` (plural) on the bar."""
+    def start(self, total: float | None, label: str, unit: str = "items") -> None:
+        """Begin a task of ``total`` units, named ``unit`` (plural) on the bar; ``total`` None:
+        not known beforehand (a count and its rate, no percentage or time left)."""
         if self._progress is not None:
-            self._task = self._progress.add_task(label, total=max(total, 1), unit=unit)
+            self._task = self._progress.add_task(
+                label, total=None if total is None else max(total, 1), unit=unit)
+
+    def another(self) -> Bar:
+        """A second bar drawn with this one (below it), to :meth:`start` on its own."""
+        return Bar(self._progress)
 
     def advance(self, amount: float = 1.0) -> None:
         """Record ``amount`` units done."""
@@ -68,6 +74,8 @@ def progress_bar(enabled: bool) -> Iterator[Bar]:
 
         def render(self, task: Any) -> Text:
             speed = rate(task)
+            if task.total is None:
+                return Text("")
             if task.finished:
                 seconds = task.finished_time or task.elapsed or 0.0
             elif speed:
@@ -78,11 +86,21 @@ def progress_bar(enabled: bool) -> Iterator[Bar]:
             return Text(f"{minutes // 60}:{minutes % 60:02d}:{sec:02d}",
                         style="progress.remaining")
 
+    class Count(ProgressColumn):
+        """``done/total``, or ``done`` alone when the total is not known."""
+
+        def render(self, task: Any) -> Text:
+            if task.total is None:
+                return Text(f"{task.completed:,.0f}")
+            return Text(f"{task.completed:,.0f}/{task.total:,.0f}")
+
+    class Percent(ProgressColumn):
+        def render(self, task: Any) -> Text:
+            return Text("" if task.total is None else f"{task.percentage:>3.0f}%")
+
     nowrap = Column(no_wrap=True)
-    columns = (TextColumn("{task.description}"), BarColumn(bar_width=None),
-               TextColumn("{task.completed:,.0f}/{task.total:,.0f}"),
-               TextColumn("{task.percentage:>3.0f}%"), Rate(table_column=nowrap),
-               TimeLeft(table_column=nowrap))
+    columns = (TextColumn("{task.description}"), BarColumn(bar_width=None), Count(),
+               Percent(), Rate(table_column=nowrap), TimeLeft(table_column=nowrap))
     # expand: the bar takes what the other columns leave, so all fits on one line at 80
     with Progress(*columns, console=console, transient=True, expand=True) as prog:
         yield Bar(prog)

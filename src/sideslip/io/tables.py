@@ -612,8 +612,6 @@ class TableSink:
 
     def write(self, columns: Mapping[str, NDArray[Any]]) -> None:
         """Append rows: ``columns`` of equal length, the same names as the first piece's."""
-        import pyarrow as pa
-
         names = list(columns)
         if self._names is None:
             self._open(names)
@@ -622,19 +620,25 @@ class TableSink:
         n = len(next(iter(columns.values()))) if columns else 0
         # an empty first piece still writes the Parquet schema; later empty pieces nothing
         starts = range(0, n, _CHUNK_ROWS) if n else [0] if self._writer is None else []
-        try:
-            for a in starts:
-                table = _arrow_table({k: v[a:a + _CHUNK_ROWS] for k, v in columns.items()})
-                self._write_table(table)
-                del table
-        finally:
-            pa.default_memory_pool().release_unused()
+        for a in starts:
+            table = _arrow_table({k: v[a:a + _CHUNK_ROWS] for k, v in columns.items()})
+            self._write_table(table)
+            del table
 
     def close(self) -> None:
-        """Finish the file (Parquet footer); a sink nothing was written to leaves it empty."""
+        """Finish the file (Parquet footer); a sink nothing was written to leaves it empty.
+
+        Arrow's freed buffers go back to the system here, once: the pieces before reuse each
+        other's (releasing after each piece trims the whole heap, glibc's ``malloc_trim``
+        under the system pool, so the next piece faults its pages in again: 105 k against
+        67 k minor faults for an hour of 100 Hz, the same peak RSS; docs/performance.md).
+        """
         writer, self._writer = self._writer, None
-        if writer is not None:
-            writer.close()
+        try:
+            if writer is not None:
+                writer.close()
+        finally:
+            _release_arrow_memory()
 
     def _open(self, names: list[str]) -> None:
         import csv

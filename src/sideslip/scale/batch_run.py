@@ -15,6 +15,7 @@ batch resumes where it stopped.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import uuid
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -174,7 +175,8 @@ def dashboard_link(client: Client) -> str | None:
 
 
 def run(the_plan: Plan, client: Client | None,
-        on_result: Callable[[dict[str, Any]], None] | None = None) -> pd.DataFrame:
+        on_result: Callable[[dict[str, Any]], None] | None = None,
+        on_samples: Callable[[int], None] | None = None) -> pd.DataFrame:
     """Run a plan's tasks on ``client`` and write the summary of every log.
 
     Parameters
@@ -186,6 +188,10 @@ def run(the_plan: Plan, client: Client | None,
     on_result : callable, optional
         Called with each log's summary row as it is known: the skipped ones first, then the
         others as they finish (a progress bar).
+    on_samples : callable, optional
+        Called as ``on_samples(n)`` while the logs run, ``n`` the samples estimated since a
+        worker's last report (:func:`~sideslip.scale.task.sample_reporter`), on the client's
+        event thread; the reports of a log add up to its samples.
 
     Returns
     -------
@@ -200,7 +206,7 @@ def run(the_plan: Plan, client: Client | None,
     if the_plan.tasks:
         if client is None:
             raise SideslipError("a batch with logs to estimate needs a Dask client")
-        for task, row in _submit(client, the_plan.tasks):
+        for task, row in _submit(client, the_plan.tasks, on_samples):
             rows[task.log] = row
             if on_result is not None:
                 on_result(row)
@@ -214,7 +220,8 @@ def batch(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
           channels: str | Path | None = None, method: str = DEFAULT_METHOD,
           suffix: str = ".parquet", client: Client | None = None,
           scheduler: str | None = None, workers: int | None = None, force: bool = False,
-          on_result: Callable[[dict[str, Any]], None] | None = None) -> pd.DataFrame:
+          on_result: Callable[[dict[str, Any]], None] | None = None,
+          on_samples: Callable[[int], None] | None = None) -> pd.DataFrame:
     """Estimate many logs on Dask, one task per log; return the summary table.
 
     Each log's estimates go to the file ``sideslip estimate LOG --out RESULT`` writes (same
@@ -248,6 +255,8 @@ def batch(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
         Estimate every log, done or not.
     on_result : callable, optional
         Called with each log's summary row as it is known.
+    on_samples : callable, optional
+        Called with the samples estimated as the workers report them (:func:`run`).
 
     Returns
     -------
@@ -276,9 +285,9 @@ def batch(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     the_plan = plan(logs, out, vehicle=vehicle, channels=channels, method=method,
                     suffix=suffix, force=force)
     if client is not None or not the_plan.tasks:
-        return run(the_plan, client, on_result)
+        return run(the_plan, client, on_result, on_samples)
     with connect(scheduler, workers) as own:
-        return run(the_plan, own, on_result)
+        return run(the_plan, own, on_result, on_samples)
 
 
 def summary_frame(rows: Sequence[dict[str, Any]]) -> pd.DataFrame:
@@ -312,13 +321,20 @@ def write_summary(summary: pd.DataFrame, path: Path) -> None:
     write_atomic(path, write)
 
 
-def _submit(client: Client, tasks: Sequence[LogTask]) -> Iterator[tuple[LogTask, dict[str, Any]]]:
+def _submit(client: Client, tasks: Sequence[LogTask],
+            on_samples: Callable[[int], None] | None = None
+            ) -> Iterator[tuple[LogTask, dict[str, Any]]]:
     """Each task with its row, in the order they finish; on exit (done or interrupted) no
-    task of the batch is left on the cluster."""
+    task of the batch is left on the cluster, and no subscription to its progress."""
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
     token = uuid.uuid4().hex[:8]
+    topic = None
+    if on_samples is not None:
+        topic = f"sideslip-batch-{token}-samples"
+        client.subscribe_topic(topic, lambda event: on_samples(int(event[1])))
+        tasks = [dataclasses.replace(task, progress=topic) for task in tasks]
     futures = {client.submit(run_log, task, key=f"sideslip-batch-{token}-{k}-{task.log.name}",
                              pure=False): task for k, task in enumerate(tasks)}
     try:
@@ -336,3 +352,5 @@ def _submit(client: Client, tasks: Sequence[LogTask]) -> Iterator[tuple[LogTask,
             yield task, row
     finally:
         client.cancel(list(futures))
+        if topic is not None:
+            client.unsubscribe_topic(topic)

@@ -16,7 +16,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -24,6 +24,10 @@ from sideslip.errors import SideslipError, first_line
 from sideslip.estimates import Estimates
 from sideslip.params.vehicle import VehicleParams
 from sideslip.scale.manifest import Recipe, forget, log_stamp, write_manifest
+
+#: Seconds between a task's progress events (samples estimated since the last one): a bar's
+#: refresh, not a message per piece.
+PROGRESS_INTERVAL = 0.25
 
 #: The columns of a batch's summary table, in order (the summary is a report: beta in degrees).
 SUMMARY_COLUMNS: tuple[str, ...] = (
@@ -49,6 +53,9 @@ class LogTask:
         The channel map, read by the worker (a parsed map does not pickle).
     recipe : Recipe
         What the manifest records besides the log.
+    progress : str or None
+        The Dask event topic the worker reports the samples it estimated under
+        (:func:`sample_reporter`); None: no reports.
     """
 
     log: Path
@@ -56,6 +63,7 @@ class LogTask:
     vehicle: VehicleParams
     channels: Path | None
     recipe: Recipe
+    progress: str | None = None
 
 
 def run_log(task: LogTask) -> dict[str, Any]:
@@ -68,17 +76,52 @@ def run_log(task: LogTask) -> dict[str, Any]:
     os.environ["SIDESLIP_BANK_THREADS"] = "0"
     start = time.perf_counter()
     stamp = log_stamp(task.log)  # before reading: a log rewritten meanwhile runs again
+    report = sample_reporter(task.progress)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # every warning is kept in the metadata
-            row = _estimate(task)
+            row = _estimate(task, report)
         row["run_time_s"] = time.perf_counter() - start
         write_manifest(task.result, task.log, stamp, task.recipe, row)
     except Exception as exc:  # any failure is this log's, not the batch's
         forget(task.result)
         return failed_row(task.log, task.recipe.method, error_line(exc),
                           time.perf_counter() - start)
+    finally:
+        report(0, flush=True)
     return row
+
+
+class SampleReporter(Protocol):
+    """``report(n)``: ``n`` more samples estimated; ``flush=True`` sends what is pending."""
+
+    def __call__(self, n: int, flush: bool = False) -> None: ...
+
+
+def sample_reporter(topic: str | None) -> SampleReporter:
+    """What a task calls after each piece it wrote: the samples of the piece, gathered and sent
+    to the client as a Dask event under ``topic`` at most every :data:`PROGRESS_INTERVAL`
+    seconds (``Worker.log_event``; the client subscribes to the topic). Outside a worker, or
+    without a topic, it does nothing."""
+    if topic is None:
+        return lambda n, flush=False: None
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):  # not in a worker: nobody to report to
+        return lambda n, flush=False: None
+    pending = [0]
+    last = [time.monotonic()]
+
+    def report(n: int, flush: bool = False) -> None:
+        pending[0] += n
+        now = time.monotonic()
+        if pending[0] and (flush or now - last[0] >= PROGRESS_INTERVAL):
+            worker.log_event(topic, pending[0])
+            pending[0], last[0] = 0, now
+
+    return report
 
 
 def failed_row(log: Path, method: str, error: str, run_time: float = math.nan
@@ -96,7 +139,7 @@ def error_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {first_line(exc)}"
 
 
-def _estimate(task: LogTask) -> dict[str, Any]:
+def _estimate(task: LogTask, report: SampleReporter) -> dict[str, Any]:
     from sideslip.api import estimate_pieces, read
     from sideslip.io.writers import EstimatesWriter
 
@@ -108,6 +151,7 @@ def _estimate(task: LogTask) -> dict[str, Any]:
         for piece in pieces:
             writer.write(piece)
             stats.add(piece)
+            report(len(piece))
             del piece  # as in estimate_to_file: one piece held at a time
     written = writer.summary
     found = [*rec.metadata.get("warnings", []), *written.metadata.get("warnings", [])]
