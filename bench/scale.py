@@ -2,7 +2,8 @@
 overhead per task, and a batch of 1 000 short logs. Prints every figure and ratio measured in
 this run, with the machine and its load.
 
-Run:  python bench/scale.py [--quick] [--method ekf] [--keep DIR] [--campaign-only]
+Run:  python bench/scale.py [--quick] [--method ekf] [--repeat 5] [--keep DIR]
+                            [--campaign-only | --long-only]
 
 * Long logs (default 24 logs of 5 min at 100 Hz; ``--quick`` 8 of 1 min): the serial path
   (``sideslip.estimate_to_file`` on each log in turn, in this process, warm, with
@@ -179,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=5, help="rounds of the long logs, the "
                     "three paths taking turns (default 5)")
     ap.add_argument("--campaign-only", action="store_true", help="only the campaign")
+    ap.add_argument("--long-only", action="store_true", help="only the long logs (e.g. for "
+                    "the default method: --method robust --quick --long-only)")
     args = ap.parse_args(argv)
     # the serial path runs as the workers and `sideslip estimate` do (before pyarrow loads)
     os.environ["SIDESLIP_BANK_THREADS"] = "0"
@@ -225,20 +228,27 @@ def main(argv: list[str] | None = None) -> int:
         per_hour = 3600.0 * 100.0 * float(np.median(ser)) / samples
         print(f"  cost: {per_hour:.2f} worker-seconds per hour of 100 Hz log (serial rate)")
 
-        short, m = write_logs(base / "short", n_short, short_s)
-        wall, work, rows, done = on_cluster(short, base / "out-short", args.method, 2)
-        print(f"\n{n_short} logs of {short_s:g} s ({m} samples each), 2 workers: {wall:.2f} s, "
-              f"{n_short / wall:.1f} logs/s, {m * n_short / wall:,.0f} samples/s")
-        print(f"  overhead per task: {1e3 * (2 * wall - work) / n_short:.1f} ms of worker "
-              f"time beyond the tasks' own {1e3 * work / n_short:.1f} ms")
-        print(f"  summary: {rows} rows, {done} done "
-              f"({'complete' if rows == done == n_short else 'INCOMPLETE'})")
-        run_campaign(base / "campaign", 2 if args.quick else 10)
+        if not args.long_only:
+            short_logs_and_campaign(base, n_short, short_s, args)
         print(f"\nload average after (1, 5, 15 min): {load()}")
     finally:
         if args.keep is None:
             shutil.rmtree(base, ignore_errors=True)
     return 0
+
+
+def short_logs_and_campaign(base: Path, n_short: int, short_s: float,
+                            args: argparse.Namespace) -> None:
+    """The batch of short logs on 2 workers, then the campaign."""
+    short, m = write_logs(base / "short", n_short, short_s)
+    wall, work, rows, done = on_cluster(short, base / "out-short", args.method, 2)
+    print(f"\n{n_short} logs of {short_s:g} s ({m} samples each), 2 workers: {wall:.2f} s, "
+          f"{n_short / wall:.1f} logs/s, {m * n_short / wall:,.0f} samples/s")
+    print(f"  overhead per task: {1e3 * (2 * wall - work) / n_short:.1f} ms of worker "
+          f"time beyond the tasks' own {1e3 * work / n_short:.1f} ms")
+    print(f"  summary: {rows} rows, {done} done "
+          f"({'complete' if rows == done == n_short else 'INCOMPLETE'})")
+    run_campaign(base / "campaign", 2 if args.quick else 10)
 
 
 if __name__ == "__main__":
