@@ -1,6 +1,7 @@
 """`sideslip identify` measured: recovery on the own simulator, and the real log's held-out part.
 
 Run:  python bench/identify.py [--seeds 2] [--fit-seconds 100] [--skip-real] [--skip-sim]
+                               [--speed]
 
 1. Own simulator (every built-in maneuver x the three presets x ``--seeds`` seeds): identify
    from a start file with the front cornering stiffness +30 % and the rear -30 %, and print each
@@ -12,6 +13,10 @@ Run:  python bench/identify.py [--seeds 2] [--fit-seconds 100] [--skip-real] [--
    its first ``--fit-seconds`` and score every method on the rest with the given file and with
    the identified one. The rest is a part of the development log the fit did not see, not a
    held-out set (docs/accuracy.md, "Protocol").
+3. ``--speed`` (alone): the issue's floor, identify on a 10-minute 100 Hz log in <= 30 s. The
+   own simulator's slalom for 600 s (punto, seed 1), sensor channels only, from the start file
+   above; the wall time of ``sideslip.identify`` with the load average, the filter runs it
+   took, and the fitted values over the file's.
 """
 
 from __future__ import annotations
@@ -122,14 +127,47 @@ def real_log(fit_seconds: float) -> None:
         print(f"| {method} | {row[0]} | {row[1]} | {cover[0]} / {cover[1]} |", flush=True)
 
 
+def speed() -> None:
+    import os
+
+    import sideslip
+    import sideslip.identification as identification
+
+    file = sideslip.load_vehicle("punto")
+    rec = sideslip.simulate("slalom", duration=600.0, seed=1).without_truth()
+    runs = [0]
+    cost = identification.innovation_cost
+
+    def counted(*args: Any) -> Any:
+        runs[0] += 1
+        return cost(*args)
+
+    identification.innovation_cost = counted  # type: ignore[assignment]
+    before = os.getloadavg()[0]
+    start = time.perf_counter()
+    found = sideslip.identify(rec, _off(file, 1.3, 0.7))
+    took = time.perf_counter() - start
+    identification.innovation_cost = cost  # type: ignore[assignment]
+    print(f"identify on {len(rec)} samples (600 s at 100 Hz, slalom, punto): {took:.1f} s "
+          f"(floor 30 s), {runs[0]} filter runs, {1e3 * took / runs[0]:.0f} ms each; load "
+          f"average {before:.2f} -> {os.getloadavg()[0]:.2f}")
+    for key in ("cornering_stiffness_front", "cornering_stiffness_rear", "relaxation_length"):
+        print(f"  {key} / file: {found.values[key] / getattr(file.tires, key):.3f}"
+              + ("" if found.determined[key] else "  (not determined)"))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--fit-seconds", type=float, default=100.0)
     ap.add_argument("--skip-real", action="store_true")
     ap.add_argument("--skip-sim", action="store_true")
+    ap.add_argument("--speed", action="store_true", help="only the 10-minute speed figure")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
+    if args.speed:
+        speed()
+        return 0
     if not args.skip_sim:
         simulator(args.seeds)
     if not args.skip_real:

@@ -14,6 +14,7 @@ import pytest
 import sideslip
 from cli_runner import cli_runner
 from sideslip.cli import app
+from sideslip.estimators import PaperEKF
 from sideslip.identification import identify, innovation_cost
 from sideslip.params import NoiseSpec, load_vehicle
 
@@ -26,6 +27,36 @@ def _off(vehicle: sideslip.VehicleParams, front: float, rear: float) -> sideslip
     return dataclasses.replace(vehicle, tires=dataclasses.replace(
         t, cornering_stiffness_front=front * t.cornering_stiffness_front,
         cornering_stiffness_rear=rear * t.cornering_stiffness_rear))
+
+
+def _textbook_cost(nu: np.ndarray, s: np.ndarray, used: np.ndarray) -> tuple[float, int]:
+    """J = 1/2 sum (nu_u^T S_uu^-1 nu_u + ln det S_uu), each sample's used block gathered and
+    solved with numpy."""
+    total, rows = 0.0, 0
+    for k in range(nu.shape[0]):
+        u = used[k]
+        if not u.any() or not (np.isfinite(nu[k]).all() and np.isfinite(s[k]).all()):
+            continue
+        rows += 1
+        block = s[k][np.ix_(u, u)]
+        sign, logdet = np.linalg.slogdet(block)
+        if sign <= 0:
+            return math.inf, rows
+        total += float(nu[k, u] @ np.linalg.solve(block, nu[k, u])) + logdet
+    return 0.5 * total, rows
+
+
+def test_the_compiled_cost_is_the_textbook_one_on_a_run() -> None:
+    rec = sideslip.simulate("slalom", duration=20.0, seed=3)
+    nu, s, used = PaperEKF(PUNTO, NoiseSpec()).innovations(rec)
+    assert used.any(axis=1).mean() > 0.9 and not used.all()  # gated and masked rows in it
+    j, m = innovation_cost(nu, s, used)
+    j_ref, m_ref = _textbook_cost(nu, s, used)
+    assert m == m_ref and j == pytest.approx(j_ref, rel=1e-12)
+    s_bad = s.copy()
+    k = int(np.flatnonzero(used[:, 0])[10])
+    s_bad[k, 0, 0] = -1.0  # a used block that is not positive definite
+    assert innovation_cost(nu, s_bad, used)[0] == math.inf
 
 
 def test_innovation_cost_by_hand() -> None:

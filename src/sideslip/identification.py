@@ -37,7 +37,9 @@ from functools import partial
 import numpy as np
 from numpy.typing import NDArray
 
+from sideslip._jit import kernel
 from sideslip.errors import SideslipError
+from sideslip.estimators.small_linalg import ldl, ldl_solve4
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
 from sideslip.recording import Recording
@@ -139,24 +141,57 @@ def innovation_cost(nu: Array, s: Array, used: NDArray[np.bool_]) -> tuple[float
     """J (module docstring) of one EKF run's innovations ``nu`` (n, 4), their covariances ``s``
     (n, 4, 4) and the outputs each sample ``used`` (n, 4); and the samples in it.
 
-    Outputs a sample did not use (masked or gated) are left out of its term: their rows of S
-    are replaced by the identity and their innovations by 0, which leaves nu_u^T S_uu^-1 nu_u
-    and ln det S_uu of the used block.
+    Outputs a sample did not use (masked or gated) are left out of its term: its term is
+    nu_u^T S_uu^-1 nu_u + ln det S_uu over the used block. A sample with no used output, or a
+    NaN/inf among its innovations or covariances, has none. J is inf when a used block is not
+    positive definite. Compiled (:func:`_cost_terms`): one L D L^T of the 4 x 4 block a sample.
     """
-    nu = np.asarray(nu, dtype=np.float64)
-    s = np.asarray(s, dtype=np.float64)
-    used = np.asarray(used, dtype=bool)
-    rows = used.any(axis=1) & np.isfinite(nu).all(axis=1) & np.isfinite(s).all(axis=(1, 2))
-    nu, s, used = nu[rows], s[rows], used[rows]
-    both = used[:, :, None] & used[:, None, :]
-    eye = np.broadcast_to(np.eye(nu.shape[1]), s.shape)
-    s = np.where(both, s, eye * ~used[:, :, None])
-    nu = np.where(used, nu, 0.0)
-    sign, logdet = np.linalg.slogdet(s)
-    quad = np.einsum("ni,ni->n", nu, np.linalg.solve(s, nu[:, :, None])[:, :, 0])
-    if np.any(sign <= 0):
-        return math.inf, int(rows.sum())
-    return 0.5 * float(np.sum(quad + logdet)), int(rows.sum())
+    nu = np.ascontiguousarray(nu, dtype=np.float64)
+    s = np.ascontiguousarray(s, dtype=np.float64)
+    used = np.ascontiguousarray(used, dtype=np.bool_)
+    total, rows = _cost_terms(nu, s, used, np.zeros((4, 4)), np.zeros(4))
+    return 0.5 * total, rows
+
+
+@kernel
+def _cost_terms(nu: Array, s: Array, used: NDArray[np.bool_], work: Array, dinv: Array
+                ) -> tuple[float, int]:
+    """The sum of nu_u^T S_uu^-1 nu_u + ln det S_uu over the samples with a term
+    (:func:`innovation_cost`), and their count; inf when a used block is not positive
+    definite. The unused rows and columns of S become the identity's (:func:`.ldl`: a pivot 1
+    adds 0 to ln det, a zero innovation 0 to the quadratic form)."""
+    total = 0.0
+    rows = 0
+    for k in range(nu.shape[0]):
+        any_used = False
+        ok = True
+        for i in range(4):
+            any_used = any_used or used[k, i]
+            ok = ok and math.isfinite(nu[k, i])
+            for j in range(4):
+                ok = ok and math.isfinite(s[k, i, j])
+        if not (any_used and ok):
+            continue
+        rows += 1
+        for i in range(4):
+            for j in range(4):
+                work[i, j] = s[k, i, j] if (used[k, i] and used[k, j]) else 0.0
+            if not used[k, i]:
+                work[i, i] = 1.0
+        if not ldl(work, dinv):
+            total = math.inf
+            continue
+        lo = (work[1, 0], work[2, 0], work[2, 1], work[3, 0], work[3, 1], work[3, 2])
+        di = (dinv[0], dinv[1], dinv[2], dinv[3])
+        b0 = nu[k, 0] if used[k, 0] else 0.0
+        b1 = nu[k, 1] if used[k, 1] else 0.0
+        b2 = nu[k, 2] if used[k, 2] else 0.0
+        b3 = nu[k, 3] if used[k, 3] else 0.0
+        x0, x1, x2, x3 = ldl_solve4(lo, di, b0, b1, b2, b3)
+        total += b0 * x0 + b1 * x1 + b2 * x2 + b3 * x3
+        for i in range(4):
+            total -= math.log(dinv[i])
+    return total, rows
 
 
 def _hessian(cost: Callable[[Array], float], x: Array, steps: Array) -> Array:

@@ -379,7 +379,8 @@ class PaperEKF:
         t, u_all, _, z_all, avail = self.filter_inputs(recording)
         inputs = EkfInputs(_own(t, np.float64), _own(u_all, np.float64),
                            _own(z_all, np.float64), _own(avail, np.bool_))
-        out = EkfOutputs.empty(t.size, True)
+        # S of every sample, not P: the loop stores what an output array has rows for
+        out = EkfOutputs.empty(t.size, True)._replace(covariance=np.empty((0, 8, 8)))
         ekf_loop(t.size, EkfMode.before_start(), FilterState.zeros(), inputs, self._params,
                  EkfWork.empty(), out)
         return out.innovation, out.innovation_cov, out.used
