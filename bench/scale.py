@@ -3,7 +3,7 @@ overhead per task, and a batch of 1 000 short logs. Prints every figure and rati
 this run, with the machine and its load.
 
 Run:  python bench/scale.py [--quick] [--method ekf] [--repeat 5] [--keep DIR]
-                            [--campaign-only | --long-only]
+                            [--campaign-only | --long-only | --memory]
 
 * Long logs (default 24 logs of 5 min at 100 Hz; ``--quick`` 8 of 1 min): the serial path
   (``sideslip.estimate_to_file`` on each log in turn, in this process, warm, with
@@ -28,6 +28,11 @@ Run:  python bench/scale.py [--quick] [--method ekf] [--repeat 5] [--keep DIR]
 * The logs are the truth simulator's paper-sine maneuver (4 seeds, cycled), sensor channels
   only, written as Parquet; the results as Parquet. Wall time on a shared machine counts the
   other load too: the load average is printed before and after.
+
+* ``--memory`` (alone): the peak RSS of a worker running a 1-hour 100 Hz log (bench/throughput's
+  log), before and after, beside ``sideslip estimate`` on the same log in a subprocess
+  (``/usr/bin/time -v``'s maximum resident set) and a bare interpreter with sideslip's imports:
+  what a task adds to its worker against what the CLI needs for the same log.
 
 Floors (issue 20): 2 workers >= 1.8x one worker; overhead <= 5 % for logs of a minute or more;
 the 1 000-log batch finishes with its summary complete; so does the campaign of >= 500 runs.
@@ -172,6 +177,53 @@ def run_campaign(folder: Path, seeds: int) -> None:
           + ", ".join(f"{k} {v:.3f}" for k, v in means.items()))
 
 
+def _rss_kb() -> tuple[float, float]:
+    """(resident set now, its peak so far) [kB] of the process it runs in."""
+    import resource
+
+    import psutil
+
+    return psutil.Process().memory_info().rss / 1e3, resource.getrusage(
+        resource.RUSAGE_SELF).ru_maxrss
+
+
+def memory(base: Path, method: str) -> None:
+    """``--memory`` (module docstring)."""
+    import subprocess
+    import sys
+
+    import sideslip
+    from sideslip.io.tables import write_recording
+    from sideslip.scale.batch_run import connect
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import throughput
+
+    base.mkdir(parents=True, exist_ok=True)
+    hour = base / "hour.parquet"
+    write_recording(throughput.long_recording(1.0).without_truth(), hour)
+    short, _ = write_logs(base / "warm", 1, 60.0)
+    with connect(workers=1) as client:
+        sideslip.batch([str(short[0])], base / "warm-out", method=method, client=client)
+        before = next(iter(client.run(_rss_kb).values()))[0]
+        summary = sideslip.batch([str(hour)], base / "out", method=method, client=client)
+        after = next(iter(client.run(_rss_kb).values()))[1]
+    print(f"\n1-hour log, {method}: the warm worker's RSS {before / 1e3:.0f} MB, its peak "
+          f"after the log {after / 1e3:.0f} MB: the task added at most "
+          f"{(after - before) / 1e3:.0f} MB ({summary['status'].iloc[0]})")
+
+    def peak(args: list[str]) -> float:
+        run = subprocess.run(["/usr/bin/time", "-f", "%M", *args], capture_output=True,
+                             text=True, check=True)
+        return float(run.stderr.strip().splitlines()[-1]) / 1e3
+
+    cli = peak([sys.executable, "-m", "sideslip", "estimate", str(hour), "--method", method,
+                "--out", str(base / "cli.parquet"), "--quiet"])
+    bare = peak([sys.executable, "-c", "import sideslip.api, sideslip.estimators, pyarrow"])
+    print(f"  sideslip estimate on it: peak RSS {cli:.0f} MB, {cli - bare:.0f} MB beyond the "
+          f"imports' {bare:.0f} MB")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="8 one-minute logs, 100 short logs")
@@ -180,6 +232,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=5, help="rounds of the long logs, the "
                     "three paths taking turns (default 5)")
     ap.add_argument("--campaign-only", action="store_true", help="only the campaign")
+    ap.add_argument("--memory", action="store_true", help="only the memory of a 1-hour log")
     ap.add_argument("--long-only", action="store_true", help="only the long logs (e.g. for "
                     "the default method: --method robust --quick --long-only)")
     args = ap.parse_args(argv)
@@ -195,6 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.campaign_only:
             run_campaign(base / "campaign", 2 if args.quick else 10)
+            return 0
+        if args.memory:
+            memory(base / "memory", args.method)
             return 0
         logs, n = write_logs(base / "long", n_long, long_s)
         samples = n * len(logs)
