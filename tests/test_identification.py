@@ -15,7 +15,7 @@ import sideslip
 from cli_runner import cli_runner
 from sideslip.cli import app
 from sideslip.estimators import PaperEKF
-from sideslip.identification import identify, innovation_cost
+from sideslip.identification import Identified, identify, innovation_cost
 from sideslip.params import NoiseSpec, load_vehicle
 
 PUNTO = load_vehicle("punto")
@@ -75,10 +75,16 @@ def lane_change() -> sideslip.Recording:
     return sideslip.simulate("lane-change", seed=0)
 
 
-def test_stiffness_recovered_from_a_start_30_percent_off(lane_change) -> None:
+@pytest.fixture(scope="module")
+def fit_off(lane_change) -> Identified:  # type: ignore[no-untyped-def]
+    """identify on the lane change from a start file front +30 %, rear -30 %."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        found = identify(lane_change, _off(PUNTO, 1.3, 0.7))
+        return identify(lane_change, _off(PUNTO, 1.3, 0.7))
+
+
+def test_stiffness_recovered_from_a_start_30_percent_off(lane_change, fit_off) -> None:
+    found = fit_off
     t = PUNTO.tires
     assert found.determined["cornering_stiffness_front"]
     assert found.determined["cornering_stiffness_rear"]
@@ -143,3 +149,49 @@ def test_the_innovations_are_the_runs(lane_change) -> None:
     np.testing.assert_array_equal(nu, est.extras["innovations"])
     np.testing.assert_array_equal(s, est.extras["innovation_cov"])
     np.testing.assert_array_equal(used, est.extras["used"])
+
+
+def test_the_report_of_a_fit_shows_the_values_and_both_files_beta(
+        tmp_path: Path, lane_change, fit_off) -> None:  # type: ignore[no-untyped-def]
+    import base64
+    import re
+
+    from sideslip.identify_report import identify_report
+
+    start = _off(PUNTO, 1.3, 0.7)
+    page = identify_report(lane_change, start, fit_off, tmp_path / "fit.html").read_text()
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", page)
+    row = cells[cells.index("C_α front"):][:6]
+    assert float(row[2]) == pytest.approx(start.tires.cornering_stiffness_front, rel=1e-3)
+    assert float(row[3].split(" ± ")[0]) == pytest.approx(
+        fit_off.values["cornering_stiffness_front"], rel=1e-3)
+    assert row[5] == "determined"
+    relax = cells[cells.index("relaxation length σ"):][:6]
+    assert relax[5].startswith("not determined: ")
+    # the scores: each file's beta RMSE as the test computes it from sideslip.estimate
+    truth = lane_change["true_beta"]
+    given = sideslip.estimate(lane_change, vehicle=start, method="ekf")
+    fitted = sideslip.estimate(lane_change.with_channels(
+        {"steer": lane_change["steer"] - fit_off.steer_offset}), vehicle=fit_off.vehicle,
+        method="ekf")
+    both = given.valid & fitted.valid
+
+    def rmse(e: sideslip.Estimates) -> float:
+        return float(np.degrees(np.sqrt(np.mean((e["beta"][both] - truth[both]) ** 2))))
+
+    shown = {cells[i]: float(cells[i + 1]) for i, c in enumerate(cells)
+             if c in ("given file", "identified file")}
+    assert shown["given file"] == pytest.approx(rmse(given), abs=1e-3)
+    assert shown["identified file"] == pytest.approx(rmse(fitted), abs=1e-3)
+    assert shown["identified file"] < shown["given file"]
+    images = re.findall(r'src="data:image/png;base64,([^"]+)"', page)
+    assert len(images) == 1 and base64.b64decode(images[0])[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_cli_report_must_be_html(tmp_path: Path, lane_change) -> None:
+    log = tmp_path / "log.csv"
+    lane_change.without_truth().to_pandas().to_csv(log, index=False)
+    bad = runner.invoke(app, ["identify", str(log), "--out", str(tmp_path / "car.toml"),
+                              "--report", str(tmp_path / "fit.pdf")])
+    assert bad.exit_code == 2 and "must end in .html" in bad.output
+    assert not (tmp_path / "car.toml").exists()  # refused before anything runs

@@ -332,6 +332,9 @@ def identify(
     out: Path = typer.Option(Path("identified.toml"), help="The identified vehicle TOML."),
     channels: Path | None = typer.Option(None, "--channels",
                                          help="Channel map TOML (docs/logs.md)."),
+    report: Path | None = typer.Option(None, "--report", help="Also an HTML page of the fit: "
+                                       "the values with their intervals, beta with the given "
+                                       "and the identified file."),
     quiet: bool = typer.Option(False, "--quiet", help="No summary."),
 ) -> None:
     """Fit cornering stiffness, relaxation length and steer offset to a log (docs/identify.md)."""
@@ -344,15 +347,22 @@ def identify(
 
     if out.suffix.lower() != ".toml":
         raise SideslipError(f"{out}: the identified vehicle file must end in .toml")
+    if report is not None and report.suffix.lower() not in (".html", ".htm"):
+        raise SideslipError(f"{report}: report must end in .html")
     rec = _read_log(log, channels, quiet)
+    start = load_vehicle(vehicle)
     with _numba_without_blas():
-        found = fit(rec, load_vehicle(vehicle))
+        found = fit(rec, start)
     text = found.to_toml()
 
     def write(path: Path) -> None:
         path.write_text(text, encoding="utf-8")
 
     write_atomic(out, write)
+    if report is not None:
+        from sideslip.identify_report import identify_report
+
+        identify_report(rec, start, found, report)
     if quiet:
         return
     for name in PARAMETERS:
@@ -361,7 +371,7 @@ def identify(
                  if name == "steer_offset" else f"{value:.4g} +- {2 * std:.2g}")
         typer.echo(f"{name}: {shown}" + ("" if found.determined[name] else
                                           f"  (not identified: {found.reasons[name]})"))
-    typer.echo(f"wrote {out}")
+    typer.echo(f"wrote {out}" + (f" and {report}" if report is not None else ""))
 
 
 def _read_log(log: Path, channels: Path | None, quiet: bool) -> Any:

@@ -43,7 +43,8 @@ if TYPE_CHECKING:
 
 _DPI = 96
 
-_CSS = """
+#: The style sheet of every page.
+PAGE_CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;max-width:60rem;
 margin:2rem auto;padding:0 1rem;color:#222}
 h1{font-size:1.5rem}h2{font-size:1.15rem;margin-top:2rem;border-bottom:1px solid #ddd}
@@ -54,7 +55,8 @@ figure{margin:1rem 0}img{max-width:100%;height:auto}.warn{color:#a40}
 """
 
 
-def _png(fig: Figure) -> str:
+def png_data(fig: Figure) -> str:
+    """``fig`` as a base64 PNG (for an ``<img src="data:image/png;base64,...">``), closed."""
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
@@ -75,7 +77,8 @@ _FIGURES: list[tuple[str, bool, Callable[[FigureData], Figure]]] = [
 ]
 
 
-def _table(rows: list[list[str]], head: list[str], numeric: set[int] | None = None) -> str:
+def html_table(rows: list[list[str]], head: list[str], numeric: set[int] | None = None) -> str:
+    """An HTML table of text cells (escaped); the columns in ``numeric`` right-aligned."""
     numeric = numeric or set()
     th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
     body = "".join(
@@ -98,13 +101,13 @@ def _summary(rec: Recording, data: FigureData) -> str:
         ["vehicle", str(data.metadata.get("vehicle", ""))],
         ["method", data.method],
     ]
-    out = [_table(rows, ["", ""])]
+    out = [html_table(rows, ["", ""])]
     info = meta.get("input")
     if info:
         ch_rows = [[name, str(i.get("source", "")), str(i.get("samples", "")),
                     f"{i.get('rate_hz', 0.0):.4g}", f"{i.get('gap_threshold_s', 0.0):.3g}",
                     str(i.get("gap_samples", 0))] for name, i in info.items()]
-        out.append("<h3>Channels</h3>" + _table(
+        out.append("<h3>Channels</h3>" + html_table(
             ch_rows, ["channel", "source", "samples", "rate [Hz]", "gap threshold [s]",
                       "samples in a gap"], {2, 3, 4, 5}))
     for key, label in (("warnings", "Warnings"), ("notes", "Notes")):
@@ -118,13 +121,13 @@ def _summary(rec: Recording, data: FigureData) -> str:
 
 def _metrics_html(metrics: Metrics) -> str:
     rows = [[k, f"{v:.4g}"] for k, v in metrics.values.items()]
-    out = _table(rows, ["metric", "value"], {1})
+    out = html_table(rows, ["metric", "value"], {1})
     if metrics.baselines:
         base = [[str(metrics.info.get("method", "estimate")),
                  f"{metrics['beta_rmse_deg']:.3f}", f"{metrics['beta_max_deg']:.3f}"]]
         base += [[n, f"{b['beta_rmse_deg']:.3f}", f"{b['beta_max_deg']:.3f}"]
                  for n, b in metrics.baselines.items()]
-        out += "<h3>β: estimator vs baselines (same samples)</h3>" + _table(
+        out += "<h3>β: estimator vs baselines (same samples)</h3>" + html_table(
             base, ["β from", "RMSE [deg]", "max |error| [deg]"], {1, 2})
     return out
 
@@ -157,7 +160,7 @@ def _page(recording: Recording, data: FigureData, metrics: Metrics | None,
     name = title or f"sideslip report: {Path(recording.source).name}"
     parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8>"
              f"<meta name=viewport content='width=device-width,initial-scale=1'>"
-             f"<title>{html.escape(name)}</title><style>{_CSS}</style></head><body>",
+             f"<title>{html.escape(name)}</title><style>{PAGE_CSS}</style></head><body>",
              f"<h1>{html.escape(name)}</h1>",
              f"<p>Estimated with the <b>{html.escape(data.method)}</b> method on the "
              f"<b>{html.escape(str(data.metadata.get('vehicle', '')))}</b> vehicle.</p>",
@@ -168,12 +171,13 @@ def _page(recording: Recording, data: FigureData, metrics: Metrics | None,
         alt = html.escape(caption, quote=True)
         head = f"{caption}, {data.method}" if estimated else caption
         parts.append(f"<h2>{html.escape(head)}</h2><figure><img alt=\"{alt}\" "
-                     f"src=\"data:image/png;base64,{_png(draw(data))}\"></figure>")
+                     f"src=\"data:image/png;base64,{png_data(draw(data))}\"></figure>")
     parts.append("</body></html>")
     return "\n".join(parts)
 
 
-def _write_page(page: str, path: str | Path) -> Path:
+def write_page(page: str, path: str | Path) -> Path:
+    """Write an HTML page atomically; return its path."""
     path = Path(path)
 
     def write(tmp: Path) -> None:
@@ -190,7 +194,7 @@ def write_report(recording: Recording, estimates: Estimates, path: str | Path, *
     For a long log, :func:`estimate_report` makes the same page without holding the
     whole-log estimates.
     """
-    return _write_page(render_report(recording, estimates, metrics=metrics, title=title), path)
+    return write_page(render_report(recording, estimates, metrics=metrics, title=title), path)
 
 
 #: A recording with truth of at most this many samples is estimated in one piece by
@@ -265,7 +269,7 @@ def estimate_report(recording: Recording, path: str | Path,
         if progress is not None:
             progress(n)
     metrics = kept.evaluate(data.metadata) if kept is not None else None
-    page = _write_page(_page(recording, data, metrics, title), path)
+    page = write_page(_page(recording, data, metrics, title), path)
     return WrittenReport(page, data.samples, data.valid, data.metadata)
 
 
