@@ -114,6 +114,14 @@ def test_a_log_with_a_speed_channel_and_no_pose() -> None:
     plain = rec.select(keep).with_channels({"vx": vx})
     found = noise_from_log(plain)
     assert found.vx_std == pytest.approx(0.03, rel=0.1)
+    # the filters' R for the channel is the log's level (not a constant of the filter)
+    assert found.spec.speed_std == found.vx_std and "speed_std" in found.estimated
+    from sideslip.estimators import EkfConfig, PaperEKF
+
+    r = PaperEKF("punto", found.spec, vx_source="vx").measurement_cov
+    assert r[1, 1] == pytest.approx(found.vx_std**2 + EkfConfig().vx_floor**2, rel=1e-12)
+    est = sideslip.estimate(plain, method="ekf")
+    assert est.metadata["noise"]["speed_std"] == pytest.approx(found.vx_std, rel=1e-12)
     assert "position_std" not in found.estimated and "wheel_speed_std" not in found.estimated
     assert found.spec.position_std == NoiseSpec().position_std
 

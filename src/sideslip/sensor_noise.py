@@ -212,6 +212,8 @@ def noise_from_log(recording: Recording, base: NoiseSpec | None = None) -> LogNo
         if found:
             changes[name] = math.sqrt(sum(s * s for s in found) / len(found))
     vx_std = math.nan
-    if "vx" in recording:
+    if "vx" in recording and "vx" not in derived:
         vx_std = levels["vx"] = _channel_std(recording, "vx")
+        if math.isfinite(vx_std):
+            changes["speed_std"] = vx_std
     return LogNoise(replace(base, **changes), levels, tuple(changes), vx_std)

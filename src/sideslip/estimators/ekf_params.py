@@ -100,8 +100,6 @@ class EkfConfig:
         Process noise on each Fy as a fraction of mu Fz per sqrt(s) [1/sqrt(s)].
     yaw_rate_floor, vx_floor, accel_floor : float
         Model-output floors added in quadrature to the sensor noise in R [rad/s], [m/s], [m/s^2].
-    vx_channel_std : float
-        std of a direct ``vx`` channel, used when the log has no wheel speeds [m/s].
     full_covariance_max_samples : int
         ``run`` stores the per-sample ``covariance`` (n, 8, 8) and ``innovation_cov`` (n, 4, 4)
         extras only for recordings of at most this many samples (640 B per sample; a 1-hour
@@ -119,7 +117,6 @@ class EkfConfig:
     yaw_rate_floor: float = math.radians(0.05)
     vx_floor: float = 0.01
     accel_floor: float = 0.05
-    vx_channel_std: float = 0.05
     full_covariance_max_samples: int = 100_000
 
     def __post_init__(self) -> None:
@@ -206,11 +203,12 @@ def policy_parameters(config: EkfConfig) -> PolicyParams:
                         max_blind_time=config.max_blind_time)
 
 
-def vx_std(vehicle: VehicleParams, noise: NoiseSpec, config: EkfConfig, vx_source: str) -> float:
-    """std of the measured Vx [m/s]: from the wheel speeds (Eq 5) or ``vx_channel_std``."""
+def vx_std(vehicle: VehicleParams, noise: NoiseSpec, vx_source: str) -> float:
+    """std of the measured Vx [m/s]: from the wheel speeds (Eq 5) or, for a direct ``vx``
+    channel, the noise's ``speed_std``."""
     if vx_source not in VX_SOURCES:
         raise SideslipError(f"vx_source must be 'wheels' or 'vx', got {vx_source!r}")
-    return wheel_speed_vx_std(noise, vehicle) if vx_source == "wheels" else config.vx_channel_std
+    return wheel_speed_vx_std(noise, vehicle) if vx_source == "wheels" else noise.speed_std
 
 
 class NoiseMatrices(NamedTuple):
@@ -226,7 +224,7 @@ def noise_matrices(vehicle: VehicleParams, noise: NoiseSpec, config: EkfConfig,
                    vx_source: str = "wheels") -> NoiseMatrices:
     """R, P_0 and Q's intensities for a vehicle, sensor specification and configuration."""
     cfg = config
-    std = vx_std(vehicle, noise, cfg, vx_source)
+    std = vx_std(vehicle, noise, vx_source)
     r = measurement_noise(noise, std, yaw_rate_floor=cfg.yaw_rate_floor, vx_floor=cfg.vx_floor,
                           accel_floor=cfg.accel_floor)
     p0 = initial_covariance(vehicle, noise, std, yaw_rate_floor=cfg.yaw_rate_floor,

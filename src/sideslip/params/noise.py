@@ -62,6 +62,11 @@ class NoiseSpec:
     front_wheel_speeds : bool
         False leaves out the front wheel-speed channels (``omega_fl``, ``omega_fr``), as on a
         car that reports only the rear (non-driven) wheels (default True).
+    speed_std : float
+        White noise on a direct speed channel ``vx`` [m/s] (a vehicle-speed signal on the bus,
+        an optical sensor, an INS), the filters' R for it when a log has no wheel speeds; 0.05
+        m/s, the order of a bus speed signal's resolution. The simulator records wheel speeds,
+        not ``vx``: it does not use this field.
     """
 
     accel_std: float = 1.0
@@ -82,10 +87,11 @@ class NoiseSpec:
     imu_position_z: float = 0.0
     wheel_speed_relative_std: float = 0.0
     front_wheel_speeds: bool = True
+    speed_std: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("accel_std", "gyro_std", "steer_std", "wheel_speed_std", "position_std",
-                     "heading_std", "gnss_rate", "wheel_speed_relative_std"):
+                     "heading_std", "gnss_rate", "wheel_speed_relative_std", "speed_std"):
             check_positive("noise", name, getattr(self, name), allow_zero=True)
         for name in ("accel_bias_x", "accel_bias_y", "gyro_bias", "steer_bias",
                      "imu_position_x", "imu_position_y", "imu_position_z"):
