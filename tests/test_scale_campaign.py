@@ -44,9 +44,10 @@ def serial(config: Path) -> pd.DataFrame:
 
 
 def test_the_table_has_a_row_per_run_and_estimator(serial: pd.DataFrame) -> None:
-    # 2 truths x 2 sensors = 4 runs; the method and the three baselines each
-    assert len(serial) == 16
-    assert set(serial["estimator"]) == {"ekf", "zero", "linear_steer", "linear_yaw_rate"}
+    # 2 truths x 2 sensors = 4 runs; the method and the four baselines each
+    assert len(serial) == 20
+    assert set(serial["estimator"]) == {"ekf", "zero", "linear_steer", "linear_yaw_rate",
+                                        "kinematic"}
     assert (serial["error"] == "").all()
     ekf = serial[serial["estimator"] == "ekf"].set_index(["truth", "sensors"])
     zero = serial[serial["estimator"] == "zero"].set_index(["truth", "sensors"])
@@ -57,7 +58,7 @@ def test_the_table_has_a_row_per_run_and_estimator(serial: pd.DataFrame) -> None
             > 1.5 * ekf.loc[("nominal", "default"), "beta_rmse_deg"])
     assert ekf["coverage_2sigma"].between(0.0, 1.0).all()
     table = summary(serial)
-    assert len(table) == 16 and "beta_rmse_deg" in table
+    assert len(table) == 20 and "beta_rmse_deg" in table
 
 
 def test_a_local_cluster_gives_the_serial_table(config: Path, serial: pd.DataFrame) -> None:
@@ -91,7 +92,7 @@ def test_cli_runs_a_campaign_here(tmp_path: Path, config: Path, serial: pd.DataF
     out = tmp_path / "out"
     result = runner.invoke(app, ["campaign", str(config), "--out", str(out), "--workers", "0"])
     assert result.exit_code == 0, result.output
-    assert "4 runs, 16 rows" in result.output
+    assert "4 runs, 20 rows" in result.output
     written = pd.read_parquet(out / "campaign.parquet")
     pd.testing.assert_frame_equal(written.drop(columns="seconds"),
                                   serial.drop(columns="seconds"), check_dtype=False)

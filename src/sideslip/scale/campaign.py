@@ -2,21 +2,30 @@
 simulated and estimated by every method, scored against its truth (``sideslip campaign``,
 :func:`campaign`).
 
-A campaign is a TOML file::
+A campaign is a TOML file (docs/scale.md, "Campaigns"; bench/campaigns/ has two grids)::
 
     [campaign]
     maneuvers = ["paper-sine", "lane-change"]   # default: every built-in maneuver
     vehicles = ["punto", "suv"]                 # presets or vehicle files
     seeds = 5                                   # 0..4, or a list [0, 3, 7]
-    methods = ["ekf", "robust"]                 # default: every method
+    methods = ["ekf", "robust", "robust-nognss"]  # default: every method and variant
+    combine = "product"                         # or "one-at-a-time" (below)
+    baselines = ["zero", "kinematic"]           # default: all four (BASELINES)
+
+    [method."robust-nognss"]                    # a method on the log without some channels
+    method = "robust"
+    drop = ["pos_x", "pos_y", "heading"]
 
     [truth.nominal]                             # the truth is the vehicle file itself
 
     [truth."stiffness x0.7"]                    # factors on the file's values
     tires = { cornering_stiffness_front = 0.7, cornering_stiffness_rear = 0.7 }
 
-    [truth."heavier"]
-    body = { mass = 1.15, yaw_inertia = 1.15 }
+    [truth."friction 0.5"]                      # values of the file's fields (SI)
+    set = { tires = { friction = 0.5 } }
+
+    [truth."brush tire"]                        # the truth simulator's own options
+    simulator = { tire_family = "brush" }       # (TruthParams fields)
 
     [sensors.default]                           # the simulator's default sensors
 
@@ -24,184 +33,92 @@ A campaign is a TOML file::
     scale = { accel_std = 4.0 }                 # factors on NoiseSpec fields
     set = { steer_bias = 0.0087 }               # values of NoiseSpec fields (SI)
 
-Each run simulates the truth (the vehicle with the truth's factors, the sensors' NoiseSpec),
-strips the recording's noise metadata (a user's log does not carry it) and estimates it with
+``combine = "product"`` runs every truth with every sensors variant; ``"one-at-a-time"`` runs
+the first truth with the first sensors (the reference), then each other truth with the first
+sensors and each other sensors variant with the first truth.
+
+Each run simulates the truth (the vehicle with the truth's factors and values, the simulator
+options on :meth:`sideslip.sim.TruthParams.for_vehicle`, the sensors' NoiseSpec), strips the
+recording's noise metadata (a user's log does not carry it) and estimates it with
 :func:`sideslip.estimate` given the *nominal* file, as a user would. Every method and baseline
-(beta = 0, the linear steady state from steer and from yaw rate) is scored on the samples
-where every method is valid: beta RMSE and max error [deg], the share inside +-2 beta_std and
-the NEES. The result is one tidy table, a row per run and estimator.
+(:data:`BASELINES`) is scored on the samples where every method is valid (a baseline also
+where it is defined itself): beta RMSE and max error [deg], the share inside +-2 beta_std and
+the NEES. Per run the table also holds the truth's peak |beta| [deg] and whether it went
+beyond the limit of grip (:func:`beyond_limit`). The result is one tidy table, a row per run
+and estimator.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from sideslip.errors import SideslipError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+from sideslip.scale.campaign_config import (
+    BASELINES,
+    Campaign,
+    MethodRun,
+    Run,
+    Variant,
+    load_campaign,
+    setup,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
     from distributed import Client
 
-#: The baselines every run is scored with (:func:`sideslip.metrics.baseline_betas`).
-BASELINES = ("zero", "linear_steer", "linear_yaw_rate")
+    from sideslip.recording import Recording
+
 #: The columns of the tidy table.
-COLUMNS = ("maneuver", "vehicle", "truth", "sensors", "seed", "estimator", "samples",
-           "beta_rmse_deg", "beta_max_deg", "coverage_2sigma", "nees", "valid_fraction",
-           "seconds", "error")
+COLUMNS = ("maneuver", "vehicle", "truth", "sensors", "seed", "peak_beta_deg", "beyond_limit",
+           "estimator", "samples", "beta_rmse_deg", "beta_max_deg", "coverage_2sigma", "nees",
+           "valid_fraction", "seconds", "error")
 #: The table's file in the output folder.
 TABLE_NAME = "campaign.parquet"
+#: Beyond the limit of grip: the truth's |beta| above this [rad] ...
+LIMIT_BETA = math.radians(10.0)
+#: ... or an axle's lateral force at this share of mu times its load ...
+LIMIT_FRICTION_USE = 0.95
+#: ... for longer than this in total [s].
+LIMIT_TIME = 0.2
 
 
-@dataclass(frozen=True, slots=True)
-class Variant:
-    """A named change of the truth's vehicle (factors per section) or of the sensors."""
-
-    name: str
-    factors: dict[str, dict[str, float]] = field(default_factory=dict)
-    values: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True, slots=True)
-class Campaign:
-    """A campaign (module docstring)."""
-
-    maneuvers: tuple[str, ...]
-    vehicles: tuple[str, ...]
-    seeds: tuple[int, ...]
-    methods: tuple[str, ...]
-    truths: tuple[Variant, ...]
-    sensors: tuple[Variant, ...]
-
-    def runs(self) -> list[tuple[str, str, Variant, Variant, int]]:
-        """Every (maneuver, vehicle, truth, sensors, seed), in table order."""
-        return [(m, v, t, s, seed) for m in self.maneuvers for v in self.vehicles
-                for t in self.truths for s in self.sensors for seed in self.seeds]
+def beyond_limit(rec: Recording, friction: float) -> bool:
+    """True when the truth of ``rec`` left the grip: its |beta| exceeds :data:`LIMIT_BETA`, or
+    an axle's |Fy| reaches :data:`LIMIT_FRICTION_USE` of ``friction`` (the truth's mu) times
+    its load for more than :data:`LIMIT_TIME` in total."""
+    if np.max(np.abs(rec["true_beta"])) > LIMIT_BETA:
+        return True
+    dt = float(np.median(np.diff(rec.t)))
+    for pair in (("fl", "fr"), ("rl", "rr")):
+        fy = np.abs(sum(rec[f"true_fy_{w}"] for w in pair))
+        fz = sum(rec[f"true_fz_{w}"] for w in pair)
+        if np.sum(fy >= LIMIT_FRICTION_USE * friction * fz) * dt > LIMIT_TIME:
+            return True
+    return False
 
 
-def _names(value: Any, key: str, where: str) -> tuple[str, ...]:
-    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
-        raise SideslipError(f"{where}: [campaign] {key} must be a non-empty list of names")
-    return tuple(value)
-
-
-def _factors(table: Any, name: str, allowed: Sequence[str], where: str
-             ) -> dict[str, dict[str, float]]:
-    out: dict[str, dict[str, float]] = {}
-    for section in allowed:
-        given = table.get(section, {})
-        if not isinstance(given, dict):
-            raise SideslipError(f"{where}: [{name}] {section} must be a table of factors")
-        for key, factor in given.items():
-            if isinstance(factor, bool) or not isinstance(factor, (int, float)) or \
-                    not math.isfinite(factor) or factor <= 0:
-                raise SideslipError(f"{where}: [{name}] {section}.{key} must be a factor > 0, "
-                                    f"got {factor!r}")
-        out[section] = {k: float(v) for k, v in given.items()}
+def _score(err: np.ndarray, std: np.ndarray | None) -> dict[str, float]:
+    """RMSE and max of a beta error [rad -> deg]; coverage and NEES given its std [rad]."""
+    if not err.size:
+        return {}
+    out = {"beta_rmse_deg": float(np.degrees(np.sqrt(np.mean(err**2)))),
+           "beta_max_deg": float(np.degrees(np.max(np.abs(err))))}
+    if std is not None:
+        std = np.maximum(std, 1e-12)  # a zero std is a sample outside any interval
+        out["coverage_2sigma"] = float(np.mean(np.abs(err) <= 2.0 * std))
+        out["nees"] = float(np.mean((err / std) ** 2))
     return out
 
 
-def load_campaign(path: str | Path) -> Campaign:
-    """Read a campaign file (module docstring); a one-line error names the file and the key."""
-    import sideslip.sim
-    from sideslip.methods import REGISTRY
-
-    where = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SideslipError(f"{where}: cannot read the campaign ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SideslipError(f"{where}: not valid TOML ({exc})") from None
-    unknown = sorted(set(data) - {"campaign", "truth", "sensors"})
-    if unknown:
-        raise SideslipError(f"{where}: unknown table [{unknown[0]}] (known: campaign, truth, "
-                            "sensors)")
-    head = data.get("campaign", {})
-    bad = sorted(set(head) - {"maneuvers", "vehicles", "seeds", "methods"})
-    if bad:
-        raise SideslipError(f"{where}: [campaign] unknown key '{bad[0]}'")
-    maneuvers = _names(head.get("maneuvers", list(sideslip.sim.MANEUVERS)), "maneuvers", where)
-    for m in maneuvers:
-        if m not in sideslip.sim.MANEUVERS:
-            raise SideslipError(f"{where}: [campaign] unknown maneuver '{m}' (known: "
-                                f"{', '.join(sideslip.sim.MANEUVERS)})")
-    methods = _names(head.get("methods", list(REGISTRY)), "methods", where)
-    for m in methods:
-        if m not in REGISTRY:
-            raise SideslipError(f"{where}: [campaign] unknown method '{m}' (known: "
-                                f"{', '.join(REGISTRY)})")
-    seeds_given = head.get("seeds", 1)
-    if isinstance(seeds_given, int) and not isinstance(seeds_given, bool) and seeds_given > 0:
-        seeds = tuple(range(seeds_given))
-    elif isinstance(seeds_given, list) and seeds_given and all(
-            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds_given):
-        seeds = tuple(seeds_given)
-    else:
-        raise SideslipError(f"{where}: [campaign] seeds must be a count > 0 or a list of "
-                            f"seeds >= 0, got {seeds_given!r}")
-    truths = tuple(Variant(name, _factors(t, f"truth.{name}", ("body", "tires"), where))
-                   for name, t in data.get("truth", {"nominal": {}}).items())
-    sensors = []
-    for name, s in data.get("sensors", {"default": {}}).items():
-        extra = sorted(set(s) - {"scale", "set"})
-        if extra:
-            raise SideslipError(f"{where}: [sensors.{name}] unknown key '{extra[0]}' (known: "
-                                "scale, set)")
-        values = s.get("set", {})
-        if not isinstance(values, dict):
-            raise SideslipError(f"{where}: [sensors.{name}] set must be a table of values")
-        sensors.append(Variant(name, _factors(s, f"sensors.{name}", ("scale",), where),
-                               dict(values)))
-    campaign_ = Campaign(maneuvers, _names(head.get("vehicles", ["punto"]), "vehicles", where),
-                         seeds, methods, truths, tuple(sensors))
-    # every vehicle and variant is checked once before anything is submitted
-    for vehicle in campaign_.vehicles:
-        for truth in campaign_.truths:
-            for sensor in campaign_.sensors:
-                _setup((campaign_.maneuvers[0], vehicle, truth, sensor, 0))
-    return campaign_
-
-
-def _setup(run: tuple[str, str, Variant, Variant, int]) -> tuple[Any, Any, Any]:
-    """(nominal vehicle, truth vehicle, NoiseSpec) of a run, with a clear error for a field
-    that does not exist."""
-    from sideslip.params import NoiseSpec, load_vehicle
-
-    _, vname, truth, sensors, _ = run
-    nominal = load_vehicle(vname)
-    sections = {}
-    for section, factors in truth.factors.items():
-        part = getattr(nominal, section)
-        try:
-            sections[section] = dataclasses.replace(
-                part, **{k: getattr(part, k) * f for k, f in factors.items()})
-        except (AttributeError, TypeError, ValueError) as exc:
-            raise SideslipError(f"truth '{truth.name}': {section}: {exc}") from None
-    true_vehicle = dataclasses.replace(nominal, **sections)
-    noise = NoiseSpec()
-    try:
-        scaled = {k: getattr(noise, k) * f for k, f in sensors.factors.get("scale", {}).items()}
-        noise = dataclasses.replace(noise, **scaled, **sensors.values)
-    except (AttributeError, TypeError, ValueError) as exc:
-        raise SideslipError(f"sensors '{sensors.name}': {exc}") from None
-    return nominal, true_vehicle, noise
-
-
-def run_one(run: tuple[str, str, Variant, Variant, int], methods: Sequence[str]
+def run_one(run: Run, methods: Sequence[MethodRun], baselines: Sequence[str] = BASELINES
             ) -> list[dict[str, Any]]:
     """Simulate one run, estimate it with every method, score methods and baselines."""
     import warnings
@@ -210,42 +127,40 @@ def run_one(run: tuple[str, str, Variant, Variant, int], methods: Sequence[str]
     from sideslip.metrics import baseline_betas
 
     maneuver, vname, truth, sensors, seed = run
-    key = {"maneuver": maneuver, "vehicle": vname, "truth": truth.name,
-           "sensors": sensors.name, "seed": seed}
-    nominal, true_vehicle, noise = _setup(run)
+    key: dict[str, Any] = {"maneuver": maneuver, "vehicle": vname, "truth": truth.name,
+                           "sensors": sensors.name, "seed": seed}
+    nominal, true_vehicle, params, noise = setup(run)
     try:
-        rec = sideslip.simulate(maneuver, vehicle=true_vehicle, noise=noise, seed=seed)
+        rec = sideslip.simulate(maneuver, vehicle=true_vehicle, truth=params, noise=noise,
+                                seed=seed)
     except SideslipError as exc:  # a diverged truth is a result
         return [{**key, "estimator": "truth", "error": str(exc)}]
     rec = dataclasses.replace(rec, metadata={k: v for k, v in rec.metadata.items()
                                              if k != "noise"})
     beta = rec["true_beta"]
+    key["peak_beta_deg"] = float(np.degrees(np.max(np.abs(beta))))
+    key["beyond_limit"] = beyond_limit(rec, true_vehicle.tires.friction)
     estimates, seconds = {}, {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for method in methods:
+        for m in methods:
+            told = rec.select(n for n in rec.names if n not in m.drop) if m.drop else rec
             start = time.perf_counter()
-            estimates[method] = sideslip.estimate(rec, vehicle=nominal, method=method)
-            seconds[method] = time.perf_counter() - start
+            estimates[m.name] = sideslip.estimate(told, vehicle=nominal, method=m.method)
+            seconds[m.name] = time.perf_counter() - start
     common = np.logical_and.reduce([e.valid for e in estimates.values()])
     base, defined = baseline_betas(rec, nominal)
     rows = []
-    for name in (*methods, *BASELINES):
+    for name in (*estimates, *(b for b in baselines if b in base)):
         est = estimates.get(name)
         mask = common & (defined[name] if est is None else True)
-        value = (est["beta"] if est is not None else base[name])[mask]
-        err = value - beta[mask]
+        err = ((est["beta"] if est is not None else base[name]) - beta)[mask]
         row = {**key, "estimator": name, "samples": int(mask.sum()),
-               "beta_rmse_deg": float(np.degrees(np.sqrt(np.mean(err**2))))
-               if err.size else math.nan,
-               "beta_max_deg": float(np.degrees(np.max(np.abs(err)))) if err.size else math.nan,
-               "coverage_2sigma": math.nan, "nees": math.nan, "valid_fraction": math.nan,
-               "seconds": seconds.get(name, math.nan), "error": ""}
-        if est is not None and err.size:
-            std = est["beta_std"][mask]
-            row["coverage_2sigma"] = float(np.mean(np.abs(err) <= 2.0 * std))
-            row["nees"] = float(np.mean((err / std) ** 2))
-            row["valid_fraction"] = float(np.mean(est.valid))
+               "beta_rmse_deg": math.nan, "beta_max_deg": math.nan,
+               "coverage_2sigma": math.nan, "nees": math.nan,
+               "valid_fraction": math.nan if est is None else float(np.mean(est.valid)),
+               "seconds": seconds.get(name, math.nan), "error": "",
+               **_score(err, None if est is None else est["beta_std"][mask])}
         rows.append(row)
     return rows
 
@@ -271,13 +186,15 @@ def campaign(config: str | Path | Campaign, *, client: Client | None = None,
     rows: list[dict[str, Any]] = []
     if client is None:
         for run in runs:
-            rows += run_one(run, plan.methods)
+            rows += run_one(run, plan.methods, plan.baselines)
     else:
-        futures = [client.submit(run_one, run, plan.methods, pure=False) for run in runs]
+        futures = [client.submit(run_one, run, plan.methods, plan.baselines, pure=False)
+                   for run in runs]
         for future in futures:  # in table order: the same table as the serial path
             rows += future.result()
     frame = pd.DataFrame(rows, columns=list(COLUMNS))
-    frame = frame.astype({"seed": "int64", "samples": "Int64", "error": "string"})
+    frame = frame.astype({"seed": "int64", "samples": "Int64", "beyond_limit": "boolean",
+                          "error": "string"})
     frame["error"] = frame["error"].fillna("")
     if out is not None:
         from sideslip.io.atomic import write_atomic
@@ -298,3 +215,7 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
     ok = frame[frame["error"] == ""]
     return (ok.groupby(["truth", "sensors", "estimator"], sort=False)
             [["beta_rmse_deg", "beta_max_deg", "coverage_2sigma"]].mean().reset_index())
+
+
+__all__ = ["BASELINES", "COLUMNS", "TABLE_NAME", "Campaign", "MethodRun", "Variant", "beyond_limit",
+           "campaign", "load_campaign", "run_one", "summary"]
