@@ -96,3 +96,176 @@ def test_cli_runs_a_campaign_here(tmp_path: Path, config: Path, serial: pd.DataF
     written = pd.read_parquet(out / "campaign.parquet")
     pd.testing.assert_frame_equal(written.drop(columns="seconds"),
                                   serial.drop(columns="seconds"), check_dtype=False)
+
+
+# --- the keys the robustness grids need (bench/campaigns/) --------------------------------------
+
+POSE = ["pos_x", "pos_y", "heading", "quat_w", "quat_x", "quat_y", "quat_z", "gnss_fresh"]
+GRID = f"""
+[campaign]
+maneuvers = ["lane-change"]
+vehicles = ["punto"]
+seeds = [3]
+methods = ["robust", "nopose"]
+combine = "one-at-a-time"
+
+[method.nopose]
+method = "robust"
+drop = {POSE!r}
+
+[truth.nominal]
+[truth."friction 0.3"]
+tires = {{ cornering_stiffness_front = 0.9 }}
+set = {{ tires = {{ friction = 0.3 }} }}
+[truth.brush]
+simulator = {{ tire_family = "brush" }}
+
+[sensors.default]
+[sensors."steer offset"]
+set = {{ steer_bias = 0.01 }}
+"""
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory: pytest.TempPathFactory) -> pd.DataFrame:
+    path = tmp_path_factory.mktemp("grid") / "grid.toml"
+    path.write_text(GRID)
+    return campaign(path)
+
+
+def _run(grid: pd.DataFrame, truth: str, sensors: str = "default") -> pd.DataFrame:
+    rows = grid[(grid["truth"] == truth) & (grid["sensors"] == sensors)]
+    return rows.set_index("estimator")
+
+
+def _untold(rec):  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    return dataclasses.replace(rec, metadata={k: v for k, v in rec.metadata.items()
+                                              if k != "noise"})
+
+
+def test_one_at_a_time_runs_each_variant_beside_the_reference(tmp_path: Path) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(GRID)
+    plan = load_campaign(path)
+    assert [(t.name, s.name) for t, s in plan.cells()] == [
+        ("nominal", "default"), ("friction 0.3", "default"), ("brush", "default"),
+        ("nominal", "steer offset")]
+    path.write_text(GRID.replace('combine = "one-at-a-time"', ""))
+    assert len(load_campaign(path).cells()) == 3 * 2  # the product, by default
+
+
+def test_truth_values_and_simulator_options_simulate_that_truth(grid: pd.DataFrame) -> None:
+    import dataclasses
+
+    import numpy as np
+
+    import sideslip
+    from sideslip.params import NoiseSpec, load_vehicle
+    from sideslip.sim import TruthParams
+
+    punto = load_vehicle("punto")
+    # set replaces the value, the factor still scales its own field
+    low = dataclasses.replace(punto, tires=dataclasses.replace(
+        punto.tires, friction=0.3,
+        cornering_stiffness_front=0.9 * punto.tires.cornering_stiffness_front))
+    brush = dataclasses.replace(TruthParams.for_vehicle(punto), tire_family="brush")
+    for name, kwargs in (("friction 0.3", {"vehicle": low}),
+                         ("brush", {"vehicle": punto, "truth": brush}),
+                         ("nominal", {"vehicle": punto})):
+        rec = sideslip.simulate("lane-change", seed=3, noise=NoiseSpec(), **kwargs)
+        peak = np.degrees(np.max(np.abs(rec["true_beta"])))
+        assert _run(grid, name)["peak_beta_deg"].iloc[0] == pytest.approx(peak, rel=1e-12)
+    peaks = {n: _run(grid, n)["peak_beta_deg"].iloc[0] for n in ("nominal", "brush",
+                                                                  "friction 0.3")}
+    assert len(set(peaks.values())) == 3  # three different truths
+    # mu = 0.3 takes the lane change beyond the grip; the nominal truth stays inside
+    assert _run(grid, "friction 0.3")["beyond_limit"].all()
+    assert not _run(grid, "nominal")["beyond_limit"].any()
+
+
+def test_a_method_variant_is_the_method_on_the_log_without_its_channels(
+        grid: pd.DataFrame) -> None:
+    import warnings
+
+    import numpy as np
+
+    import sideslip
+    from sideslip.estimators.kinematic import kinematic_sideslip
+
+    rec = _untold(sideslip.simulate("lane-change", seed=3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        full = sideslip.estimate(rec, "punto", "robust")
+        bare = sideslip.estimate(rec.select(n for n in rec.names if n not in POSE), "punto",
+                                 "robust")
+    assert "gnss_fresh" in rec and "beta_kinematic" in full and "beta_kinematic" not in bare
+    common = full.valid & bare.valid
+    truth = rec["true_beta"]
+    run = _run(grid, "nominal")
+    for name, est in (("robust", full), ("nopose", bare)):
+        err = (est["beta"] - truth)[common]
+        assert run.loc[name, "samples"] == common.sum()
+        assert run.loc[name, "beta_rmse_deg"] == pytest.approx(
+            np.degrees(np.sqrt(np.mean(err**2))), rel=1e-9)
+        inside = np.abs(err) <= 2.0 * est["beta_std"][common]
+        assert run.loc[name, "coverage_2sigma"] == pytest.approx(np.mean(inside))
+    assert run.loc["nopose", "beta_rmse_deg"] != run.loc["robust", "beta_rmse_deg"]
+    # the kinematic baseline (paper Eqs 19-20) of the whole log, where it is defined too
+    kin, defined = kinematic_sideslip(rec)
+    err = (kin - truth)[common & defined]
+    assert run.loc["kinematic", "samples"] == (common & defined).sum() > 0.5 * len(rec)
+    assert run.loc["kinematic", "beta_rmse_deg"] == pytest.approx(
+        np.degrees(np.sqrt(np.mean(err**2))), rel=1e-9)
+
+
+def _limit_rec(beta_deg: float, use: float, seconds: float):  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    from sideslip.recording import Recording
+
+    t = np.arange(0.0, 2.0, 0.01)
+    fz = np.full(t.size, 4000.0)
+    fy = np.where(t < seconds, use * fz, 0.0)  # each front wheel at use x mu x its load
+    channels = {"true_beta": np.where(t < 0.5, np.radians(beta_deg), 0.0),
+                **{f"true_fz_{w}": fz for w in ("fl", "fr", "rl", "rr")},
+                "true_fy_fl": fy, "true_fy_fr": fy,
+                "true_fy_rl": np.zeros(t.size), "true_fy_rr": np.zeros(t.size)}
+    return Recording(t=t, channels=channels)  # canonical units
+
+
+@pytest.mark.parametrize(("beta_deg", "use", "seconds", "beyond"), [
+    (9.0, 0.5, 2.0, False),    # inside on every count
+    (11.0, 0.5, 2.0, True),    # |beta| > 10 deg
+    (2.0, 0.96, 0.3, True),    # the front axle at 96 % of mu Fz for 0.3 s
+    (2.0, 0.96, 0.15, False),  # ... for 0.15 s only
+    (2.0, 0.94, 2.0, False),   # ... at 94 %
+])
+def test_beyond_the_limit_by_hand(beta_deg: float, use: float, seconds: float,
+                                  beyond: bool) -> None:
+    from sideslip.scale.campaign import beyond_limit
+
+    assert beyond_limit(_limit_rec(beta_deg, use, seconds), friction=1.0) is beyond
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("[truth.x]\nset = { tires = { grip = 0.5 } }\n", "truth 'x': tires"),
+    ("[truth.x]\nset = { tires = { friction = -0.5 } }\n", "truth 'x': tires"),
+    ("[truth.x]\nset = { wheels = { radius = 0.3 } }\n", "set unknown key 'wheels'"),
+    ("[truth.x]\nsimulator = { tyre = 'brush' }\n", "truth 'x': simulator"),
+    ("[truth.x]\nsimulator = { tire_family = 'fiala' }\n", "tire_family must be one of"),
+    ("[truth.x]\ncolour = 1\n", "\\[truth.x\\] unknown key 'colour'"),
+    ("[method.x]\nmethod = 'kalman'\n", "\\[method.x\\] method must be one of"),
+    ("[method.x]\nmethod = 'robust'\ndrop = ['speed']\n", "'speed' is not a sensor channel"),
+    ("[method.x]\nmethod = 'robust'\nkeep = ['ay']\n", "unknown key 'keep'"),
+    ("[campaign]\nmethods = ['x']\n", "unknown method 'x'"),
+    ("[campaign]\ncombine = 'all'\n", "combine must be one of"),
+    ("[campaign]\nbaselines = ['mean']\n", "unknown baseline 'mean'"),
+])
+def test_bad_grid_keys_are_named_on_one_line(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    with pytest.raises(SideslipError, match=message) as caught:
+        load_campaign(path)
+    assert "\n" not in str(caught.value)
