@@ -80,12 +80,25 @@ def test_a_local_cluster_gives_the_serial_table(config: Path, serial: pd.DataFra
     ("[truth.x]\ntires = { cornering_stiffness_front = -1 }\n", "must be a factor > 0"),
     ("[truth.x]\ntires = { grip = 0.5 }\n", "truth 'x': tires"),
     ("[sensors.x]\nscale = { accel = 2.0 }\n", "sensors 'x'"),
+    ("[truth.x]\nset = { tires = { grip = 0.5 } }\n", "truth 'x': tires"),
+    ("[truth.x]\nset = { tires = { friction = -0.5 } }\n", "truth 'x': tires"),
+    ("[truth.x]\nset = { wheels = { radius = 0.3 } }\n", "set unknown key 'wheels'"),
+    ("[truth.x]\nsimulator = { tyre = 'brush' }\n", "truth 'x': simulator"),
+    ("[truth.x]\nsimulator = { tire_family = 'fiala' }\n", "tire_family must be one of"),
+    ("[truth.x]\ncolour = 1\n", "\\[truth.x\\] unknown key 'colour'"),
+    ("[method.x]\nmethod = 'kalman'\n", "\\[method.x\\] method must be one of"),
+    ("[method.x]\nmethod = 'robust'\ndrop = ['speed']\n", "'speed' is not a sensor channel"),
+    ("[method.x]\nmethod = 'robust'\nkeep = ['ay']\n", "unknown key 'keep'"),
+    ("[campaign]\nmethods = ['x']\n", "unknown method 'x'"),
+    ("[campaign]\ncombine = 'all'\n", "combine must be one of"),
+    ("[campaign]\nbaselines = ['mean']\n", "unknown baseline 'mean'"),
 ])
-def test_bad_campaigns_are_named(tmp_path: Path, text: str, message: str) -> None:
+def test_bad_campaigns_are_named_on_one_line(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "c.toml"
     path.write_text(text)
-    with pytest.raises(SideslipError, match=message):
+    with pytest.raises(SideslipError, match=message) as caught:
         load_campaign(path)
+    assert "\n" not in str(caught.value)
 
 
 def test_cli_runs_a_campaign_here(tmp_path: Path, config: Path, serial: pd.DataFrame) -> None:
@@ -249,23 +262,11 @@ def test_beyond_the_limit_by_hand(beta_deg: float, use: float, seconds: float,
     assert beyond_limit(_limit_rec(beta_deg, use, seconds), friction=1.0) is beyond
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("[truth.x]\nset = { tires = { grip = 0.5 } }\n", "truth 'x': tires"),
-    ("[truth.x]\nset = { tires = { friction = -0.5 } }\n", "truth 'x': tires"),
-    ("[truth.x]\nset = { wheels = { radius = 0.3 } }\n", "set unknown key 'wheels'"),
-    ("[truth.x]\nsimulator = { tyre = 'brush' }\n", "truth 'x': simulator"),
-    ("[truth.x]\nsimulator = { tire_family = 'fiala' }\n", "tire_family must be one of"),
-    ("[truth.x]\ncolour = 1\n", "\\[truth.x\\] unknown key 'colour'"),
-    ("[method.x]\nmethod = 'kalman'\n", "\\[method.x\\] method must be one of"),
-    ("[method.x]\nmethod = 'robust'\ndrop = ['speed']\n", "'speed' is not a sensor channel"),
-    ("[method.x]\nmethod = 'robust'\nkeep = ['ay']\n", "unknown key 'keep'"),
-    ("[campaign]\nmethods = ['x']\n", "unknown method 'x'"),
-    ("[campaign]\ncombine = 'all'\n", "combine must be one of"),
-    ("[campaign]\nbaselines = ['mean']\n", "unknown baseline 'mean'"),
-])
-def test_bad_grid_keys_are_named_on_one_line(tmp_path: Path, text: str, message: str) -> None:
-    path = tmp_path / "c.toml"
-    path.write_text(text)
-    with pytest.raises(SideslipError, match=message) as caught:
-        load_campaign(path)
-    assert "\n" not in str(caught.value)
+def test_the_benchmark_grids_load() -> None:
+    bench = Path(__file__).resolve().parents[1] / "bench" / "campaigns"
+    default, structural = (load_campaign(bench / f"{n}.toml") for n in ("robustness",
+                                                                        "structural"))
+    # 7 truths; the reference, 2 truths and 24 sensors, one at a time (docs/structural.md)
+    assert (len(default.cells()), len(structural.cells())) == (7, 27)
+    assert [m.name for m in structural.methods] == ["ekf", "robust", "robust-nognss"]
+    assert default.seeds == tuple(range(5)) and structural.seeds == tuple(range(10))
