@@ -1,22 +1,22 @@
 """The robust filter's beta_std budget re-scored offline: how many cells of the robustness grid
 each variant of the budget puts inside the [85, 99] % band of +-2 sigma coverage.
 
-Run (the first lines cache the truth and the valid masks the scoring needs; seeds 15-19 are
-the ones no choice of the budget has seen, docs/robust.md, "The bank budgeted by
-hypothesis")::
+Run (seeds 15-19 are the ones no choice of the budget has seen, docs/robust.md, "The bank
+budgeted by hypothesis")::
 
-    python bench/robustness.py --seeds 15 --jobs 2
-    python bench/robustness.py --first-seed 15 --seeds 5 --jobs 2
     python bench/budget_study.py --seeds 20 --jobs 2
 
-Each run of the grid (bench/robustness.py's: maneuver x vehicle x truth file x seed) is filtered
-once by the robust default with the pose, and the terms of its beta_std budget
+Each run of the grid (bench/campaigns/robustness.toml: maneuver x vehicle x truth file x seed,
+simulated as :func:`sideslip.scale.campaign.simulate_run` does) is filtered once by the robust
+default with the pose and the noise the log shows, and the terms of its beta_std budget
 (``RobustFilter._beta_variance``; docs/robust.md, "Process noise and consistency") are stored
 per sample: the propagated variance of beta and the parts of it that the friction state, the
 whole parameter block and the bank's disagreement D explain, the bank's weight w, beta, the
 low-passed d beta/dt and correction rate, the raw correction rate, the a_y and yaw-rate
-innovations and their variances. Cache: ``$SIDESLIP_BENCH_CACHE/budget`` (robustness.py's
-cache folder), keyed by the code as robustness.py keys its own.
+innovations and their variances, with the run's valid mask (every method of the campaign
+valid, through :func:`sideslip.scale.campaign.estimate_with`) and whether it is beyond the
+limit. Cache: ``$SIDESLIP_BENCH_CACHE`` (default ``~/.cache/sideslip/budget``), keyed by a hash
+of sideslip's sources and of :func:`dump_terms`.
 
 A variant is a formula over the stored terms. It is scored as robustness.py scores ``robust``:
 per run the fraction of samples with |error| <= 2 beta_std, on the samples where ``ekf``,
@@ -46,32 +46,53 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import robustness as rb  # noqa: E402  (the benchmark next to this file)
+import robustness as rb  # noqa: E402  (the benchmark next to this file: its grid)
 
+CACHE = Path(os.environ.get("SIDESLIP_BENCH_CACHE",
+                           Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+                           / "sideslip" / "budget"))
+Run = Any  # sideslip.scale.campaign_config.Run
 Terms = dict[str, np.ndarray]
 #: a variant: the variance of beta [rad^2] (n,) from the terms of one run
 Variant = Callable[[Terms], np.ndarray]
 
 
 def terms_version() -> str:
-    """The robust default's version (robustness.py) and the code of :func:`dump_terms` (the
-    variants can change without filtering again)."""
-    h = hashlib.sha256(rb.REGISTRY["robust"][1]().encode())
-    h.update(inspect.getsource(dump_terms).encode())
+    """A hash of sideslip's sources and of :func:`dump_terms` (the variants can change without
+    filtering again)."""
+    import sideslip
+
+    h = hashlib.sha256(inspect.getsource(dump_terms).encode())
+    for path in sorted(Path(sideslip.__file__).parent.rglob("*.py")):
+        h.update(path.read_bytes())
     return h.hexdigest()[:12]
 
 
-def terms_path(run: tuple[str, str, str, int], version: str) -> Path:
-    return rb.CACHE / "budget" / rb.cache_path(run, "budget-terms", version).name
+def cell(run: Run) -> tuple[str, str, str]:
+    """(maneuver, vehicle, truth) of a run."""
+    return run[0], run[1], run[2].name
 
 
-def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, str, int]:
-    """Filter one run with the robust default and store its budget terms."""
-    run, version = job
+def terms_path(run: Run, version: str) -> Path:
+    name = "__".join((*cell(run), f"s{run[4]}", version))
+    return CACHE / ("".join(c if c.isalnum() or c in ".-" else "_" for c in name) + ".npz")
+
+
+def _save(path: Path, **arrays: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def dump_terms(job: tuple[Run, tuple[Any, ...], str]) -> Run:
+    """Filter one run with the robust default and store its budget terms, the campaign's
+    valid mask and the beyond-the-limit flag."""
+    run, methods, version = job
     path = terms_path(run, version)
     if path.exists():
         return run
-    import sideslip
+    from sideslip.errors import SideslipError
     from sideslip.estimators.beta_budget import (
         bank_spread,
         beta_gradient,
@@ -88,15 +109,19 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
     )
     from sideslip.estimators.robust_filter import RobustFilter
     from sideslip.estimators.state import Input, Output, State
-    from sideslip.params.loader import load_vehicle
-    from sideslip.params.noise import NoiseSpec
+    from sideslip.scale.campaign import beyond_limit, estimate_with, simulate_run
+    from sideslip.sensor_noise import noise_from_log
 
-    maneuver, vname, mismatch, seed = run
-    nominal = load_vehicle(vname)
-    rec = sideslip.simulate(maneuver, vehicle=rb.truth_vehicle(nominal, mismatch), seed=seed)
+    try:
+        rec, nominal, truth = simulate_run(run)
+    except SideslipError as exc:
+        _save(path, error=np.array(str(exc)))
+        return run
+    valid = np.logical_and.reduce([estimate_with(rec, nominal, m).valid for m in methods])
     cfg = RobustConfig()
-    # the benchmark's robust estimate (run_robust), and the layout and held steer it used
-    flt = RobustFilter(nominal, NoiseSpec(), cfg).for_recording(rec)
+    # the campaign's robust estimate (sideslip.estimate: the log's noise), its layout and the
+    # held steer it used
+    flt = RobustFilter(nominal, noise_from_log(rec).spec, cfg).for_recording(rec)
     est = flt.run(rec, backend="numba")
     lay, t, x = flt.layout, est.t, est.extras
     xs, ps = x["augmented_state"], x["augmented_covariance"]
@@ -107,17 +132,18 @@ def dump_terms(job: tuple[tuple[str, str, str, int], str]) -> tuple[str, str, st
                     flt.config.base.min_speed)
     corr = correction_rate(beta, raw, t, math.nan, math.nan)
     s_diag = np.einsum("nii->ni", x["innovation_cov"])
-    rb._save(path, err=beta - np.asarray(rec["true_beta"]), std=np.asarray(est["beta_std"]),
-             valid=np.asarray(est.valid, dtype=bool), beta=beta, t=t, vx=xs[:, State.VX],
-             P=np.einsum("ni,nij,nj->n", jac, ps[:, body, body], jac),
-             F=explained_variance(jac, ps[:, body, lay.log_mu], ps[:, lay.log_mu, lay.log_mu]),
-             B=explained_variance_block(jac, ps[:, body, lay.params], ps[:, lay.params,
-                                                                          lay.params]),
-             lraw=lowpass(raw, t, BETA_RATE_SMOOTHING, math.nan, math.nan),
-             lcorr=lowpass(corr, t, BETA_CORRECTION_SMOOTHING, math.nan, math.nan),
-             corr=corr, nu_ay=x["innovations"][:, Output.AY], s_ay=s_diag[:, Output.AY],
-             nu_r=x["innovations"][:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE],
-             w=w, D=bank_spread(w, jac, x["bank_difference"]))
+    _save(path, err=beta - np.asarray(rec["true_beta"]), std=np.asarray(est["beta_std"]),
+          valid=valid & est.valid, beyond=np.array(beyond_limit(rec, truth.tires.friction)),
+          beta=beta, t=t, vx=xs[:, State.VX],
+          P=np.einsum("ni,nij,nj->n", jac, ps[:, body, body], jac),
+          F=explained_variance(jac, ps[:, body, lay.log_mu], ps[:, lay.log_mu, lay.log_mu]),
+          B=explained_variance_block(jac, ps[:, body, lay.params], ps[:, lay.params,
+                                                                       lay.params]),
+          lraw=lowpass(raw, t, BETA_RATE_SMOOTHING, math.nan, math.nan),
+          lcorr=lowpass(corr, t, BETA_CORRECTION_SMOOTHING, math.nan, math.nan),
+          corr=corr, nu_ay=x["innovations"][:, Output.AY], s_ay=s_diag[:, Output.AY],
+          nu_r=x["innovations"][:, Output.YAW_RATE], s_r=s_diag[:, Output.YAW_RATE],
+          w=w, D=bank_spread(w, jac, x["bank_difference"]))
     return run
 
 
@@ -205,39 +231,27 @@ def variants() -> list[tuple[str, Variant]]:
     return out
 
 
-def load_runs(runs: list[tuple[str, str, str, int]], version: str
-              ) -> list[tuple[tuple[str, str, str, int], Terms]]:
-    """The stored terms of each run within the grip, on robustness.py's common samples."""
-    tver = rb.truth_version()
-    masks = {n: rb.REGISTRY[n][1]() for n in ("ekf", "robust-nognss")}
+def load_runs(runs: list[Run], version: str) -> list[tuple[Run, Terms]]:
+    """The stored terms of each run within the grip, on the campaign's common samples."""
     out = []
     for run in runs:
-        truth = rb._load(rb.cache_path(run, "truth", tver))
-        if truth is None:
-            raise SystemExit(f"{run}: no cached truth: run bench/robustness.py with these "
-                             "seeds first")
-        if "error" in truth or bool(truth["beyond"]):
+        with np.load(terms_path(run, version)) as f:
+            d = {k: f[k] for k in f.files}
+        if "error" in d or bool(d["beyond"]):
             continue
-        d = rb._load(terms_path(run, version))
-        assert d is not None
         keep = d.pop("valid")
-        for n, ver in masks.items():
-            e = rb._load(rb.cache_path(run, n, ver))
-            if e is None:
-                raise SystemExit(f"{run}: no cached {n}: run bench/robustness.py first")
-            keep = keep & e["valid"]
         d.update(extra_terms(d))
         out.append((run, {k: v[keep] for k, v in d.items() if v.shape == keep.shape}))
     return out
 
 
-def score(data: list[tuple[tuple[str, str, str, int], Terms]], var: Variant,
+def score(data: list[tuple[Run, Terms]], var: Variant,
           groups: list[range]) -> list[tuple[int, float, float]]:
     """(cells inside [85, 99] %, lowest, highest cell coverage) per seed group."""
     cov: dict[tuple[str, str, str], dict[int, float]] = {}
     for run, d in data:
         std = np.sqrt(np.maximum(var(d), 1e-24))
-        cov.setdefault(run[:3], {})[run[3]] = float(np.mean(np.abs(d["err"]) <= 2.0 * std))
+        cov.setdefault(cell(run), {})[run[4]] = float(np.mean(np.abs(d["err"]) <= 2.0 * std))
     out = []
     for g in groups:
         vals = np.array([np.mean([c[s] for s in g if s in c]) for c in cov.values()])
@@ -251,12 +265,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, default=15)
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
-    import sideslip.sim
+    import dataclasses
+
+    from sideslip.scale.campaign import load_campaign
 
     version = terms_version()
-    runs = [(m, v, mm, s) for s in range(args.seeds) for m in sideslip.sim.MANEUVERS
-            for v in rb.VEHICLES for mm in rb.MISMATCHES]
-    todo = [(r, version) for r in runs if not terms_path(r, version).exists()]
+    plan = load_campaign(rb.CONFIGS["default"])
+    runs = dataclasses.replace(plan, seeds=tuple(range(args.seeds))).runs()
+    todo = [(r, plan.methods, version) for r in runs if not terms_path(r, version).exists()]
     print(f"{len(runs)} runs, {len(todo)} to filter (terms version {version})", flush=True)
     if todo:
         os.environ.setdefault("SIDESLIP_BANK_THREADS", "0")

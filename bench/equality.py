@@ -6,11 +6,12 @@ Run:  python bench/equality.py FOLDER [--method ekf] [--jobs 2] [--grids accurac
 
 Runs ``--method`` over every run of the two benchmark grids, with those scripts' own run lists
 and run functions: ``bench/accuracy.py`` (every maneuver x seeds 0-9, punto, 100 Hz, through
-``sideslip.estimate``) and ``bench/robustness.py`` (every maneuver x 3 vehicles x 7 truth
-mismatches x seeds 0-4, the estimator given the nominal file, through that script's
-``REGISTRY``), and stores each run's ``beta``, ``beta_std`` [rad] and ``valid`` as one .npz
-under ``FOLDER/<grid>/``. A method the accuracy grid does not know (``robust-nognss``) runs on
-the robustness grid only.
+``sideslip.estimate``) and ``bench/robustness.py`` (its campaign,
+``bench/campaigns/robustness.toml``: every maneuver x 3 vehicles x 7 truth mismatches x seeds
+0-4, the estimator given the nominal file, as :mod:`sideslip.scale.campaign` runs it), and
+stores each run's ``beta``, ``beta_std`` [rad] and ``valid`` as one .npz under
+``FOLDER/<grid>/``. A method the accuracy grid does not know (``robust-nognss``) runs on the
+robustness grid only.
 
 ``--compare REFERENCE`` then prints, per grid, the largest |beta difference| and |beta_std
 difference| [rad] over every run and sample, and the runs whose valid flags differ, and exits
@@ -21,6 +22,7 @@ run is in one folder only. NaN equals NaN. Build the reference before a change, 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -39,13 +41,23 @@ GRIDS = ("accuracy", "robustness")
 
 
 def _slug(parts: tuple[Any, ...]) -> str:
-    return "__".join(robustness._slug(str(p)) for p in parts)
+    return "__".join("".join(c if c.isalnum() or c in ".-" else "_" for c in str(p))
+                     for p in parts)
 
 
 def _save(path: Path, est: Any) -> None:
-    robustness._save(path, beta=np.asarray(est["beta"], dtype=np.float64),
-                     beta_std=np.asarray(est["beta_std"], dtype=np.float64),
-                     valid=np.asarray(est.valid, dtype=bool))
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npz")
+    np.savez_compressed(tmp, beta=np.asarray(est["beta"], dtype=np.float64),
+                        beta_std=np.asarray(est["beta_std"], dtype=np.float64),
+                        valid=np.asarray(est.valid, dtype=bool))
+    os.replace(tmp, path)
+
+
+@functools.cache
+def _robustness_plan() -> Any:
+    from sideslip.scale.campaign import load_campaign
+
+    return load_campaign(robustness.CONFIGS["default"])
 
 
 def accuracy_job(job: tuple[Path, str, int, str]) -> str:
@@ -56,15 +68,20 @@ def accuracy_job(job: tuple[Path, str, int, str]) -> str:
     return maneuver
 
 
-def robustness_job(job: tuple[Path, tuple[str, str, str, int], str]) -> str:
+def robustness_job(job: tuple[Path, Any, str]) -> str:
     """One run of the robustness grid into its file (a diverged truth: no file)."""
+    from sideslip.errors import SideslipError
+    from sideslip.scale.campaign import MethodRun, estimate_with, simulate_run
+
     folder, run, method = job
+    maneuver, vehicle, truth, _, seed = run
     try:
-        rec, nominal, _ = robustness.simulate_run(run)
-    except Exception as exc:  # the robustness script records these as results, so do we
-        return f"{run}: simulation failed: {exc}"
-    est = robustness.REGISTRY[method][0](rec, nominal)
-    _save(folder / f"{_slug((*run[:3], f's{run[3]}'))}.npz", est)
+        rec, nominal, _ = simulate_run(run)
+    except SideslipError as exc:  # the campaign records these as results, so do we
+        return f"{run[:2]} {truth.name} s{seed}: simulation failed: {exc}"
+    known = {m.name: m for m in _robustness_plan().methods}
+    est = estimate_with(rec, nominal, known.get(method, MethodRun(method, method)))
+    _save(folder / f"{_slug((maneuver, vehicle, truth.name, f's{seed}'))}.npz", est)
     return ""
 
 
@@ -83,7 +100,7 @@ def run_grids(folder: Path, method: str, grids: tuple[str, ...], jobs: int) -> N
     if "robustness" in grids:
         out = folder / "robustness"
         out.mkdir(parents=True, exist_ok=True)
-        work.append((robustness_job, [(out, r, method) for r in robustness.grid_runs()]))
+        work.append((robustness_job, [(out, r, method) for r in _robustness_plan().runs()]))
     os.environ.setdefault("SIDESLIP_BANK_THREADS", "0")  # the runs fill the CPUs already
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         for fn, items in work:
@@ -144,7 +161,8 @@ def compare(folder: Path, reference: Path, tol: float) -> bool:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder", type=Path, help="where the runs' .npz files go")
-    ap.add_argument("--method", default="ekf", choices=tuple(robustness.REGISTRY))
+    ap.add_argument("--method", default="ekf",
+                    choices=tuple(m.name for m in _robustness_plan().methods))
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--grids", default=",".join(GRIDS), help="comma list of accuracy, robustness")
     ap.add_argument("--compare", type=Path, help="a reference folder to compare with")

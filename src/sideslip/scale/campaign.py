@@ -74,6 +74,8 @@ if TYPE_CHECKING:
     import pandas as pd
     from distributed import Client
 
+    from sideslip.estimates import Estimates
+    from sideslip.params import VehicleParams
     from sideslip.recording import Recording
 
 #: The columns of the tidy table.
@@ -118,25 +120,47 @@ def _score(err: np.ndarray, std: np.ndarray | None) -> dict[str, float]:
     return out
 
 
+def simulate_run(run: Run) -> tuple[Recording, VehicleParams, VehicleParams]:
+    """(recording, nominal vehicle, truth vehicle) of one run: the truth simulated, the
+    recording without the simulator's noise metadata (a user's log does not carry it).
+
+    Raises
+    ------
+    SideslipError
+        The truth diverged.
+    """
+    import sideslip
+
+    maneuver, _, _, _, seed = run
+    nominal, true_vehicle, params, noise = setup(run)
+    rec = sideslip.simulate(maneuver, vehicle=true_vehicle, truth=params, noise=noise, seed=seed)
+    return (dataclasses.replace(rec, metadata={k: v for k, v in rec.metadata.items()
+                                               if k != "noise"}), nominal, true_vehicle)
+
+
+def estimate_with(rec: Recording, nominal: VehicleParams, method: MethodRun) -> Estimates:
+    """:func:`sideslip.estimate` of ``method`` on ``rec`` without the method's dropped
+    channels, given the nominal vehicle."""
+    import sideslip
+
+    told = rec.select(n for n in rec.names if n not in method.drop) if method.drop else rec
+    return sideslip.estimate(told, vehicle=nominal, method=method.method)
+
+
 def run_one(run: Run, methods: Sequence[MethodRun], baselines: Sequence[str] = BASELINES
             ) -> list[dict[str, Any]]:
     """Simulate one run, estimate it with every method, score methods and baselines."""
     import warnings
 
-    import sideslip
     from sideslip.metrics import baseline_betas
 
     maneuver, vname, truth, sensors, seed = run
     key: dict[str, Any] = {"maneuver": maneuver, "vehicle": vname, "truth": truth.name,
                            "sensors": sensors.name, "seed": seed}
-    nominal, true_vehicle, params, noise = setup(run)
     try:
-        rec = sideslip.simulate(maneuver, vehicle=true_vehicle, truth=params, noise=noise,
-                                seed=seed)
+        rec, nominal, true_vehicle = simulate_run(run)
     except SideslipError as exc:  # a diverged truth is a result
         return [{**key, "estimator": "truth", "error": str(exc)}]
-    rec = dataclasses.replace(rec, metadata={k: v for k, v in rec.metadata.items()
-                                             if k != "noise"})
     beta = rec["true_beta"]
     key["peak_beta_deg"] = float(np.degrees(np.max(np.abs(beta))))
     key["beyond_limit"] = beyond_limit(rec, true_vehicle.tires.friction)
@@ -144,9 +168,8 @@ def run_one(run: Run, methods: Sequence[MethodRun], baselines: Sequence[str] = B
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for m in methods:
-            told = rec.select(n for n in rec.names if n not in m.drop) if m.drop else rec
             start = time.perf_counter()
-            estimates[m.name] = sideslip.estimate(told, vehicle=nominal, method=m.method)
+            estimates[m.name] = estimate_with(rec, nominal, m)
             seconds[m.name] = time.perf_counter() - start
     common = np.logical_and.reduce([e.valid for e in estimates.values()])
     base, defined = baseline_betas(rec, nominal)
@@ -217,5 +240,5 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
             [["beta_rmse_deg", "beta_max_deg", "coverage_2sigma"]].mean().reset_index())
 
 
-__all__ = ["BASELINES", "COLUMNS", "TABLE_NAME", "Campaign", "MethodRun", "Variant", "beyond_limit",
-           "campaign", "load_campaign", "run_one", "summary"]
+__all__ = ["BASELINES", "COLUMNS", "TABLE_NAME", "Campaign", "MethodRun", "Variant",
+           "beyond_limit", "campaign", "estimate_with", "load_campaign", "run_one", "simulate_run", "summary"]
