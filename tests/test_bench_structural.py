@@ -1,5 +1,6 @@
-"""The structural grid of bench/robustness.py: each cell simulates what its name says, and the
-estimator is told none of it (nominal file, no noise spec in the recording)."""
+"""The structural grid of bench/robustness.py (bench/campaigns/structural.toml): each cell
+simulates what its name says, and the estimator is told none of it (nominal file, no noise spec
+in the recording)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 
 from bench_scripts import load_bench
 from sideslip.params import NoiseSpec, load_vehicle
+from sideslip.scale.campaign import load_campaign, simulate_run
 
 
 @pytest.fixture(scope="module")
@@ -21,16 +23,18 @@ def bench() -> ModuleType:
 
 @pytest.fixture(scope="module")
 def runs(bench: ModuleType) -> dict[str, tuple]:
-    return {mm: bench.simulate_run(("step", "punto", mm, 3)) for mm in bench.STRUCTURAL}
+    """Each cell of the grid, by the name the report gives it: step, punto, seed 3."""
+    plan = load_campaign(bench.CONFIGS["structural"])
+    return {s.name if s is not plan.sensors[0] else t.name:
+            simulate_run(("step", "punto", t, s, 3)) for t, s in plan.cells()}
 
 
 def _noise(rec, name: str) -> np.ndarray:
     return np.asarray(rec[name] - rec[f"true_{name}"])
 
 
-def test_cells_are_their_own_and_nothing_is_told(bench: ModuleType, runs: dict) -> None:
-    assert len(bench.STRUCTURAL) == 1 + 6 * 3 + 8
-    assert not set(bench.STRUCTURAL) & set(bench.MISMATCHES)  # no shared cache key
+def test_cells_are_their_own_and_nothing_is_told(runs: dict) -> None:
+    assert len(runs) == 1 + 6 * 3 + 8
     nominal = load_vehicle("punto")
     for mm, (rec, estimator_file, truth_file) in runs.items():
         assert "noise" not in rec.metadata, mm
@@ -39,7 +43,7 @@ def test_cells_are_their_own_and_nothing_is_told(bench: ModuleType, runs: dict) 
             assert truth_file == nominal, mm
     assert runs["low friction 0.3"][2].tires.friction == 0.3
     assert runs["brush tire"][0].metadata["truth_params"]["tire_family"] == "brush"
-    assert runs["untold nominal"][0].metadata["truth_params"]["tire_family"] == "magic-formula"
+    assert runs["nominal"][0].metadata["truth_params"]["tire_family"] == "magic-formula"
 
 
 @pytest.mark.parametrize(("sensor", "channel"), [
@@ -47,7 +51,7 @@ def test_cells_are_their_own_and_nothing_is_told(bench: ModuleType, runs: dict) 
     ("position", "pos_x")])
 def test_noise_scales_by_the_cells_factor(runs: dict, sensor: str, channel: str) -> None:
     # 516 samples: the std of a std estimate is ~3 %
-    base = np.std(_noise(runs["untold nominal"][0], channel))
+    base = np.std(_noise(runs["nominal"][0], channel))
     for factor in (0.5, 2.0, 4.0):
         got = np.std(_noise(runs[f"{sensor} noise x{factor:g}"][0], channel))
         assert got == pytest.approx(factor * base, rel=0.15), (sensor, factor)
@@ -71,12 +75,14 @@ def test_sensor_and_offset_cells(runs: dict) -> None:
 
 
 def test_seed_protocol(bench: ModuleType) -> None:
-    def seeds(**kw: object) -> range:
-        args = argparse.Namespace(**{"grid": "structural", "held_out": False, "quick": False,
-                                     "seeds": None, "first_seed": 0, **kw})
-        return bench.grid_seeds(args)
+    def seeds(grid: str = "structural", **kw: object) -> tuple[int, ...]:
+        args = argparse.Namespace(**{"held_out": False, "quick": False, "seeds": None,
+                                     "first_seed": 0, "only": None, "maneuvers": None,
+                                     "vehicles": None, "mismatches": None, **kw})
+        return bench.subset(load_campaign(bench.CONFIGS[grid]), args).seeds
 
-    assert seeds() == range(0, 10)
-    assert seeds(held_out=True) == range(10, 20)
-    assert seeds(seeds=2) == range(0, 2)
-    assert seeds(grid="default") == range(0, 5)
+    assert seeds() == tuple(range(0, 10))
+    assert seeds(held_out=True) == tuple(range(10, 20))
+    assert seeds(seeds=2) == (0, 1)
+    assert seeds("default") == tuple(range(0, 5))
+    assert seeds("default", first_seed=5) == tuple(range(5, 10))
