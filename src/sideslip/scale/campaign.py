@@ -241,4 +241,5 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 __all__ = ["BASELINES", "COLUMNS", "TABLE_NAME", "Campaign", "MethodRun", "Variant",
-           "beyond_limit", "campaign", "estimate_with", "load_campaign", "run_one", "simulate_run", "summary"]
+           "beyond_limit", "campaign", "estimate_with", "load_campaign", "run_one",
+           "simulate_run", "summary"]
