@@ -69,7 +69,7 @@ def read(path: str | Path, channels: str | Path | None = None, *,
 def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
              vehicle: str | Path | VehicleParams = "punto",
              method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None, *,
-             sensors: str | Path | Sensors | None = None) -> Estimates:
+             sensors: str | Path | Sensors | None = None, smooth: bool = False) -> Estimates:
     """Estimate sideslip, tire forces and friction use from a recording.
 
     Parameters
@@ -98,6 +98,12 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
         A sensor description (:mod:`sideslip.params.sensors`): its noise levels replace the
         log's own estimates (``noise`` given replaces both), its offsets are removed and the
         accelerometers moved to the CG before the filter (:mod:`sideslip.sensor_frame`).
+    smooth : bool
+        Offline best estimate: the filter's fixed-interval smoother (Rauch-Tung-Striebel over
+        the EKF, in chunks of bounded memory; docs/smoother.md), which also uses the samples
+        after each one. beta, the forces, mu_y and their standard deviations are smoothed;
+        ``metadata["smoother"]`` says which ran (with its chunking). Only ``method="ekf"`` is
+        smoothed yet. Default: the causal filter (the online path).
 
     Returns
     -------
@@ -114,7 +120,8 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
     ------
     SideslipError
         Unknown method or vehicle, a missing channel, a time base the estimator cannot use
-        (:func:`sideslip.io.validate.check_time_base`).
+        (:func:`sideslip.io.validate.check_time_base`), ``smooth`` for a method without a
+        smoother.
     TypeError
         ``recording`` is none of the above.
 
@@ -122,7 +129,7 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
     --------
     estimate_to_file : the same estimates written to a file piece by piece (bounded memory).
     """
-    job = _Job.start(as_recording(recording), vehicle, method, noise, sensors)
+    job = _Job.start(as_recording(recording), vehicle, method, noise, sensors, smooth)
     est = job.finish(job.run_whole(), 0, guard_start())[0]
     return est if job.times is None else TimeMap(job.recording.t, job.times).map(est)
 
@@ -132,7 +139,8 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
                      vehicle: str | Path | VehicleParams = "punto", method: str = DEFAULT_METHOD,
                      noise: NoiseSpec | None = None, *, rows: int | None = None,
                      sensors: str | Path | Sensors | None = None, time_offset: float = 0.0,
-                     progress: Callable[[int], None] | None = None) -> WrittenEstimates:
+                     progress: Callable[[int], None] | None = None,
+                     smooth: bool = False) -> WrittenEstimates:
     """Estimate as :func:`estimate` does and write the estimates to ``out``, piece by piece.
 
     The file is the one ``save_estimates(estimate(recording, ...), out)`` writes (same
@@ -167,6 +175,8 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
     progress : callable, optional
         Called as ``progress(n)`` after each piece is written, ``n`` the samples of that piece
         (they add up to ``len(recording)``), e.g. to drive a progress bar.
+    smooth : bool
+        As for :func:`estimate` (the smoother's chunks are the pieces).
 
     Returns
     -------
@@ -186,7 +196,8 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
         raise TypeError(f"progress must be a callable taking a sample count, got "
                         f"{type(progress).__name__}")
     writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
-    pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows, sensors=sensors)
+    pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows, sensors=sensors,
+                             smooth=smooth)
     with writer:
         for piece in pieces:
             writer.write(piece)
@@ -200,7 +211,8 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
                     vehicle: str | Path | VehicleParams = "punto",
                     method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None, *,
                     rows: int | None = None,
-                    sensors: str | Path | Sensors | None = None) -> Iterator[Estimates]:
+                    sensors: str | Path | Sensors | None = None,
+                    smooth: bool = False) -> Iterator[Estimates]:
     """The estimates of :func:`estimate`, ``rows`` samples at a time, in bounded memory.
 
     The inputs are checked and prepared now (errors and warnings as for :func:`estimate`);
@@ -227,6 +239,9 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
         :func:`estimate_to_file` for the memory it takes).
     sensors : str, Path or Sensors, optional
         As for :func:`estimate`.
+    smooth : bool
+        As for :func:`estimate`; the smoother's chunks are the pieces, so ``rows`` also sets
+        how far apart its backward passes start (docs/smoother.md, "Chunks").
 
     Returns
     -------
@@ -245,7 +260,7 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
         rows = REGISTRY[method].rows if method in REGISTRY else 1
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
-    job = _Job.start(recording, vehicle, method, noise, sensors)
+    job = _Job.start(recording, vehicle, method, noise, sensors, smooth)
     mapper = None if job.times is None else TimeMap(job.recording.t, job.times)
 
     def pieces() -> Iterator[Estimates]:
@@ -290,15 +305,20 @@ class _Job:
     noise: NoiseSpec  # what the filter assumes: the caller's, else estimated from the log
     log_noise: LogNoise
     sensors: Sensors | None = None  # the user's sensor description, if any
+    smooth: bool = False  # the method's smoother instead of its causal filter
 
     @classmethod
     def start(cls, recording: Recording, vehicle: str | Path | VehicleParams,
               method: str, noise: NoiseSpec | None,
-              sensors: str | Path | Sensors | None = None) -> _Job:
+              sensors: str | Path | Sensors | None = None, smooth: bool = False) -> _Job:
         """Check, prepare (warnings emitted), estimate the sensors' noise and compute the
         kinematic beta of the whole log."""
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
+        if smooth and REGISTRY[method].smoothed is None:
+            smoothed = ", ".join(k for k, v in REGISTRY.items() if v.smoothed)
+            raise SideslipError(f"method '{method}' has no smoother yet (smooth=True, --smooth: "
+                                f"use method {smoothed})")
         params = load_vehicle(vehicle)
         # derivable: ax from the speed, steer from the steering wheel (derived_channels)
         wheel = "steering_wheel" in recording
@@ -344,19 +364,25 @@ class _Job:
             assumed = described.noise(assumed)
         return cls(method, params, recording, found, kinematic,
                    measured_for_guard(recording, params), times,
-                   assumed if noise is None else noise, log_noise, described)
+                   assumed if noise is None else noise, log_noise, described, bool(smooth))
 
     def run_whole(self) -> Estimates:
-        """The method's estimates of the whole recording (one piece)."""
+        """The method's estimates of the whole recording: one piece of the filter; the
+        smoother's chunks (the pieces :func:`estimate_pieces` gives) joined."""
+        if self.smooth:
+            return Estimates.concatenate(list(self.run_pieces(REGISTRY[self.method].rows)),
+                                         extras=True)
         return next(self.run_pieces(max(len(self.recording), 1)))
 
     def run_pieces(self, rows: int) -> Iterator[Estimates]:
         """The method's estimates ``rows`` samples at a time: the filter runs piece by piece
-        with its state carried over."""
+        with its state carried over (the smoother: chunk by chunk)."""
         from importlib import import_module
 
         found = REGISTRY[self.method]
-        run = getattr(import_module(found.module), found.pieces)
+        module, name = (found.smoothed.rsplit(".", 1) if self.smooth and found.smoothed
+                        else (found.module, found.pieces))
+        run = getattr(import_module(module), name)
         yield from run(self.recording, self.params, self.noise, rows=rows)
 
     def finish(self, est: Estimates, start: int, carry: NDArray[np.float64]

@@ -224,6 +224,9 @@ def estimate(
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar, warnings or summary."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary (rows, valid rows, "
                                  "method, vehicle, warnings) as JSON on stdout."),
+    smooth: bool = typer.Option(False, "--smooth", help="Offline best estimate: the method's "
+                                "RTS smoother (uses the samples after each one; ekf only; "
+                                "docs/smoother.md). Default: the causal filter."),
 ) -> None:
     """Estimate sideslip, tire forces and friction use from a log."""
     from functools import partial
@@ -242,7 +245,7 @@ def estimate(
     with stdin_log(log) as source, stdout_output(out) as target:
         rec = _read_log(source, channels, quiet)
         # streamed: the estimates are written piece by piece, never held for the whole log
-        run = partial(estimate_to_file, out=target, sensors=sensors,
+        run = partial(estimate_to_file, out=target, sensors=sensors, smooth=smooth,
                       time_offset=float(rec.metadata.get("time_offset", 0.0)))
         with _numba_without_blas():
             written = _run_estimate(run, rec, vehicle, method.value, quiet, streamed=True)
@@ -250,11 +253,13 @@ def estimate(
     if as_json:
         _print_json({"out": str(out), "rows": written.rows, "valid": written.valid,
                      "method": meta.get("method", method.value), "vehicle": meta.get("vehicle"),
+                     "smoother": meta.get("smoother"),
                      "warnings": list(meta.get("warnings", [])),
                      "noise_from_log": meta.get("noise_from_log")})
     elif not quiet:
         typer.echo(f"wrote {'<stdout>' if str(out) == '-' else out}: {written.rows} rows, "
-                   f"{written.valid} valid (method {meta.get('method', method.value)})",
+                   f"{written.valid} valid (method {meta.get('method', method.value)}"
+                   f"{', ' + str(meta['smoother']) + ' smoother' if meta.get('smoother') else ''})",
                    err=str(out) == "-")
         levels = _noise_levels(meta.get("noise_from_log") or {})
         if levels:

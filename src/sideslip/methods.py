@@ -28,6 +28,10 @@ class Method:
         after the one before it, held values) and returns the estimates of the newest, the
         filter carried over (:mod:`sideslip.online`); ``recording``: a window, the channels
         every window will have.
+    smoothed : str or None
+        Its smoothed piecewise run, ``"module.function"`` with ``pieces``' signature
+        (``smooth=True`` in :func:`sideslip.estimate`, docs/smoother.md); None: not smoothed
+        yet.
     """
 
     module: str
@@ -35,12 +39,14 @@ class Method:
     rows: int
     description: str
     steps: str
+    smoothed: str | None = None
 
 
 #: Every estimator ``method`` selects, by name.
 REGISTRY: Mapping[str, Method] = MappingProxyType({
     "ekf": Method("sideslip.estimators.paper_ekf", "run_ekf_pieces", 8_192,
-                  "the paper's EKF: Dugoff tires + relaxation, loads from Eq 1", "ekf_steps"),
+                  "the paper's EKF: Dugoff tires + relaxation, loads from Eq 1", "ekf_steps",
+                  "sideslip.estimators.ekf_smoother.run_ekf_smoothed_pieces"),
     "ukf": Method("sideslip.estimators.robust_filter", "run_ukf_pieces", 2_048,
                   "unscented KF on the paper's model, Q and R (docs/robust.md)", "ukf_steps"),
     "robust": Method("sideslip.estimators.robust_filter", "run_robust_pieces", 2_048,

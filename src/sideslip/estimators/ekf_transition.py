@@ -268,6 +268,14 @@ def predict(x: Array, p: Array, u: Array, dt: float, nsub: int, q_load: float,
         relax_covariance(p, decay, wk.cf, wk.pa)
         e10, e12, e20, e21 = kick_state(x, 0.5 * h, wk.g, wk.e_kick)
         kick_covariance(p, wk.e_kick, e10, e12, e20, e21, wk.w)
+    add_process_noise(p, u, dt, q_load, q_const)
+
+
+@inline_kernel
+def add_process_noise(p: Array, u: Array, dt: float, q_load: float,
+                      q_const: tuple[float, ...]) -> None:
+    """P <- P + Q dt, Q = diag(q_const) with Fy entries q_load Fz_i^2 (:mod:`.tuning`), in
+    place: the Q of :func:`predict`, also the smoother's (:mod:`.ekf_smoother`)."""
     for i in range(8):
         qi = q_const[i]
         if 3 <= i <= 6:
