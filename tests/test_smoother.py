@@ -24,12 +24,12 @@ import numpy as np
 import pytest
 
 import sideslip
+from bench_scripts import load_bench
 from naive_kalman import kf_predict, kf_update
 from recordings import kinematic_recording
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.driver import Pass
-from sideslip.estimators.ekf_params import EkfConfig
 from sideslip.estimators.ekf_sample import (
     EkfInputs,
     EkfMode,
@@ -46,7 +46,7 @@ from sideslip.estimators.ekf_smoother import (
     segment_starts,
     smooth_outputs,
 )
-from sideslip.estimators.ekf_transition import TransitionWork, measurement, predict, transition
+from sideslip.estimators.ekf_transition import TransitionWork, predict, transition
 from sideslip.estimators.filter_policy import Reason
 from sideslip.estimators.paper_ekf import PaperEKF
 from sideslip.estimators.rts import RtsWork, StoredTransitions, rts_stored
@@ -173,34 +173,8 @@ def test_smoothed_covariance_never_above_the_filters(maneuver):
     assert np.mean(var_s[:, 1] < 0.9 * var_f[:, 1]) > 0.5  # Vx: the future helps
 
 
-def _own_model_run(seed: int):
-    """Truth drawn from the EKF's own process model with its Q and R (Fx drift small so the
-    truth stays near the maneuver), the filter run on it with the gate off."""
-    ekf = PaperEKF("punto", config=EkfConfig(longitudinal_jerk=0.05, gate_sigma=0.0),
-                   vx_source="vx")
-    rng = np.random.default_rng(seed)
-    n, dt = 1500, 0.01
-    t = np.arange(n) * dt
-    steer = 0.03 * np.sin(2 * np.pi * 0.5 * t)
-    u = ekf.inputs(steer, np.zeros(n), 2.0 * np.sin(2 * np.pi * 0.5 * t - 0.3))
-    x = np.array([0.0, 20.0, 0.0, 0.0, 0.0, 0.0, 0.0, 100.0])
-    truth, z = np.empty((n, 8)), np.empty((n, 4))
-    nsub = ekf.substeps(dt)
-    for k in range(n):
-        if k > 0:
-            x, _ = transition(x, u[k], dt, ekf.model, nsub)
-            x = x + rng.multivariate_normal(np.zeros(8), ekf.process_cov(u[k], dt))
-        truth[k] = x
-        y, _ = measurement(x, u[k], ekf.model)
-        z[k] = y + rng.multivariate_normal(np.zeros(4), ekf.measurement_cov)
-    avail = np.ones((n, 4), dtype=bool)
-    out = _forward(ekf, t, u, z, avail)
-    xs, ps, failed = smooth_outputs(out, ekf.params, t, u, avail)
-    return truth, out, xs, ps, failed
-
-
 def test_on_the_filters_own_model_the_smoother_is_more_accurate_and_consistent():
-    truth, out, xs, ps, failed = _own_model_run(seed=1)
+    truth, out, xs, ps, failed = load_bench("smooth").own_model_run(seed=1)
     assert failed == 0
     sl = slice(300, -10)  # after the filter settled
     err_f, err_s = out.x[sl] - truth[sl], xs[sl] - truth[sl]
