@@ -191,17 +191,9 @@ def own_model_run(seed: int) -> tuple[Any, Any, Any, Any, int]:
     and lateral acceleration at 20 m/s, 15 s at 100 Hz; the Fx drift low so the truth stays
     near the maneuver), the filter run on it with the gate off, and its smoother: (truth,
     the filter's EkfOutputs, x_k|N, P_k|N, failed steps)."""
-    from sideslip.estimators.driver import Pass
     from sideslip.estimators.ekf_params import EkfConfig
-    from sideslip.estimators.ekf_sample import (
-        EkfInputs,
-        EkfMode,
-        EkfOutputs,
-        EkfWork,
-        FilterState,
-        ekf_loop,
-    )
-    from sideslip.estimators.ekf_smoother import smooth_outputs
+    from sideslip.estimators.ekf_sample import EkfInputs
+    from sideslip.estimators.ekf_smoother import filter_pass, smooth_outputs
     from sideslip.estimators.ekf_transition import measurement, transition
     from sideslip.estimators.paper_ekf import PaperEKF
 
@@ -223,9 +215,7 @@ def own_model_run(seed: int) -> tuple[Any, Any, Any, Any, int]:
         y, _ = measurement(x, u[k], ekf.model)
         z[k] = y + rng.multivariate_normal(np.zeros(4), ekf.measurement_cov)
     avail = np.ones((n, 4), dtype=bool)
-    forward = Pass(ekf_loop, EkfMode.before_start(), FilterState.zeros(), ekf.params,
-                   EkfWork.empty(), lambda m: EkfOutputs.empty(m, True))
-    out = forward(EkfInputs(t, u, z, avail))
+    out = filter_pass(ekf.params)(EkfInputs(t, u, z, avail))
     xs, ps, failed = smooth_outputs(out, ekf.params, t, u, avail)
     return truth, out, xs, ps, failed
 

@@ -29,20 +29,13 @@ from naive_kalman import kf_predict, kf_update
 from recordings import kinematic_recording
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
-from sideslip.estimators.driver import Pass
-from sideslip.estimators.ekf_sample import (
-    EkfInputs,
-    EkfMode,
-    EkfOutputs,
-    EkfWork,
-    FilterState,
-    ekf_loop,
-)
+from sideslip.estimators.ekf_sample import EkfInputs, EkfOutputs
 from sideslip.estimators.ekf_smoother import (
     SMOOTHER_LAG,
     ekf_smoothed_pieces,
     ekf_transition,
     ekf_transitions,
+    filter_pass,
     segment_starts,
     smooth_outputs,
 )
@@ -125,9 +118,7 @@ def test_backward_kernel_leaves_a_non_positive_prediction_as_filtered():
 # --- the EKF -----------------------------------------------------------------------------------
 
 def _forward(ekf: PaperEKF, t, u, z, avail) -> EkfOutputs:
-    run = Pass(ekf_loop, EkfMode.before_start(), FilterState.zeros(), ekf.params,
-               EkfWork.empty(), lambda m: EkfOutputs.empty(m, True))
-    return run(EkfInputs(t, u, z, avail))
+    return filter_pass(ekf.params)(EkfInputs(t, u, z, avail))
 
 
 def _simulated_forward(maneuver: str = "lane-change"):

@@ -141,6 +141,13 @@ def smooth_outputs(out: EkfOutputs, prm: EkfParams, t: Array, u: Array,
     return xs, ps, int(failed)
 
 
+def filter_pass(prm: EkfParams) -> Pass:
+    """The causal filter's run (:class:`.driver.Pass`) with the covariance of every sample
+    stored: what the backward pass reads."""
+    return Pass(ekf_loop, EkfMode.before_start(), FilterState.zeros(), prm, EkfWork.empty(),
+                lambda m: EkfOutputs.empty(m, True))
+
+
 def _joined(a: EkfOutputs | None, b: EkfOutputs) -> EkfOutputs:
     if a is None:
         return b
@@ -191,8 +198,7 @@ def ekf_smoothed_pieces(ekf: PaperEKF, recording: Recording, *, rows: int = 8_19
     t, u_all, u_point, z_all, avail = ekf.filter_inputs(recording)
     n, prm = t.size, ekf.params
     covariance = n <= rows and n <= ekf.config.full_covariance_max_samples
-    forward = Pass(ekf_loop, EkfMode.before_start(), FilterState.zeros(), prm, EkfWork.empty(),
-                   lambda m: EkfOutputs.empty(m, True))
+    forward = filter_pass(prm)
     metadata = {**ekf_metadata(ekf.vehicle, ekf.noise, ekf.config, ekf.vx_source, backend()),
                 "smoother": "rts", "smoother_rows": rows, "smoother_lag": lag}
     held: EkfOutputs | None = None  # the filter's outputs from a on
