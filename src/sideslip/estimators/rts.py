@@ -8,10 +8,11 @@ C_k+1 = cov(x_k+1, x_k | y_1..k), = A_k P_k|k for a linearised model), the backw
     x_k|N = x_k|k + G_k (x_k+1|N - x_k+1|k),
     P_k|N = P_k|k + G_k (P_k+1|N - P_k+1|k) G_k^T,
 
-from x_N|N = x_N|N (Rauch, Tung and Striebel 1965; Sarkka 2013, ch. 8, Theorem 8.2; with C as
-the gain's cross covariance the same step is the unscented RTS smoother's, Sarkka 2013,
-ch. 9). G is solved through the Cholesky factor of P_k+1|k, never an inverse, and P_k|N is
-written on its upper triangle and mirrored, so it stays exactly symmetric.
+backward from the last filtered sample, x_N|N (Rauch, Tung and Striebel 1965; Sarkka 2013,
+ch. 8, Theorem 8.2; with C as the gain's cross covariance the same step is the unscented RTS
+smoother's, Sarkka 2008 and 2013, ch. 9). G is solved through the Cholesky factor of
+P_k+1|k, never an inverse, and P_k|N is written on its upper triangle and mirrored, so it stays
+exactly symmetric.
 
 What the forward pass predicted comes from a *transition* kernel,
 ``transition(k, xf, pf, model, wk) -> bool``: the prediction from sample k to k + 1 into
@@ -24,6 +25,8 @@ References
 ----------
 H. E. Rauch, F. Tung and C. T. Striebel, "Maximum likelihood estimates of linear dynamic
 systems", AIAA Journal 3(8), 1445-1450, 1965.
+S. Sarkka, "Unscented Rauch-Tung-Striebel smoother", IEEE Transactions on Automatic Control
+53(3), 845-849, 2008.
 S. Sarkka, *Bayesian Filtering and Smoothing*, Cambridge University Press, 2013, ch. 8-9.
 """
 
