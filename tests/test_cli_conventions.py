@@ -126,7 +126,7 @@ def test_simulate_takes_duration_and_speed(tmp_path: Path) -> None:
     result = runner.invoke(app, ["simulate", "--maneuver", "step", "--duration", "4",
                                  "--speed", "12", "--out", str(out), "--json"])
     assert result.exit_code == 0, result.output
-    summary = json.loads(result.output)
+    summary = json.loads(result.stdout)  # stdout: a first run notes on stderr that it compiles
     assert summary["samples"] == 401 and summary["maneuver_params"]["speed"] == 12.0
     frame = pd.read_csv(out)
     assert len(frame) == 401 and frame["t"].iloc[-1] == pytest.approx(4.0)
@@ -151,7 +151,7 @@ def test_demo_takes_method_and_vehicle(tmp_path: Path) -> None:
     result = runner.invoke(app, ["demo", "--method", "ukf", "--vehicle", "suv", "--json",
                                  "--out", str(tmp_path / "d")])
     assert result.exit_code == 0, result.output
-    summary = json.loads(result.output)
+    summary = json.loads(result.stdout)  # stdout: a first run notes on stderr that it compiles
     assert summary["info"]["method"] == "ukf"
     assert summary["info"]["vehicle"] == sideslip.load_vehicle("suv").name
     assert all(Path(f).is_file() for f in summary["files"]) and len(summary["files"]) >= 9
