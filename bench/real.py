@@ -11,7 +11,8 @@ figure from it is reported as a development figure, never as a held-out one (doc
 "Protocol"). Nothing here is tuned to the log: every method runs with its defaults, and the
 estimator is given no noise figure (it takes the method's own defaults, as for any user log).
 
-For each method (``sideslip.METHODS``) and each baseline (beta = 0, the linear steady state from
+For each method (``sideslip.METHODS``), each method's smoother where it has one
+(``smooth=True``: "ekf smoothed"), and each baseline (beta = 0, the linear steady state from
 steer and from yaw rate) it prints, on one common sample set (where every method is valid):
 beta RMSE, max |error|, mean error, and for the methods the fraction of samples whose truth lies
 inside beta +- 2 beta_std and the mean NEES (beta error^2 / beta_std^2); then the beta RMSE by
@@ -121,10 +122,15 @@ def main() -> int:
     rec, vehicle = load(args.data, args.log, args.vehicle)
     print(f"{args.log}: {len(rec)} samples, {rec.duration:.0f} s (development set)")
     estimates, seconds = {}, {}
-    for method in sideslip.METHODS:
+    from sideslip.methods import REGISTRY
+
+    runs = [(m, False) for m in sideslip.METHODS]
+    runs += [(m, True) for m in sideslip.METHODS if REGISTRY[m].smoothed]
+    for method, smooth in runs:
+        name = f"{method} smoothed" if smooth else method
         t0 = time.perf_counter()
-        estimates[method] = sideslip.estimate(rec, vehicle=vehicle, method=method)
-        seconds[method] = time.perf_counter() - t0
+        estimates[name] = sideslip.estimate(rec, vehicle=vehicle, method=method, smooth=smooth)
+        seconds[name] = time.perf_counter() - t0
     common = np.logical_and.reduce([est.valid for est in estimates.values()])
     truth = np.asarray(rec["true_beta"])
     speed = measured_speed(rec, vehicle)
