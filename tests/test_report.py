@@ -88,3 +88,32 @@ def test_renders_in_headless_chromium(page: Path, tmp_path: Path) -> None:
          f"--user-data-dir={tmp_path / 'profile2'}", f"--screenshot={shot}",
          "--window-size=1200,3000", page.as_uri()], capture_output=True, timeout=60, check=True)
     assert shot.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_the_smoothed_beta_is_shown_beside_the_causal_one(tmp_path: Path) -> None:
+    from sideslip.report import estimate_report
+
+    rec = sideslip.simulate("slalom", duration=12.0, seed=2)
+    estimate_report(rec, tmp_path / "r.html", method="ekf", smooth=True)
+    text = (tmp_path / "r.html").read_text()
+    assert "causal filter and of its smoother" in text
+    cells = re.findall(r"<td[^>]*>(.*?)</td>", text)
+    shown = {cells[i]: float(cells[i + 1]) for i, c in enumerate(cells)
+             if c in ("causal", "smoothed")}
+    for name, smooth in (("causal", False), ("smoothed", True)):
+        metrics = sideslip.evaluate(sideslip.estimate(rec, method="ekf", smooth=smooth), rec)
+        assert shown[name] == pytest.approx(metrics["beta_rmse_deg"], abs=1e-3), name
+    parser = _Images()
+    parser.feed(text)
+    assert any("smoother" in alt for alt in parser.alts)
+    assert all(base64.b64decode(s.split(",", 1)[1])[:8] == PNG_MAGIC for s in parser.srcs)
+
+
+def test_a_method_without_a_smoother_is_refused_before_anything_runs(tmp_path: Path) -> None:
+    from sideslip.errors import SideslipError
+    from sideslip.report import estimate_report
+
+    rec = sideslip.simulate("slalom", duration=4.0, seed=2)
+    with pytest.raises(SideslipError, match="'robust' has no smoother") as err:
+        estimate_report(rec, tmp_path / "r.html", method="robust", smooth=True)
+    assert "\n" not in str(err.value) and not (tmp_path / "r.html").exists()

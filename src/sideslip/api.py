@@ -19,7 +19,7 @@ from sideslip.estimates import Estimates
 from sideslip.estimators.filter_io import measured_vx, vx_source
 from sideslip.estimators.guard import Measured, guard_start, implausible, measured_for_guard
 from sideslip.estimators.paper_ekf import Reason
-from sideslip.methods import DEFAULT_METHOD, MIN_VALIDATED_RATE, REGISTRY
+from sideslip.methods import DEFAULT_METHOD, MIN_VALIDATED_RATE, REGISTRY, check_smoother
 from sideslip.methods import METHODS as METHODS  # re-exported: sideslip.api.METHODS
 from sideslip.metrics import Metrics
 from sideslip.params.loader import load_vehicle, vehicle_from_dict
@@ -315,10 +315,8 @@ class _Job:
         kinematic beta of the whole log."""
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
-        if smooth and REGISTRY[method].smoothed is None:
-            smoothed = ", ".join(k for k, v in REGISTRY.items() if v.smoothed)
-            raise SideslipError(f"method '{method}' has no smoother yet (smooth=True, --smooth: "
-                                f"use method {smoothed})")
+        if smooth:
+            check_smoother(method)
         params = load_vehicle(vehicle)
         # derivable: ax from the speed, steer from the steering wheel (derived_channels)
         wheel = "steering_wheel" in recording

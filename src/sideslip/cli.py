@@ -312,6 +312,9 @@ def report(
     out: Path = typer.Option(Path("report.html"), help="Output HTML page."),
     channels: Path | None = typer.Option(None, "--channels",
                                          help="Channel map TOML (docs/logs.md)."),
+    smooth: bool = typer.Option(False, "--smooth", help="Also the method's smoother: its "
+                                "beta and band beside the causal filter's (ekf only; "
+                                "docs/smoother.md)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar, warnings or summary."),
 ) -> None:
     """Estimate, then write one self-contained HTML page: summary, figures, metrics."""
@@ -323,8 +326,8 @@ def report(
         raise SideslipError(f"{out}: report must end in .html")
     rec = _read_log(log, channels, quiet)
     # streamed: each piece of the filter is drawn and dropped, never held for the whole log
-    _run_estimate(partial(estimate_report, path=out), rec, vehicle, method.value, quiet,
-                  streamed=True)
+    _run_estimate(partial(estimate_report, path=out, smooth=smooth), rec, vehicle,
+                  method.value, quiet, streamed=True)
     if not quiet:
         typer.echo(f"wrote {out}")
 

@@ -65,4 +65,18 @@ DEFAULT_METHOD = "robust"
 #: ``sideslip.estimate`` warns below it.
 MIN_VALIDATED_RATE = 10.0
 
-__all__ = ["DEFAULT_METHOD", "METHODS", "MIN_VALIDATED_RATE", "REGISTRY", "Method"]
+
+
+def check_smoother(method: str) -> None:
+    """Raise a one-line :class:`~sideslip.errors.SideslipError` unless ``method`` (a key of
+    :data:`REGISTRY`) has a smoother (``smooth=True``)."""
+    from sideslip.errors import SideslipError
+
+    if REGISTRY[method].smoothed is None:
+        smoothed = ", ".join(k for k, v in REGISTRY.items() if v.smoothed)
+        raise SideslipError(f"method '{method}' has no smoother yet (smooth=True, --smooth: "
+                            f"use method {smoothed})")
+
+
+__all__ = ["DEFAULT_METHOD", "METHODS", "MIN_VALIDATED_RATE", "REGISTRY", "Method",
+           "check_smoother"]

@@ -458,6 +458,26 @@ def fig_sideslip(data: FigureData) -> Figure:
     return fig
 
 
+def fig_sideslip_smoothed(causal: FigureData, smoothed: FigureData) -> Figure:
+    """beta of the causal filter and of its smoother (``smooth=True``), each with its ±2σ
+    band where valid, and the truth: what the samples after each one add."""
+    fig, ax = _figure(1, 1, 4.0)
+    for data, color, label in ((causal, "tab:blue", "causal"), (smoothed, "tab:green",
+                                                                  "smoothed")):
+        env = data.series
+        _band(ax[0], env, "beta", color=color, alpha=0.18, label=f"{label} ±2σ (valid)")
+        _line(ax[0], env, "beta", color=color, lw=1.1, zorder=3,
+              label=f"β {label} ({data.method})")
+    _line(ax[0], causal.series, "true_beta", color="k", ls="--", lw=0.9, label="β truth")
+    _shade_invalid(ax[0], causal, "not valid")
+    _follow(ax[0], causal.series, ["beta", "true_beta"], ["beta_lo", "beta_hi"])
+    ax[0].set(xlabel="time [s]", ylabel="sideslip angle β [deg]",
+              title="causal filter and smoother")
+    ax[0].grid(alpha=0.3)
+    ax[0].legend(loc="upper right", fontsize=8)
+    return fig
+
+
 def fig_friction_use(data: FigureData) -> Figure:
     """Fig 10: lateral friction use mu_y = F_y / F_z (Eq 21) per tire and per axle, with the
     ±2σ band where the estimates have it, the truth, and the friction limit ±mu.

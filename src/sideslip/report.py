@@ -20,7 +20,7 @@ from __future__ import annotations
 import base64
 import html
 import io
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -155,8 +155,25 @@ def render_report(recording: Recording, estimates: Estimates, *,
     return _page(recording, FigureData.of(recording, estimates), metrics, title)
 
 
+def _smoothed_html(causal: FigureData, smoothed: FigureData, metrics: Metrics | None,
+                   smoothed_metrics: Metrics | None) -> str:
+    """The smoother's section: beta causal and smoothed with their bands, and their scores
+    against the truth when the recording has one."""
+    caption = "β of the causal filter and of its smoother (±2σ)"
+    out = [f"<h2>{html.escape(caption)}, {html.escape(causal.method)}</h2>"]
+    if metrics is not None and smoothed_metrics is not None:
+        rows = [[name, f"{m['beta_rmse_deg']:.3f}", f"{m['beta_max_deg']:.3f}",
+                 f"{100 * m['beta_coverage_2sigma']:.1f}"]
+                for name, m in (("causal", metrics), ("smoothed", smoothed_metrics))]
+        out.append(html_table(rows, ["β from", "RMSE [deg]", "max |error| [deg]",
+                                     "inside ±2σ [%]"], {1, 2, 3}))
+    out.append(f"<figure><img alt=\"{html.escape(caption, quote=True)}\" src=\"data:image/png;"
+               f"base64,{png_data(plots.fig_sideslip_smoothed(causal, smoothed))}\"></figure>")
+    return "\n".join(out)
+
+
 def _page(recording: Recording, data: FigureData, metrics: Metrics | None,
-          title: str | None) -> str:
+          title: str | None, smoothed: str = "") -> str:
     name = title or f"sideslip report: {Path(recording.source).name}"
     parts = [f"<!DOCTYPE html><html lang=en><head><meta charset=utf-8>"
              f"<meta name=viewport content='width=device-width,initial-scale=1'>"
@@ -172,6 +189,8 @@ def _page(recording: Recording, data: FigureData, metrics: Metrics | None,
         head = f"{caption}, {data.method}" if estimated else caption
         parts.append(f"<h2>{html.escape(head)}</h2><figure><img alt=\"{alt}\" "
                      f"src=\"data:image/png;base64,{png_data(draw(data))}\"></figure>")
+        if draw is plots.fig_sideslip and smoothed:
+            parts.append(smoothed)
     parts.append("</body></html>")
     return "\n".join(parts)
 
@@ -205,7 +224,8 @@ def estimate_report(recording: Recording, path: str | Path,
                     vehicle: str | Path | VehicleParams = "punto", method: str = DEFAULT_METHOD,
                     noise: NoiseSpec | None = None, *, rows: int | None = None,
                     title: str | None = None,
-                    progress: Callable[[int], None] | None = None) -> WrittenReport:
+                    progress: Callable[[int], None] | None = None,
+                    smooth: bool = False) -> WrittenReport:
     """Estimate piece by piece and write the report, in memory bounded by the log's own.
 
     The page is :func:`write_report`'s for ``estimate(recording, vehicle, method, noise)``,
@@ -236,6 +256,10 @@ def estimate_report(recording: Recording, path: str | Path,
     progress : callable, optional
         Called with the number of samples just finished after each piece (a progress bar's
         ``advance``); they add up to ``len(recording)``.
+    smooth : bool
+        Also run the method's smoother (``smooth=True`` of :func:`sideslip.estimate`, a second
+        pass over the log) and show its beta and band beside the causal filter's, with both
+        scores where the recording has the truth. The rest of the page is the causal filter's.
 
     Returns
     -------
@@ -249,15 +273,32 @@ def estimate_report(recording: Recording, path: str | Path,
         As for :func:`sideslip.estimate`.
     """
     from sideslip.api import estimate_pieces
+    from sideslip.methods import REGISTRY, check_smoother
 
+    if smooth and method in REGISTRY:  # before the first pass, not after it
+        check_smoother(method)
     truth = "true_beta" in recording
     if rows is None and truth and len(recording) <= WHOLE_TRUTH_ROWS:
         # a simulated run, short: in one piece, so the filters keep their covariances and the
         # page scores the full state's consistency, as evaluate() does
         rows = max(len(recording), 1)
-    pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows)
+    data, metrics = _fold(recording, estimate_pieces(recording, vehicle, method, noise,
+                                                     rows=rows), progress)
+    section = ""
+    if smooth:
+        smoothed, smoothed_metrics = _fold(recording, estimate_pieces(
+            recording, vehicle, method, noise, rows=rows, smooth=True), None)
+        section = _smoothed_html(data, smoothed, metrics, smoothed_metrics)
+    page = write_page(_page(recording, data, metrics, title, section), path)
+    return WrittenReport(page, data.samples, data.valid, data.metadata)
+
+
+def _fold(recording: Recording, pieces: Iterator[Estimates],
+          progress: Callable[[int], None] | None) -> tuple[FigureData, Metrics | None]:
+    """The figure data of the estimates ``pieces`` and, with truth, their metrics; each piece
+    dropped once folded in."""
     data = FigureData(recording)
-    kept = _MetricColumns(recording) if truth else None
+    kept = _MetricColumns(recording) if "true_beta" in recording else None
     start = 0
     for piece in pieces:
         n = len(piece)
@@ -268,9 +309,7 @@ def estimate_report(recording: Recording, path: str | Path,
         start += n
         if progress is not None:
             progress(n)
-    metrics = kept.evaluate(data.metadata) if kept is not None else None
-    page = write_page(_page(recording, data, metrics, title), path)
-    return WrittenReport(page, data.samples, data.valid, data.metadata)
+    return data, kept.evaluate(data.metadata) if kept is not None else None
 
 
 @dataclass(frozen=True)
