@@ -4,9 +4,10 @@ Run:  python bench/accuracy.py [--seeds 10] [--vehicle punto] [--rate 100] [--me
       [--no-write]
 
 Prints, per maneuver, the mean over seeds of beta RMSE and max |error| [deg], the fraction of
-valid samples whose truth lies inside +-2 sigma, the mean NEES, and the same beta figures of every
-baseline (beta = 0, linear steady state from steer, from yaw rate, kinematic) scored by the same
-code on the same samples. Writes the table into docs/accuracy.md between the markers.
+valid samples whose truth lies inside +-2 sigma, the mean NEES, the same method's smoother
+(``smooth=True``, where it has one: beta RMSE and +-2 sigma coverage), and the beta figures of
+every baseline (beta = 0, linear steady state from steer, from yaw rate, kinematic) scored by
+the same code on the same samples. Writes the table into docs/accuracy.md between the markers.
 """
 
 from __future__ import annotations
@@ -44,16 +45,22 @@ def estimate_run(maneuver: str, seed: int, vehicle: str, rate: float, method: st
 
 def one_run(args: tuple[str, int, str, float, str]) -> dict[str, float]:
     import sideslip
+    from sideslip.methods import REGISTRY
 
     rec, est = estimate_run(*args)
     m = sideslip.evaluate(est, rec)
+    smoothed = {"smooth_rmse": np.nan, "smooth_cover": np.nan}
+    if REGISTRY[args[4]].smoothed:
+        ms = sideslip.evaluate(sideslip.estimate(rec, vehicle=args[2], method=args[4],
+                                                 smooth=True), rec)
+        smoothed = {"smooth_rmse": ms["beta_rmse_deg"], "smooth_cover": ms["beta_coverage_2sigma"]}
     row = {"rmse": m["beta_rmse_deg"], "max": m["beta_max_deg"],
            "cover": m["beta_coverage_2sigma"], "nees": m.values.get("nees_mean", np.nan),
            "peak": m["beta_peak_true_deg"], "fy_front_pct": m.values.get("fy_front_rmse_pct_peak",
                                                                          np.nan)}
     for b in BASELINES:
         row[b] = m.baselines[b]["beta_rmse_deg"] if b in m.baselines else np.nan
-    return row
+    return {**row, **smoothed}
 
 
 def main() -> int:
@@ -74,7 +81,7 @@ def main() -> int:
     wall = time.perf_counter() - start
     m = args.method
     head = (f"| maneuver | peak true β [deg] | {m} β RMSE [deg] | {m} max [deg] | ±2σ coverage "
-            "| NEES (8 dof) | F_y front RMSE [% peak] | "
+            "| NEES (8 dof) | F_y front RMSE [% peak] | smoothed β RMSE [deg] | smoothed ±2σ | "
             + " | ".join(f"{b} RMSE [deg]" for b in BASELINES) + " | best? |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     floors_ok = True
@@ -86,7 +93,8 @@ def main() -> int:
         floors_ok &= wins
         lines.append(f"| {man} | {mean['peak']:.2f} | {mean['rmse']:.3f} | {mean['max']:.3f} | "
                      f"{100 * mean['cover']:.1f} % | {mean['nees']:.1f} | "
-                     f"{mean['fy_front_pct']:.1f} | "
+                     f"{mean['fy_front_pct']:.1f} | {mean['smooth_rmse']:.3f} | "
+                     f"{100 * mean['smooth_cover']:.1f} % | "
                      + " | ".join(f"{mean[b]:.3f}" for b in BASELINES)
                      + f" | {'yes' if wins else 'NO'} |")
     sine = rows[maneuvers.index("paper-sine") * args.seeds:][:args.seeds]
