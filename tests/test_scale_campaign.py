@@ -89,6 +89,8 @@ def test_a_local_cluster_gives_the_serial_table(config: Path, serial: pd.DataFra
     ("[method.x]\nmethod = 'kalman'\n", "\\[method.x\\] method must be one of"),
     ("[method.x]\nmethod = 'robust'\ndrop = ['speed']\n", "'speed' is not a sensor channel"),
     ("[method.x]\nmethod = 'robust'\nkeep = ['ay']\n", "unknown key 'keep'"),
+    ("[method.x]\nmethod = 'robust'\nsmooth = true\n", "'robust' has no smoother"),
+    ("[method.x]\nmethod = 'ekf'\nsmooth = 'yes'\n", "smooth must be true or false"),
     ("[campaign]\nmethods = ['x']\n", "unknown method 'x'"),
     ("[campaign]\ncombine = 'all'\n", "combine must be one of"),
     ("[campaign]\nbaselines = ['mean']\n", "unknown baseline 'mean'"),
@@ -233,6 +235,31 @@ def test_a_method_variant_is_the_method_on_the_log_without_its_channels(
         np.degrees(np.sqrt(np.mean(err**2))), rel=1e-9)
 
 
+def test_a_smoothed_variant_is_the_methods_smoother(tmp_path: Path) -> None:
+    import warnings
+
+    import numpy as np
+
+    import sideslip
+
+    path = tmp_path / "smooth.toml"
+    path.write_text('[campaign]\nmaneuvers = ["lane-change"]\nseeds = [3]\n'
+                    'methods = ["ekf", "smoothed"]\nbaselines = ["zero"]\n'
+                    '[method.smoothed]\nmethod = "ekf"\nsmooth = true\n')
+    run = campaign(path).set_index("estimator")
+    rec = _untold(sideslip.simulate("lane-change", seed=3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        causal = sideslip.estimate(rec, "punto", "ekf")
+        smoothed = sideslip.estimate(rec, "punto", "ekf", smooth=True)
+    common = causal.valid & smoothed.valid
+    for name, est in (("ekf", causal), ("smoothed", smoothed)):
+        err = (est["beta"] - rec["true_beta"])[common]
+        assert run.loc[name, "beta_rmse_deg"] == pytest.approx(
+            np.degrees(np.sqrt(np.mean(err**2))), rel=1e-9)
+    assert run.loc["smoothed", "beta_rmse_deg"] != run.loc["ekf", "beta_rmse_deg"]
+
+
 def _limit_rec(beta_deg: float, use: float, seconds: float):  # type: ignore[no-untyped-def]
     import numpy as np
 
@@ -269,4 +296,6 @@ def test_the_benchmark_grids_load() -> None:
     # 7 truths; the reference, 2 truths and 24 sensors, one at a time (docs/structural.md)
     assert (len(default.cells()), len(structural.cells())) == (7, 27)
     assert [m.name for m in structural.methods] == ["ekf", "robust", "robust-nognss"]
+    assert [m.name for m in default.methods] == ["ekf", "robust", "robust-nognss",
+                                                 "ekf-smoothed"]
     assert default.seeds == tuple(range(5)) and structural.seeds == tuple(range(10))

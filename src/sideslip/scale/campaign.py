@@ -16,6 +16,10 @@ A campaign is a TOML file (docs/scale.md, "Campaigns"; bench/campaigns/ has two 
     method = "robust"
     drop = ["pos_x", "pos_y", "heading"]
 
+    [method."ekf-smoothed"]                     # a method's smoother (docs/smoother.md)
+    method = "ekf"
+    smooth = true
+
     [truth.nominal]                             # the truth is the vehicle file itself
 
     [truth."stiffness x0.7"]                    # factors on the file's values
@@ -144,7 +148,7 @@ def estimate_with(rec: Recording, nominal: VehicleParams, method: MethodRun) -> 
     import sideslip
 
     told = rec.select(n for n in rec.names if n not in method.drop) if method.drop else rec
-    return sideslip.estimate(told, vehicle=nominal, method=method.method)
+    return sideslip.estimate(told, vehicle=nominal, method=method.method, smooth=method.smooth)
 
 
 def run_one(run: Run, methods: Sequence[MethodRun], baselines: Sequence[str] = BASELINES

@@ -53,11 +53,13 @@ class Variant:
 @dataclass(frozen=True, slots=True)
 class MethodRun:
     """An estimator of the campaign: a method of :data:`sideslip.methods.REGISTRY` run on the
-    recording without the channels ``drop`` (e.g. the pose, for a car without GNSS)."""
+    recording without the channels ``drop`` (e.g. the pose, for a car without GNSS), and with
+    its smoother when ``smooth`` (``sideslip.estimate(..., smooth=True)``)."""
 
     name: str
     method: str
     drop: tuple[str, ...] = ()
+    smooth: bool = False
 
 
 #: One run: (maneuver, vehicle, truth, sensors, seed).
@@ -143,17 +145,27 @@ def _method(name: str, table: Any, where: str, registry: Sequence[str]) -> Metho
     from sideslip.sim.sensors import SENSOR_CHANNELS
 
     what = f"[method.{name}]"
-    table = _keys(table, what, ("method", "drop"), where)
+    table = _keys(table, what, ("method", "drop", "smooth"), where)
     method = table.get("method")
     if method not in registry:
         raise SideslipError(f"{where}: {what} method must be one of {', '.join(registry)}, "
                             f"got {method!r}")
+    smooth = table.get("smooth", False)
+    if not isinstance(smooth, bool):
+        raise SideslipError(f"{where}: {what} smooth must be true or false, got {smooth!r}")
+    if smooth:
+        from sideslip.methods import check_smoother
+
+        try:
+            check_smoother(method)
+        except SideslipError as exc:
+            raise SideslipError(f"{where}: {what} {exc}") from None
     drop = _names(table["drop"], f"{what} drop", where) if "drop" in table else ()
     for channel in drop:
         if channel not in SENSOR_CHANNELS:
             raise SideslipError(f"{where}: {what} drop: '{channel}' is not a sensor channel "
                                 f"of the simulator (known: {', '.join(SENSOR_CHANNELS)})")
-    return MethodRun(name, method, drop)
+    return MethodRun(name, method, drop, smooth)
 
 
 def load_campaign(path: str | Path) -> Campaign:
