@@ -169,7 +169,8 @@ def run_campaign(folder: Path, seeds: int) -> None:
     errors = int((table["error"] != "").sum())
     complete = len(per_run) == runs and errors == 0
     print(f"\ncampaign: {runs} runs (5 maneuvers x 2 vehicles x 5 truths x {seeds} seeds, "
-          f"ekf + 3 baselines), 2 workers: {wall:.1f} s, {runs / wall:.2f} runs/s")
+          f"ekf + {len(plan.baselines)} baselines), 2 workers: {wall:.1f} s, "
+          f"{runs / wall:.2f} runs/s")
     print(f"  table: {len(table)} rows, {len(per_run)} runs, {errors} errors "
           f"({'complete' if complete else 'INCOMPLETE'})")
     means = table[table["error"] == ""].groupby("estimator")["beta_rmse_deg"].mean()
