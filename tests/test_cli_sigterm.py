@@ -70,3 +70,33 @@ def test_main_restores_the_previous_sigterm_handler(capsys: pytest.CaptureFixtur
     finally:
         signal.signal(signal.SIGTERM, before)
     capsys.readouterr()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # on purpose
+def test_a_termination_a_finaliser_swallowed_still_stops_the_run(tmp_path: Path) -> None:
+    """Python runs a signal handler wherever the main thread is, also inside a finaliser,
+    whose exception it prints and drops: the request is raised again at the next piece, and
+    no output is left."""
+    import gc
+
+    from sideslip import termination
+    from sideslip.io.writers import EstimatesWriter
+
+    class Finalised:
+        def __del__(self) -> None:
+            termination.request(143)  # as the SIGTERM handler does, here swallowed
+
+    est = sideslip.estimate(sideslip.simulate("paper-sine", duration=2.0, seed=1),
+                            method="ekf")
+    out = tmp_path / "est.parquet"
+    try:
+        with pytest.raises(termination.Terminated) as stopped:
+            with EstimatesWriter(out) as writer:
+                Finalised()  # dropped at once: its __del__ runs, its exception is ignored
+                gc.collect()
+                writer.write(est)
+                pytest.fail("the run went on after the termination request")
+    finally:
+        termination.clear()
+    assert stopped.value.code == 143
+    assert list(tmp_path.iterdir()) == []  # no .part, no output

@@ -23,6 +23,7 @@ from typing import Any, TypeVar
 
 import typer
 
+from sideslip import termination
 from sideslip.errors import SideslipError
 from sideslip.methods import DEFAULT_METHOD, REGISTRY
 
@@ -637,11 +638,6 @@ def demo(
         _print_json({**metrics.to_dict(), "files": [str(f) for f in files]})
 
 
-class _Terminated(SystemExit):
-    """Raised by the SIGTERM handler: it unwinds like Ctrl-C, so every ``atomic_path`` removes
-    its ``.part`` file and no partial output is left."""
-
-
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the ``sideslip`` script (and ``python -m sideslip``).
 
@@ -665,13 +661,13 @@ def main(argv: list[str] | None = None) -> None:
         def on_sigterm(signum: int, frame: Any) -> None:
             # a second SIGTERM during the clean-up ends the process at once
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
-            raise _Terminated(128 + signum)
+            termination.request(128 + signum)  # raised here, and again after the next piece
 
         signal.signal(signal.SIGTERM, on_sigterm)
     no_args = getattr(click.exceptions, "NoArgsIsHelpError", ())
     try:
         code = app(args=argv, prog_name="sideslip", standalone_mode=False)
-    except _Terminated as exc:
+    except termination.Terminated as exc:
         typer.echo("terminated", err=True)
         code = exc.code
     except no_args as exc:  # `sideslip` alone: the help
@@ -688,6 +684,7 @@ def main(argv: list[str] | None = None) -> None:
         typer.echo("interrupted", err=True)
         code = 130
     finally:
+        termination.clear()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     sys.exit(code if isinstance(code, int) else 0)

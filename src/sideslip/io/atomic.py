@@ -8,13 +8,17 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from sideslip import termination
+
 
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``.
 
-    On any exception the temporary file is removed and ``path`` is left as it was. The file
-    gets the permissions a plain ``open(path, "w")`` would give (mkstemp makes it 0600).
+    On any exception the temporary file is removed and ``path`` is left as it was; so too on
+    a termination request the run did not unwind for (:func:`sideslip.termination.check`,
+    before the rename). The file gets the permissions a plain ``open(path, "w")`` would give
+    (mkstemp makes it 0600).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -22,6 +26,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        termination.check()
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
     except BaseException:

@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from sideslip import termination
 from sideslip.errors import SideslipError
 from sideslip.estimates import ESTIMATE_COLUMNS, ESTIMATE_UNITS, Estimates
 from sideslip.io.atomic import atomic_path, write_atomic
@@ -149,6 +150,7 @@ class EstimatesWriter:
         self._sink.write(piece)
         self._rows += len(piece)
         self._valid += int(np.count_nonzero(piece.valid))
+        termination.check()  # a SIGTERM a finaliser swallowed stops the run here
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> bool:
