@@ -50,7 +50,7 @@ def test_sigterm_leaves_no_part_file_and_no_output(long_log: Path, tmp_path: Pat
     finally:
         if proc.poll() is None:  # pragma: no cover - only if the handler failed
             proc.kill()
-    assert proc.returncode == 128 + signal.SIGTERM == 143
+    assert proc.returncode == 128 + signal.SIGTERM == 143, err  # stderr says what happened
     assert err.strip().splitlines()[-1] == "terminated"
     assert "Traceback" not in err
     assert list(tmp_path.iterdir()) == []  # no .part, no half output
