@@ -132,6 +132,17 @@ def test_the_workers_report_every_sample_they_estimate(
     _assert_equals_serial(logs, out)  # reporting changes no result
 
 
+def test_a_retried_tasks_samples_count_once() -> None:
+    from sideslip.scale.task import SampleCounter
+
+    added: list[int] = []
+    count = SampleCounter(added.append)
+    # log 0 reports 100 then 250; its worker dies, the retry reports 50, 250, 300; log 1: 10
+    for index, samples in ((0, 100), (0, 250), (0, 50), (0, 250), (1, 10), (0, 300)):
+        count((0.0, [index, samples]))
+    assert added == [100, 150, 10, 50] and sum(added) == 300 + 10
+
+
 def test_a_rerun_skips_the_done_logs_and_redoes_what_changed(
         logs: Path, client, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path / "results"

@@ -29,7 +29,14 @@ from sideslip.methods import DEFAULT_METHOD, REGISTRY
 from sideslip.params.vehicle import VehicleParams
 from sideslip.scale.logs import find_logs, result_path
 from sideslip.scale.manifest import Recipe, done_row
-from sideslip.scale.task import SUMMARY_COLUMNS, LogTask, error_line, failed_row, run_log
+from sideslip.scale.task import (
+    SUMMARY_COLUMNS,
+    LogTask,
+    SampleCounter,
+    error_line,
+    failed_row,
+    run_log,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -191,7 +198,8 @@ def run(the_plan: Plan, client: Client | None,
     on_samples : callable, optional
         Called as ``on_samples(n)`` while the logs run, ``n`` the samples estimated since a
         worker's last report (:func:`~sideslip.scale.task.sample_reporter`), on the client's
-        event thread; the reports of a log add up to its samples.
+        event thread; the reports of a log add up to its samples, once even when its task ran
+        again (:class:`~sideslip.scale.task.SampleCounter`).
 
     Returns
     -------
@@ -333,8 +341,8 @@ def _submit(client: Client, tasks: Sequence[LogTask],
     topic = None
     if on_samples is not None:
         topic = f"sideslip-batch-{token}-samples"
-        client.subscribe_topic(topic, lambda event: on_samples(int(event[1])))
-        tasks = [dataclasses.replace(task, progress=topic) for task in tasks]
+        client.subscribe_topic(topic, SampleCounter(on_samples))
+        tasks = [dataclasses.replace(task, progress=topic, index=k) for k, task in enumerate(tasks)]
     futures = {client.submit(run_log, task, key=f"sideslip-batch-{token}-{k}-{task.log.name}",
                              pure=False): task for k, task in enumerate(tasks)}
     try:

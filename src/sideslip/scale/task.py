@@ -14,6 +14,7 @@ import math
 import os
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -25,7 +26,7 @@ from sideslip.estimates import Estimates
 from sideslip.params.vehicle import VehicleParams
 from sideslip.scale.manifest import Recipe, forget, log_stamp, write_manifest
 
-#: Seconds between a task's progress events (samples estimated since the last one): a bar's
+#: Seconds between a task's progress events (the samples it has estimated so far): a bar's
 #: refresh, not a message per piece.
 PROGRESS_INTERVAL = 0.25
 
@@ -56,6 +57,9 @@ class LogTask:
     progress : str or None
         The Dask event topic the worker reports the samples it estimated under
         (:func:`sample_reporter`); None: no reports.
+    index : int
+        The task's place in its batch, which its reports carry (a retried task's reports
+        start again from 0: :class:`SampleCounter` counts each sample once).
     """
 
     log: Path
@@ -64,6 +68,7 @@ class LogTask:
     channels: Path | None
     recipe: Recipe
     progress: str | None = None
+    index: int = 0
 
 
 def run_log(task: LogTask) -> dict[str, Any]:
@@ -76,7 +81,7 @@ def run_log(task: LogTask) -> dict[str, Any]:
     os.environ["SIDESLIP_BANK_THREADS"] = "0"
     start = time.perf_counter()
     stamp = log_stamp(task.log)  # before reading: a log rewritten meanwhile runs again
-    report = sample_reporter(task.progress)
+    report = sample_reporter(task.progress, task.index)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # every warning is kept in the metadata
@@ -98,11 +103,12 @@ class SampleReporter(Protocol):
     def __call__(self, n: int, flush: bool = False) -> None: ...
 
 
-def sample_reporter(topic: str | None) -> SampleReporter:
-    """What a task calls after each piece it wrote: the samples of the piece, gathered and sent
-    to the client as a Dask event under ``topic`` at most every :data:`PROGRESS_INTERVAL`
-    seconds (``Worker.log_event``; the client subscribes to the topic). Outside a worker, or
-    without a topic, it does nothing."""
+def sample_reporter(topic: str | None, index: int = 0) -> SampleReporter:
+    """What a task calls after each piece it wrote: the samples of the piece. The task's
+    total so far goes to the client as a Dask event ``[index, samples]`` under ``topic``, at
+    most every :data:`PROGRESS_INTERVAL` seconds and once at the end (``Worker.log_event``;
+    the client subscribes to the topic, :class:`SampleCounter`). Outside a worker, or without
+    a topic, it does nothing."""
     if topic is None:
         return lambda n, flush=False: None
     try:
@@ -111,17 +117,36 @@ def sample_reporter(topic: str | None) -> SampleReporter:
         worker = get_worker()
     except (ImportError, ValueError):  # not in a worker: nobody to report to
         return lambda n, flush=False: None
-    pending = [0]
+    total, sent = [0], [0]
     last = [time.monotonic()]
 
     def report(n: int, flush: bool = False) -> None:
-        pending[0] += n
+        total[0] += n
         now = time.monotonic()
-        if pending[0] and (flush or now - last[0] >= PROGRESS_INTERVAL):
-            worker.log_event(topic, pending[0])
-            pending[0], last[0] = 0, now
+        if total[0] > sent[0] and (flush or now - last[0] >= PROGRESS_INTERVAL):
+            worker.log_event(topic, [index, total[0]])
+            sent[0], last[0] = total[0], now
 
     return report
+
+
+class SampleCounter:
+    """The client's side of :func:`sample_reporter`: calls ``on_samples(n)`` with the samples
+    each event adds. A task's events carry its total so far, and a retried task (its worker
+    died) starts again from 0, so only what goes beyond the most a task has reported counts:
+    every sample once."""
+
+    def __init__(self, on_samples: Callable[[int], None]) -> None:
+        self._on_samples = on_samples
+        self._most: dict[int, int] = {}
+
+    def __call__(self, event: tuple[float, Any]) -> None:
+        """A Dask event ``(timestamp, [index, samples])``."""
+        index, samples = (int(v) for v in event[1])
+        added = samples - self._most.get(index, 0)
+        if added > 0:
+            self._most[index] = samples
+            self._on_samples(added)
 
 
 def failed_row(log: Path, method: str, error: str, run_time: float = math.nan
