@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 
 from sideslip._jit import kernel
 from sideslip.errors import SideslipError
-from sideslip.estimators.small_linalg import ldl, ldl_solve4
+from sideslip.estimators.small_linalg import ldl_factors, ldl_solve4, ldl_used
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
 from sideslip.recording import Recording
@@ -158,8 +158,7 @@ def _cost_terms(nu: Array, s: Array, used: NDArray[np.bool_], work: Array, dinv:
                 ) -> tuple[float, int]:
     """The sum of nu_u^T S_uu^-1 nu_u + ln det S_uu over the samples with a term
     (:func:`innovation_cost`), and their count; inf when a used block is not positive
-    definite. The unused rows and columns of S become the identity's (:func:`.ldl`: a pivot 1
-    adds 0 to ln det, a zero innovation 0 to the quadratic form)."""
+    definite (:func:`.small_linalg.ldl_used`: the used block, the identity elsewhere)."""
     total = 0.0
     rows = 0
     for k in range(nu.shape[0]):
@@ -173,16 +172,10 @@ def _cost_terms(nu: Array, s: Array, used: NDArray[np.bool_], work: Array, dinv:
         if not (any_used and ok):
             continue
         rows += 1
-        for i in range(4):
-            for j in range(4):
-                work[i, j] = s[k, i, j] if (used[k, i] and used[k, j]) else 0.0
-            if not used[k, i]:
-                work[i, i] = 1.0
-        if not ldl(work, dinv):
+        if not ldl_used(s[k], used[k], work, dinv):
             total = math.inf
             continue
-        lo = (work[1, 0], work[2, 0], work[2, 1], work[3, 0], work[3, 1], work[3, 2])
-        di = (dinv[0], dinv[1], dinv[2], dinv[3])
+        lo, di = ldl_factors(work, dinv)
         b0 = nu[k, 0] if used[k, 0] else 0.0
         b1 = nu[k, 1] if used[k, 1] else 0.0
         b2 = nu[k, 2] if used[k, 2] else 0.0

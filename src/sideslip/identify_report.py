@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sideslip.identification import PARAMETERS, Identified
+from sideslip.metrics import max_abs, rmse
 from sideslip.report import PAGE_CSS, html_table, png_data, write_page
 
 if TYPE_CHECKING:
@@ -80,7 +81,7 @@ def _scores(recording: Recording, runs: dict[str, Estimates]) -> str:
     for label, est in runs.items():
         err = np.degrees(est["beta"][common] - truth[common])
         inside = np.abs(err) <= 2.0 * np.degrees(est["beta_std"][common])
-        rows.append([label, f"{np.sqrt(np.mean(err**2)):.3f}", f"{np.max(np.abs(err)):.3f}",
+        rows.append([label, f"{rmse(err):.3f}", f"{max_abs(err):.3f}",
                      f"{100 * np.mean(inside):.1f}"])
     return html_table(rows, ["file", "β RMSE [deg]", "max |error| [deg]", "inside ±2σ [%]"],
                       {1, 2, 3}) + f"<p>On the {int(common.sum())} samples valid in both.</p>"

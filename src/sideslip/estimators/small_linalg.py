@@ -70,6 +70,29 @@ def ldl_solve4(lo: tuple[float, float, float, float, float, float],
 
 
 @inline_kernel
+def ldl_used(s: Array, used: NDArray[np.bool_], work: Array, dinv: Array) -> bool:
+    """:func:`ldl` of S (4, 4) on the ``used`` outputs: their rows and columns of ``s``, the
+    identity's elsewhere (a pivot 1: nothing to ln det, a zero innovation nothing to a
+    quadratic form), factored into ``work`` and ``dinv``; False as :func:`ldl`."""
+    for i in range(M):
+        for j in range(M):
+            work[i, j] = s[i, j] if (used[i] and used[j]) else 0.0
+        if not used[i]:
+            work[i, i] = 1.0
+    return ldl(work, dinv)
+
+
+@inline_kernel
+def ldl_factors(work: Array, dinv: Array) -> tuple[tuple[float, float, float, float, float,
+                                                         float], tuple[float, float, float,
+                                                                       float]]:
+    """The factors of an :func:`ldl` in registers, as :func:`ldl_solve4` takes them: L's
+    (1,0), (2,0), (2,1), (3,0), (3,1), (3,2) and 1 / D."""
+    return ((work[1, 0], work[2, 0], work[2, 1], work[3, 0], work[3, 1], work[3, 2]),
+            (dinv[0], dinv[1], dinv[2], dinv[3]))
+
+
+@inline_kernel
 def joseph_update4(x: Array, p: Array, hp: Array, s: Array, nu: Array, used: NDArray[np.bool_],
                    kg: Array, work: Array, dinv: Array) -> tuple[bool, float]:
     """The Kalman update on the ``used`` outputs, in place (module docstring): prior ``x``
@@ -78,16 +101,10 @@ def joseph_update4(x: Array, p: Array, hp: Array, s: Array, nu: Array, used: NDA
     Returns (ok, nis): ok False, x and P unchanged, when S on the used rows is not positive
     definite; nis = nu^T S^-1 nu over the used outputs."""
     n = N
-    for i in range(M):
-        for j in range(M):
-            work[i, j] = s[i, j] if (used[i] and used[j]) else 0.0
-        if not used[i]:
-            work[i, i] = 1.0
-    if not ldl(work, dinv):
+    if not ldl_used(s, used, work, dinv):
         return False, 0.0
     # K^T = S^-1 H P- column by column, and S^-1 nu, with the factors in registers
-    lo = (work[1, 0], work[2, 0], work[2, 1], work[3, 0], work[3, 1], work[3, 2])
-    di = (dinv[0], dinv[1], dinv[2], dinv[3])
+    lo, di = ldl_factors(work, dinv)
     u0, u1, u2, u3 = used[0], used[1], used[2], used[3]
     for c in range(n):
         k0, k1, k2, k3 = ldl_solve4(lo, di, hp[0, c] if u0 else 0.0, hp[1, c] if u1 else 0.0,
