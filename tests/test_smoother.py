@@ -84,6 +84,13 @@ def _linear_run(n: int, seed: int):
     return xf, pf, xp, pp, a_all
 
 
+def _stored(xp, pp, a, pf) -> StoredTransitions:
+    """The stored predictions of a linear run: row k + 1 holds C = A_k+1 P_k|k."""
+    ct = np.zeros_like(pp)
+    ct[1:] = a[1:] @ pf[:-1]
+    return StoredTransitions(xp, pp, ct)
+
+
 def test_backward_kernel_equals_textbook_rts_on_a_linear_model():
     n = 200
     xf, pf, xp, pp, a = _linear_run(n, seed=4)
@@ -91,7 +98,7 @@ def test_backward_kernel_equals_textbook_rts_on_a_linear_model():
     start[0] = True
     start[120] = True  # a break: [0, 120) and [120, n) smoothed apart
     xs, ps = np.empty_like(xf), np.empty_like(pf)
-    failed = rts_stored(n, start, xf, pf, StoredTransitions(xp, pp, a), RtsWork.empty(2), xs, ps)
+    failed = rts_stored(n, start, xf, pf, _stored(xp, pp, a, pf), RtsWork.empty(2), xs, ps)
     assert failed == 0
     for sl in (slice(0, 120), slice(120, n)):
         ref_x, ref_p = _textbook_rts(xf[sl], pf[sl], xp[sl], pp[sl], a[sl])
@@ -108,7 +115,7 @@ def test_backward_kernel_leaves_a_non_positive_prediction_as_filtered():
     pp[10] = -np.eye(2)  # not positive definite: no gain from sample 9
     start = np.zeros(n, dtype=bool)
     xs, ps = np.empty_like(xf), np.empty_like(pf)
-    failed = rts_stored(n, start, xf, pf, StoredTransitions(xp, pp, a), RtsWork.empty(2), xs, ps)
+    failed = rts_stored(n, start, xf, pf, _stored(xp, pp, a, pf), RtsWork.empty(2), xs, ps)
     assert failed == 1
     np.testing.assert_array_equal(xs[9], xf[9])
     ref_x, _ = _textbook_rts(xf[:10], pf[:10], xp[:10], pp[:10], a[:10])

@@ -13,11 +13,11 @@ has no transition from the sample before (:func:`segment_starts`); each stretch 
 samples is smoothed on its own, and parked samples stay as the filter gives them. Samples
 predicted without an update (a gap, every output rejected) are inside a segment and smoothed.
 
-Chunks: the log is smoothed ``rows`` samples at a time; chunk [a, b) is smoothed as part of
-[a, b + lag), whose last sample starts from the filtered state, and the filter runs ``lag``
-samples ahead of what it has handed out. Memory grows with ``rows + lag``, not with the log;
-the difference from one backward pass over the whole log (``rows`` >= the log's length):
-docs/smoother.md, "Chunks". Reasons, validity, NIS and innovations are the filter's.
+Chunks (:func:`.rts.chunked`): the log is smoothed ``rows`` samples at a time; chunk [a, b) is
+smoothed as part of [a, b + lag), whose last sample starts from the filtered state, and the
+filter runs ``lag`` samples ahead of what it has handed out. Memory grows with ``rows + lag``,
+not with the log; the difference from one backward pass over the whole log (``rows`` >= the
+log's length): docs/smoother.md, "Chunks". Reasons, validity, NIS and innovations are the filter's.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from sideslip._jit import inline_kernel
 from sideslip.estimates import Estimates
-from sideslip.estimators.driver import Pass, backend, check_rows
+from sideslip.estimators.driver import Pass, backend
 from sideslip.estimators.ekf_params import EkfConfig, EkfParams
 from sideslip.estimators.ekf_sample import (
     EkfInputs,
@@ -49,7 +49,14 @@ from sideslip.estimators.ekf_transition import (
 from sideslip.estimators.filter_io import ekf_estimates, ekf_metadata, vx_source
 from sideslip.estimators.filter_policy import RESET
 from sideslip.estimators.paper_ekf import PaperEKF
-from sideslip.estimators.rts import RtsWork, backward_pass, jacobian_cross
+from sideslip.estimators.rts import (
+    SMOOTHER_LAG,
+    RtsWork,
+    backward_pass,
+    chunked,
+    jacobian_cross,
+    sample_rows,
+)
 from sideslip.estimators.state import CROSS_PAIRS, N_STATES
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
@@ -57,11 +64,6 @@ from sideslip.recording import Recording
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-#: Samples the chunked smoother runs past a chunk's end (5 s at 100 Hz); its difference from
-#: the whole-log smoother: docs/smoother.md, "Chunks".
-SMOOTHER_LAG = 500
-
 
 class EkfTransitions(NamedTuple):
     """What :func:`ekf_transition` reads, one row per sample: t (n,) [s], u over each interval
@@ -148,20 +150,6 @@ def filter_pass(prm: EkfParams) -> Pass:
                 lambda m: EkfOutputs.empty(m, True))
 
 
-def _joined(a: EkfOutputs | None, b: EkfOutputs) -> EkfOutputs:
-    if a is None:
-        return b
-    return EkfOutputs._make((np.concatenate([p, q]) for p, q in zip(a, b, strict=True)))
-
-
-def _head(out: EkfOutputs, m: int) -> EkfOutputs:
-    return EkfOutputs._make(f[:m] for f in out)
-
-
-def _tail(out: EkfOutputs, m: int) -> EkfOutputs:
-    return EkfOutputs._make(np.ascontiguousarray(f[m:]) for f in out)
-
-
 def smoothed(out: EkfOutputs, xs: Array, ps: Array, covariance: bool) -> EkfOutputs:
     """``out`` with the smoothed means, standard deviations and cross covariances (and the
     covariance extras when ``covariance``, else none)."""
@@ -188,9 +176,6 @@ def ekf_smoothed_pieces(ekf: PaperEKF, recording: Recording, *, rows: int = 8_19
     lag : int
         Samples each chunk's backward pass starts past its end, >= 0.
     """
-    check_rows(rows)
-    if not isinstance(lag, int) or isinstance(lag, bool) or lag < 0:
-        raise ValueError(f"lag must be a non-negative integer, got {lag!r}")
     source = vx_source(recording)
     if source != ekf.vx_source:
         ekf = PaperEKF(ekf.vehicle, ekf.noise, ekf.config, vx_source=source)
@@ -201,24 +186,19 @@ def ekf_smoothed_pieces(ekf: PaperEKF, recording: Recording, *, rows: int = 8_19
     forward = filter_pass(prm)
     metadata = {**ekf_metadata(ekf.vehicle, ekf.noise, ekf.config, ekf.vx_source, backend()),
                 "smoother": "rts", "smoother_rows": rows, "smoother_lag": lag}
-    held: EkfOutputs | None = None  # the filter's outputs from a on
-    a = done = 0
-    while a < n:
-        b = min(a + rows, n)
-        e = min(b + lag, n)
-        if e > done:
-            sl = slice(done, e)
-            held = _joined(held, forward(EkfInputs._make(np.ascontiguousarray(v[sl]) for v in
-                                                     (t, u_all, z_all, avail))))
-            done = e
-        assert held is not None
-        xs, ps, _ = smooth_outputs(held, prm, t[a:e], u_all[a:e], avail[a:e])
-        m = b - a
-        yield ekf_estimates(t[a:b], u_point[a:b],
-                            smoothed(_head(held, m), xs[:m], ps[:m], covariance),
-                            ekf.vehicle, ekf.noise, metadata)
-        held = _tail(held, m)
-        a = b
+
+    def run(sl: slice) -> EkfOutputs:
+        return forward(EkfInputs._make(np.ascontiguousarray(v[sl]) for v in
+                                       (t, u_all, z_all, avail)))
+
+    def emit(held: EkfOutputs, span: slice, m: int) -> Estimates:
+        xs, ps, _ = smooth_outputs(held, prm, t[span], u_all[span], avail[span])
+        chunk = slice(span.start, span.start + m)
+        return ekf_estimates(t[chunk], u_point[chunk],
+                             smoothed(sample_rows(held, slice(0, m)), xs[:m], ps[:m], covariance),
+                             ekf.vehicle, ekf.noise, metadata)
+
+    return chunked(n, rows, lag, run, emit)
 
 
 def run_ekf_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
