@@ -186,14 +186,11 @@ def chunks() -> None:
         print(f"| {maneuver} | {len(rec)} | " + " | ".join(cells) + " |")
 
 
-def own_model_run(seed: int) -> tuple[Any, Any, Any, Any, int]:
+def own_model_data(seed: int) -> tuple[Any, Any, Any, Any, Any]:
     """Truth (n, 8) drawn from the EKF's own process model with its Q and R (a 0.5 Hz steer
     and lateral acceleration at 20 m/s, 15 s at 100 Hz; the Fx drift low so the truth stays
-    near the maneuver), the filter run on it with the gate off, and its smoother: (truth,
-    the filter's EkfOutputs, x_k|N, P_k|N, failed steps)."""
+    near the maneuver) and its measurements: (the EKF, with the gate off, t, u, z, truth)."""
     from sideslip.estimators.ekf_params import EkfConfig
-    from sideslip.estimators.ekf_sample import EkfInputs
-    from sideslip.estimators.ekf_smoother import filter_pass, smooth_outputs
     from sideslip.estimators.ekf_transition import measurement, transition
     from sideslip.estimators.paper_ekf import PaperEKF
 
@@ -214,34 +211,67 @@ def own_model_run(seed: int) -> tuple[Any, Any, Any, Any, int]:
         truth[k] = x
         y, _ = measurement(x, u[k], ekf.model)
         z[k] = y + rng.multivariate_normal(np.zeros(4), ekf.measurement_cov)
-    avail = np.ones((n, 4), dtype=bool)
+    return ekf, t, u, z, truth
+
+
+def own_model_run(seed: int) -> tuple[Any, Any, Any, Any, int]:
+    """The EKF run on :func:`own_model_data` and its smoother: (truth, the filter's
+    EkfOutputs, x_k|N, P_k|N, failed steps)."""
+    from sideslip.estimators.ekf_sample import EkfInputs
+    from sideslip.estimators.ekf_smoother import filter_pass, smooth_outputs
+
+    ekf, t, u, z, truth = own_model_data(seed)
+    avail = np.ones((t.size, 4), dtype=bool)
     out = filter_pass(ekf.params)(EkfInputs(t, u, z, avail))
     xs, ps, failed = smooth_outputs(out, ekf.params, t, u, avail)
+    return truth, out, xs, ps, failed
+
+
+def own_model_ukf_run(seed: int) -> tuple[Any, Any, Any, Any, int]:
+    """The UKF (``method="ukf"``, the same model, Q, R and gate as the EKF of
+    :func:`own_model_data`) run on it and its unscented RTS smoother: (truth, the filter's
+    UkfOutputs, x_k|N, P_k|N, failed steps)."""
+    import dataclasses
+
+    from sideslip.estimators.robust_config import RobustConfig
+    from sideslip.estimators.robust_filter import RobustFilter
+    from sideslip.estimators.robust_state import RobustInputs
+    from sideslip.estimators.ukf_smoother import smooth_outputs
+
+    ekf, t, u, z, truth = own_model_data(seed)
+    cfg = dataclasses.replace(RobustConfig.ukf(), base=ekf.config)
+    flt = RobustFilter("punto", config=cfg, vx_source="vx", with_pose=False)
+    inputs = RobustInputs(t, u, u, z, None, np.ones((t.size, 4), dtype=bool))
+    out = flt.output_pass(flt.log_rate(inputs), transitions=True)(inputs)
+    xs, ps, failed = smooth_outputs(out)
     return truth, out, xs, ps, failed
 
 
 def own_model(seed: int = 1) -> None:
     from sideslip.estimators.state import State
 
-    truth, out, xs, ps, failed = own_model_run(seed)
-    sl = slice(300, -10)  # after the filter settled
-    print(f"\n## The filter's own model (seed {seed}, samples 300 .. n - 10; {failed} failed "
-          "steps)\n")
-    print("| state | filter RMSE | smoothed RMSE | filter mean std | smoothed mean std "
-          "| filter ±2σ | smoothed ±2σ |")
-    print("|---|---|---|---|---|---|---|")
-    res = {}
-    for name, xe, pe in (("filter", out.x, out.covariance), ("smoothed", xs, ps)):
-        err = xe[sl] - truth[sl]
-        std = np.sqrt(np.einsum("nii->ni", pe[sl]))
-        nees = float(np.einsum("ni,nij,nj->n", err, np.linalg.inv(pe[sl]), err).mean())
-        res[name] = (np.sqrt((err**2).mean(0)), std.mean(0),
-                     (np.abs(err) <= 2.0 * std).mean(0), nees)
-    for i, state in enumerate(State):
-        f, s = res["filter"], res["smoothed"]
-        print(f"| {state.name.lower()} | {f[0][i]:.4g} | {s[0][i]:.4g} | {f[1][i]:.4g} | "
-              f"{s[1][i]:.4g} | {100 * f[2][i]:.1f} % | {100 * s[2][i]:.1f} % |")
-    print(f"\nNEES (8 dof): filter {res['filter'][3]:.2f}, smoothed {res['smoothed'][3]:.2f}")
+    for method, run in (("ekf", own_model_run), ("ukf", own_model_ukf_run)):
+        truth, out, xs, ps, failed = run(seed)
+        sl = slice(300, -10)  # after the filter settled
+        print(f"\n## The filter's own model, method {method} (seed {seed}, samples 300 .. "
+              f"n - 10; {failed} failed steps)\n")
+        print("| state | filter RMSE | smoothed RMSE | filter mean std | smoothed mean std "
+              "| filter ±2σ | smoothed ±2σ |")
+        print("|---|---|---|---|---|---|---|")
+        res = {}
+        pf = out.covariance if method == "ekf" else out.p
+        for name, xe, pe in (("filter", out.x, pf), ("smoothed", xs, ps)):
+            err = xe[sl] - truth[sl]
+            std = np.sqrt(np.einsum("nii->ni", pe[sl]))
+            nees = float(np.einsum("ni,nij,nj->n", err, np.linalg.inv(pe[sl]), err).mean())
+            res[name] = (np.sqrt((err**2).mean(0)), std.mean(0),
+                         (np.abs(err) <= 2.0 * std).mean(0), nees)
+        for i, state in enumerate(State):
+            f, s = res["filter"], res["smoothed"]
+            print(f"| {state.name.lower()} | {f[0][i]:.4g} | {s[0][i]:.4g} | {f[1][i]:.4g} | "
+                  f"{s[1][i]:.4g} | {100 * f[2][i]:.1f} % | {100 * s[2][i]:.1f} % |")
+        print(f"\nNEES (8 dof): filter {res['filter'][3]:.2f}, smoothed "
+              f"{res['smoothed'][3]:.2f}")
 
 
 def main() -> int:

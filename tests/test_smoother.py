@@ -272,7 +272,7 @@ def test_estimate_smooth_is_the_smoother_with_its_metadata():
     assert not np.array_equal(est["beta"], causal["beta"])
 
 
-@pytest.mark.parametrize("method", ["robust", "ukf"])
+@pytest.mark.parametrize("method", ["robust"])
 def test_smooth_for_a_method_without_a_smoother_is_a_one_line_error(method):
     rec = sideslip.simulate("step", "punto", seed=0)
     with pytest.raises(SideslipError, match=f"method '{method}' has no smoother") as err:

@@ -100,10 +100,11 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
         accelerometers moved to the CG before the filter (:mod:`sideslip.sensor_frame`).
     smooth : bool
         Offline best estimate: the filter's fixed-interval smoother (Rauch-Tung-Striebel over
-        the EKF, in chunks of bounded memory; docs/smoother.md), which also uses the samples
-        after each one. beta, the forces, mu_y and their standard deviations are smoothed;
-        ``metadata["smoother"]`` says which ran (with its chunking). Only ``method="ekf"`` is
-        smoothed yet. Default: the causal filter (the online path).
+        the EKF, the unscented RTS smoother over the UKF; in chunks of bounded memory;
+        docs/smoother.md), which also uses the samples after each one. beta, the forces, mu_y
+        and their standard deviations are smoothed; ``metadata["smoother"]`` says which ran
+        (with its chunking). ``method="ekf"`` and ``"ukf"`` are smoothed, ``"robust"`` not
+        yet. Default: the causal filter (the online path).
 
     Returns
     -------

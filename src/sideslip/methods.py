@@ -48,7 +48,8 @@ REGISTRY: Mapping[str, Method] = MappingProxyType({
                   "the paper's EKF: Dugoff tires + relaxation, loads from Eq 1", "ekf_steps",
                   "sideslip.estimators.ekf_smoother.run_ekf_smoothed_pieces"),
     "ukf": Method("sideslip.estimators.robust_filter", "run_ukf_pieces", 2_048,
-                  "unscented KF on the paper's model, Q and R (docs/robust.md)", "ukf_steps"),
+                  "unscented KF on the paper's model, Q and R (docs/robust.md)", "ukf_steps",
+                  "sideslip.estimators.ukf_smoother.run_ukf_smoothed_pieces"),
     "robust": Method("sideslip.estimators.robust_filter", "run_robust_pieces", 2_048,
                      "UKF + load-dependent stiffness + adaptive mu/stiffness + GNSS fusion "
                      "+ NIS monitor (docs/robust.md)", "robust_steps"),

@@ -423,27 +423,44 @@ class RobustFilter:
     def passes(self, inputs: RobustInputs, rows: int) -> Iterator[FilterRun]:
         """One pass of this filter over ``inputs`` (:meth:`loop_inputs`) through the compiled
         loop (:mod:`.ukf_sample`), as the per-sample arrays of ``rows`` samples at a time."""
-        t = inputs.t
-        run = self.start_pass(1.0 / float(np.median(np.diff(t))) if t.size > 1 else self._rate)
-        for sl in slices(t.size, rows):
+        run = self.start_pass(self.log_rate(inputs))
+        for sl in slices(inputs.t.size, rows):
             yield run(inputs.rows(sl))
 
     def start_pass(self, rate: float) -> Callable[[RobustInputs], FilterRun]:
         """A pass of this filter for samples at ``rate`` [Hz] (:meth:`set_rate`): called on
         consecutive pieces of its inputs (:meth:`loop_inputs`, one sample or many), it returns
         each piece's per-sample arrays, the loop's carry handed on (:class:`.driver.Pass`)."""
-        self.set_rate(rate)
-        prm = self._kernel_params()
-        n_x, pose, source = self._layout.n, self._layout.has_pose, self._vx_source
-        carry = Pass(ukf_loop, UkfMode.before_start(), UkfState.zeros(n_x, prm.monitor.window),
-                     prm, UkfWork.empty(n_x), lambda m: UkfOutputs.empty(m, n_x))
+        outputs = self.output_pass(rate)
+        source = self._vx_source
 
         def piece(inputs: RobustInputs) -> FilterRun:
-            t, u_all, u_point, z_all, track, avail = inputs
-            out = carry(ukf_inputs(t, u_all, z_all, track if pose else None, avail))
-            return FilterRun.of(t, u_point, out, source)
+            return FilterRun.of(inputs.t, inputs.u_point, outputs(inputs), source)
 
         return piece
+
+    def output_pass(self, rate: float, *,
+                    transitions: bool = False) -> Callable[[RobustInputs], UkfOutputs]:
+        """:meth:`start_pass` returning the compiled loop's outputs themselves; with
+        ``transitions`` also each sample's prediction (what :mod:`.ukf_smoother` reads)."""
+        self.set_rate(rate)
+        prm = self._kernel_params()
+        n_x, pose = self._layout.n, self._layout.has_pose
+        carry = Pass(ukf_loop, UkfMode.before_start(), UkfState.zeros(n_x, prm.monitor.window),
+                     prm, UkfWork.empty(n_x), lambda m: UkfOutputs.empty(m, n_x, transitions))
+
+        def piece(inputs: RobustInputs) -> UkfOutputs:
+            t, u_all, _, z_all, track, avail = inputs
+            out: UkfOutputs = carry(ukf_inputs(t, u_all, z_all, track if pose else None, avail))
+            return out
+
+        return piece
+
+    def log_rate(self, inputs: RobustInputs) -> float:
+        """The rate [Hz] a pass over ``inputs`` runs at: the median of its intervals (this
+        filter's when it has one sample)."""
+        t = inputs.t
+        return 1.0 / float(np.median(np.diff(t))) if t.size > 1 else self._rate
 
 
 def run_ukf(recording: Recording, vehicle: VehicleParams | str,

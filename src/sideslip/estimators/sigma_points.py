@@ -260,6 +260,37 @@ def lu_solve(a: NDArray[np.float64], m: int, b: NDArray[np.float64], ncol: int) 
 
 
 @inline_kernel
+def sigma_set(x: NDArray[np.float64], chol: NDArray[np.float64], n: int, scale: float,
+              pts: NDArray[np.float64]) -> None:
+    """The 2n + 1 points of mean ``x`` and lower factor ``chol`` into ``pts`` (module
+    docstring): X_0 = x, X_i = x + scale L[:, i-1], X_n+i = x - scale L[:, i-1]."""
+    for i in range(n):
+        pts[0, i] = x[i]
+    for j in range(n):
+        for i in range(n):
+            d = chol[i, j] * scale
+            pts[1 + j, i] = x[i] + d
+            pts[1 + n + j, i] = x[i] - d
+
+
+@inline_kernel
+def cross_covariance(dev: NDArray[np.float64], chol: NDArray[np.float64], n: int,
+                     scale: float, wc1: float, ct: NDArray[np.float64]) -> None:
+    """C = cov(y, x) = sum_i Wc_i (Y_i - y) (X_i - x)^T (n, n) into ``ct``, for points drawn by
+    :func:`sigma_set` with ``chol`` and ``scale`` and transformed to Y, ``dev`` holding
+    Y_i - y (as :func:`moments` leaves them). X_0 - x = 0 and X_i - x = -(X_n+i - x) =
+    scale L[:, i-1], so C[:, m] = Wc_1 scale sum_j (dev_1+j - dev_1+n+j) L[m, j]: the
+    unscented RTS smoother's cross covariance (Sarkka 2008, eq. 9; Sarkka 2013, Alg. 9.3)."""
+    f = wc1 * scale
+    for i in range(n):
+        for m in range(n):
+            acc = 0.0
+            for j in range(m + 1):  # L is lower triangular: L[m, j] = 0 for j > m
+                acc += (dev[1 + j, i] - dev[1 + n + j, i]) * chol[m, j]
+            ct[i, m] = f * acc
+
+
+@inline_kernel
 def moments(pts: NDArray[np.float64], npts: int, n: int, wm0: float, wm1: float, wc0: float,
              wc1: float, xp: NDArray[np.float64], pp: NDArray[np.float64]) -> None:
     """Weighted mean ``xp`` and covariance ``pp`` of the

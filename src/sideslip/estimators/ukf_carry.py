@@ -81,7 +81,11 @@ class UkfOutputs(NamedTuple):
     """A piece's per-sample results (:meth:`empty`): the state (n, nx) and covariance
     (n, nx, nx), the vehicle innovations (n, 4) and their S (R where unused) (n, 4, 4), the
     pose innovations (n, 3), NIS, dof, valid, reason (float), active, the excitation flags
-    (stiffness, friction, yaw inertia) (n, 3) and the update's log-likelihood."""
+    (stiffness, friction, yaw inertia) (n, 3), the update's log-likelihood, whether the
+    sample was predicted from the one before (``linked``; False where the filter started,
+    restarted or parked), and for the smoother (:mod:`.ukf_smoother`; no rows otherwise) the
+    prediction into each sample x^- (n, nx), P^- (n, nx, nx) and its cross covariance
+    ``ct`` = cov(x_k, x_k-1) (n, nx, nx), row k over the interval from k - 1 to k."""
 
     x: Array
     p: Array
@@ -95,15 +99,22 @@ class UkfOutputs(NamedTuple):
     active: BoolArray
     exc: BoolArray
     loglik: Array
+    linked: BoolArray
+    xp: Array
+    pp: Array
+    ct: Array
 
     @classmethod
-    def empty(cls, n: int, nx: int) -> UkfOutputs:
-        """Arrays for ``n`` samples of ``nx`` states."""
+    def empty(cls, n: int, nx: int, transitions: bool = False) -> UkfOutputs:
+        """Arrays for ``n`` samples of ``nx`` states; with ``transitions`` the predictions
+        too (the smoother's)."""
+        m = n if transitions else 0
         return cls(x=np.empty((n, nx)), p=np.empty((n, nx, nx)), innov=np.zeros((n, 4)),
                    s=np.empty((n, 4, 4)), pose_innov=np.zeros((n, 3)), nis=np.zeros(n),
                    dof=np.zeros(n), valid=np.zeros(n, dtype=bool), reason=np.empty(n),
                    active=np.empty(n, dtype=bool), exc=np.zeros((n, 3), dtype=bool),
-                   loglik=np.zeros(n))
+                   loglik=np.zeros(n), linked=np.zeros(n, dtype=bool),
+                   xp=np.zeros((m, nx)), pp=np.zeros((m, nx, nx)), ct=np.zeros((m, nx, nx)))
 
 
 class UkfWork(NamedTuple):

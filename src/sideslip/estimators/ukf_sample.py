@@ -35,7 +35,13 @@ from sideslip.estimators.ekf_transition import substeps
 from sideslip.estimators.model_bank import LN_2PI
 from sideslip.estimators.robust_config import RobustReason
 from sideslip.estimators.robust_params import RobustParams
-from sideslip.estimators.sigma_points import moments, safe_cholesky, schmidt_update
+from sideslip.estimators.sigma_points import (
+    cross_covariance,
+    moments,
+    safe_cholesky,
+    schmidt_update,
+    sigma_set,
+)
 from sideslip.estimators.small_linalg import finite_n
 from sideslip.estimators.ukf_carry import UkfInputs, UkfMode, UkfOutputs, UkfState, UkfWork
 
@@ -128,6 +134,7 @@ def store_no_update(k: int, reason: int, active: bool, st: UkfState, prm: Robust
     out.reason[k] = reason
     out.active[k] = active
     out.loglik[k] = 0.0
+    out.linked[k] = False
     store_state(k, st, prm.layout.n, out)
 
 
@@ -172,14 +179,7 @@ def _predict(k: int, dt: float, nsub: int, cd: float, sd: float, settled: bool,
     x, pts, chol = st.x, wk.pts, wk.chol
     if not safe_cholesky(st.p, n, chol):
         return False, False, False, False
-    c_sig = prm.sigma.scale
-    for i in range(n):
-        pts[0, i] = x[i]
-    for j in range(n):
-        for i in range(n):
-            d = chol[i, j] * c_sig
-            pts[1 + j, i] = x[i] + d
-            pts[1 + n + j, i] = x[i] - d
+    sigma_set(x, chol, n, prm.sigma.scale, pts)
     u = inp.u[k]
     fz = (u[1], u[2], u[3], u[4])
     rt.propagate_points(pts, chol, npts, nsub, dt / nsub, u[0], fz,
@@ -190,6 +190,17 @@ def _predict(k: int, dt: float, nsub: int, cd: float, sd: float, settled: bool,
     for i in range(n):
         wk.pp[i, i] += wk.qd[i]
     return True, exc_s, exc_f, exc_i
+
+
+@inline_kernel
+def _store_prediction(k: int, n: int, prm: RobustParams, wk: UkfWork, out: UkfOutputs) -> None:
+    """Row k of the smoother's outputs (:class:`.ukf_carry.UkfOutputs`) after :func:`_predict`:
+    x^-, P^- and the points' cross covariance C (:func:`.sigma_points.cross_covariance`)."""
+    cross_covariance(wk.pts, wk.chol, n, prm.sigma.scale, prm.sigma.wc1, out.ct[k])
+    for i in range(n):
+        out.xp[k, i] = wk.xp[i]
+        for j in range(n):
+            out.pp[k, i, j] = wk.pp[i, j]
 
 
 @inline_kernel
@@ -283,6 +294,7 @@ def _store_update(k: int, m: int, m_veh: int, use_h: bool, use_p: bool, nis: flo
     out.valid[k] = valid
     out.reason[k] = reason
     out.active[k] = True
+    out.linked[k] = True
     out.exc[k, 0] = exc[0]
     out.exc[k, 1] = exc[1]
     out.exc[k, 2] = exc[2]
@@ -354,6 +366,8 @@ def ukf_sample(mode: UkfMode, st: UkfState, k: int, inp: UkfInputs, prm: RobustP
         inp, prm, st, wk)
     if not ok:
         return _restart(k, False, fp.RESET, mode, inp, prm, st, wk, out)
+    if out.xp.shape[0] > 0:
+        _store_prediction(k, prm.layout.n, prm, wk, out)
     if any_av and mode.blind > prm.policy.max_blind_time:
         # the open-loop prediction of a long gap is not trusted: start again
         return _restart(k, False, fp.SETTLING, mode, inp, prm, st, wk, out)
