@@ -1,27 +1,32 @@
-"""Smoother benchmark: the EKF's RTS smoother against its causal filter and the kinematic beta.
+"""Smoother benchmark: a method's smoother against its causal filter and the kinematic beta.
 
-Run:  python bench/smooth.py [--seeds 10] [--jobs 2] [--hours 1.0] [--skip-speed]
-          [--skip-own] [--skip-chunks] [--skip-grid] [--skip-real] [--keep DIR] [--data DIR]
+Run:  python bench/smooth.py [--method ekf|ukf|robust] [--seeds 10] [--jobs 2] [--hours 1.0]
+          [--skip-speed] [--skip-own] [--skip-chunks] [--skip-grid] [--skip-real] [--keep DIR]
+          [--data DIR]
+
+``--method`` (default ``ekf``): the EKF's RTS smoother or the UKF's unscented RTS smoother
+(docs/smoother.md); the sections below run that method.
 
 * Accuracy on the own simulator (``sideslip.simulate``): every built-in maneuver x the
   vehicles punto, suv, sports x seeds 0 .. seeds - 1 (the development seeds 0-9 by default),
   the estimator given the true vehicle. Per cell, the mean over seeds of the beta RMSE [deg] of
-  ``sideslip.estimate(method="ekf")`` (causal), of the same with ``smooth=True`` and of the
+  ``sideslip.estimate(method=...)`` (causal), of the same with ``smooth=True`` and of the
   kinematic beta (pose baseline), and of the smoothed +-2 sigma coverage, all scored by
   ``sideslip.evaluate`` on the same samples; then how many cells meet the floors of issue 19
   (smoothed below causal, below kinematic, coverage in [85, 99] %).
 * The real development log (``../shared/data/mbds_race_dev.csv`` with ``mbds_race.toml``, read
   and scored as bench/real.py does, on the samples both runs call valid): causal and smoothed
-  EKF beta RMSE, max, bias, coverage, NEES; floor smoothed RMSE <= 0.30 deg. A development
+  beta RMSE, max, bias, coverage, NEES; floor smoothed RMSE <= 0.30 deg. A development
   figure: nothing is tuned on it.
 * Chunks: on every built-in maneuver (punto, seed 0), the largest difference between the
   chunked smoother (chunks of 256 samples) and one backward pass over the whole log, in beta
   [deg] and relative beta_std, for lags of 0, 100, 200 and the default 500 samples.
 * The filter's own model: truth drawn from the EKF's process model with its own Q and R
-  (:func:`own_model_run`, also tests/test_smoother.py's), per state the RMSE and mean std of
-  the filter and the smoother, their +-2 sigma coverage and NEES (8 dof): where the future
-  samples help when the model is right.
-* Speed and memory: ``sideslip estimate --method ekf`` with and without ``--smooth`` as a
+  (:func:`own_model_run`, also tests/test_smoother.py's; the UKF on the same model, Q and R:
+  :func:`own_model_ukf_run`, tests/test_ukf_smoother.py's), per state the RMSE and mean std
+  of the filter and the smoother, their +-2 sigma coverage and NEES (8 dof): where the future
+  samples help when the model is right. Both methods, whatever ``--method``.
+* Speed and memory: ``sideslip estimate --method M`` with and without ``--smooth`` as a
   subprocess on a ``--hours`` long 100 Hz Parquet log (bench/throughput.py's concatenated
   maneuvers): warm wall time (best of two after a cold run), their ratio (floor <= 3x) and the
   peak RSS per sample (floor <= 1 kB).
@@ -55,17 +60,17 @@ TIME_RATIO = 3.0
 BYTES_PER_SAMPLE = 1024.0
 
 
-def score_run(job: tuple[str, str, int]) -> dict[str, float]:
-    """Causal and smoothed EKF and the kinematic beta on one simulated run."""
+def score_run(job: tuple[str, str, int, str]) -> dict[str, float]:
+    """Causal and smoothed ``method`` and the kinematic beta on one simulated run."""
     import sideslip
 
-    maneuver, vehicle, seed = job
+    maneuver, vehicle, seed, method = job
     rec = sideslip.simulate(maneuver, vehicle=vehicle, seed=seed)
     row: dict[str, float] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for name, smooth in (("causal", False), ("smoothed", True)):
-            est = sideslip.estimate(rec, vehicle=vehicle, method="ekf", smooth=smooth)
+            est = sideslip.estimate(rec, vehicle=vehicle, method=method, smooth=smooth)
             m = sideslip.evaluate(est, rec, vehicle)
             row[name] = m["beta_rmse_deg"]
             row[f"{name}_cover"] = m["beta_coverage_2sigma"]
@@ -73,17 +78,17 @@ def score_run(job: tuple[str, str, int]) -> dict[str, float]:
     return row
 
 
-def grid(seeds: int, jobs: int) -> None:
+def grid(seeds: int, jobs: int, method: str) -> None:
     from sideslip.sim import MANEUVERS
 
     cells = [(m, v) for m in MANEUVERS for v in VEHICLES]
-    work = [(m, v, s) for m, v in cells for s in range(seeds)]
+    work = [(m, v, s, method) for m, v in cells for s in range(seeds)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         rows = list(pool.map(score_run, work))
-    print(f"\n## Own simulator, seeds 0-{seeds - 1}, true vehicle ({len(work)} runs, "
-          f"{time.perf_counter() - t0:.0f} s)\n")
-    print("| maneuver | vehicle | causal EKF β RMSE [deg] | smoothed [deg] | kinematic [deg] "
+    print(f"\n## Own simulator, method {method}, seeds 0-{seeds - 1}, true vehicle "
+          f"({len(work)} runs, {time.perf_counter() - t0:.0f} s)\n")
+    print(f"| maneuver | vehicle | causal {method} β RMSE [deg] | smoothed [deg] | kinematic [deg] "
           "| causal ±2σ | smoothed ±2σ | smoothed < causal | < kinematic |")
     print("|---|---|---|---|---|---|---|---|---|")
     better = beats_kin = covered = 0
@@ -105,14 +110,14 @@ def grid(seeds: int, jobs: int) -> None:
           f"(floor: >= 90 %)")
 
 
-def real_log(data: Path) -> None:
+def real_log(data: Path, method: str) -> None:
     import sideslip
 
     rec, vehicle = real.load(data, "mbds_race_dev.csv", "mbds_race.toml")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        runs = {name: sideslip.estimate(rec, vehicle=vehicle, method="ekf", smooth=smooth)
-                for name, smooth in (("causal EKF", False), ("smoothed EKF", True))}
+        runs = {name: sideslip.estimate(rec, vehicle=vehicle, method=method, smooth=smooth)
+                for name, smooth in ((f"causal {method}", False), (f"smoothed {method}", True))}
     common = np.logical_and.reduce([e.valid for e in runs.values()])
     truth = np.asarray(rec["true_beta"])
     print(f"\n## Real development log: mbds_race_dev.csv, {len(rec)} samples, "
@@ -129,7 +134,7 @@ def real_log(data: Path) -> None:
             print(f"\nfloor smoothed RMSE <= {REAL_RMSE_DEG} deg: {met}")
 
 
-def speed(hours: float, keep: Path | None) -> None:
+def speed(hours: float, keep: Path | None, method: str) -> None:
     from sideslip.io.tables import write_recording
 
     rec = long_recording(hours)
@@ -143,11 +148,11 @@ def speed(hours: float, keep: Path | None) -> None:
         del rec
         walls, rss = {}, {}
         for name, extra in (("causal", []), ("smoothed", ["--smooth"])):
-            args = ["estimate", str(src), "--vehicle", "punto", "--method", "ekf", "--quiet",
+            args = ["estimate", str(src), "--vehicle", "punto", "--method", method, "--quiet",
                     "--out", str(folder / f"estimates-{name}.parquet"), *extra]
             run_cli(args)  # cold: the JIT cache and the page cache
             walls[name], rss[name] = min(run_cli(args) for _ in range(2))
-    print(f"\n## Speed and memory: sideslip estimate --method ekf, {hours:g} h of 100 Hz "
+    print(f"\n## Speed and memory: sideslip estimate --method {method}, {hours:g} h of 100 Hz "
           f"({n} samples, Parquet in and out, warm, best of 2)\n")
     print("| run | wall [s] | peak RSS [MB] | per sample [kB] |")
     print("|---|---|---|---|")
@@ -161,25 +166,31 @@ def speed(hours: float, keep: Path | None) -> None:
           f"{'met' if rss['smoothed'] / n <= BYTES_PER_SAMPLE else 'NOT met'})")
 
 
-def chunks() -> None:
+def chunks(method: str) -> None:
+    import importlib
+
     import sideslip
     from sideslip.estimates import Estimates
-    from sideslip.estimators.ekf_smoother import SMOOTHER_LAG, ekf_smoothed_pieces
-    from sideslip.estimators.paper_ekf import PaperEKF
+    from sideslip.estimators.smoother_chunks import SMOOTHER_LAG
+    from sideslip.methods import REGISTRY
     from sideslip.sim import MANEUVERS
 
+    where = REGISTRY[method].smoothed
+    assert where is not None, f"method {method} has no smoother"
+    module, name = where.rsplit(".", 1)
+    pieces = getattr(importlib.import_module(module), name)  # (rec, vehicle, *, rows, lag)
+
     lags = (0, 100, 200, SMOOTHER_LAG)
-    print("\n## Chunked (256 samples) against the whole-log smoother: max |d beta| [deg] / "
-          "max relative d beta_std\n")
+    print(f"\n## Chunked (256 samples) against the whole-log smoother, method {method}: "
+          "max |d beta| [deg] / max relative d beta_std\n")
     print("| maneuver | samples | " + " | ".join(f"lag {lag}" for lag in lags) + " |")
     print("|---" * (len(lags) + 2) + "|")
     for maneuver in MANEUVERS:
         rec = sideslip.simulate(maneuver, "punto", seed=0)
-        ekf = PaperEKF("punto")
-        whole = Estimates.concatenate(list(ekf_smoothed_pieces(ekf, rec, rows=len(rec))))
+        whole = Estimates.concatenate(list(pieces(rec, "punto", rows=len(rec))))
         cells = []
         for lag in lags:
-            part = Estimates.concatenate(list(ekf_smoothed_pieces(ekf, rec, rows=256, lag=lag)))
+            part = Estimates.concatenate(list(pieces(rec, "punto", rows=256, lag=lag)))
             d_beta = np.degrees(np.abs(part["beta"] - whole["beta"]).max())
             d_std = (np.abs(part["beta_std"] - whole["beta_std"]) / whole["beta_std"]).max()
             cells.append(f"{d_beta:.1e} / {d_std:.1e}")
@@ -276,6 +287,7 @@ def own_model(seed: int = 1) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--method", choices=("ekf", "ukf", "robust"), default="ekf")
     parser.add_argument("--seeds", type=int, default=10, help="simulator seeds 0 .. N - 1")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--hours", type=float, default=1.0, help="length of the speed log")
@@ -293,15 +305,15 @@ def main() -> int:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load {', '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if not args.skip_speed:
-        speed(args.hours, args.keep)
+        speed(args.hours, args.keep, args.method)
     if not args.skip_own:
         own_model()
     if not args.skip_chunks:
-        chunks()
+        chunks(args.method)
     if not args.skip_real:
-        real_log(args.data)
+        real_log(args.data, args.method)
     if not args.skip_grid:
-        grid(args.seeds, args.jobs)
+        grid(args.seeds, args.jobs, args.method)
     return 0
 
 

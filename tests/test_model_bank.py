@@ -9,7 +9,11 @@ import numpy as np
 import pytest
 
 import sideslip
-from sideslip.estimators.model_bank import mixture_moments, mode_probabilities
+from sideslip.estimators.model_bank import (
+    mixture_moments,
+    mode_probabilities,
+    smoothed_mode_probabilities,
+)
 from sideslip.estimators.robust_filter import RobustConfig, RobustFilter, run_robust
 from sideslip.params import load_vehicle
 
@@ -123,3 +127,34 @@ def test_fixed_twin_has_no_parameter_block_and_the_same_pose() -> None:
     assert flt.layout.adaptive and not twin.layout.adaptive
     assert twin.layout.has_pose and twin.layout.n == flt.layout.n - flt.layout.n_params == 11
     assert not twin.config.model_bank
+
+
+def test_smoothed_probabilities_are_the_forward_backward_of_the_two_state_chain() -> None:
+    """The filtered and smoothed probabilities against Rabiner's (1989) scaled forward-backward
+    of the same two-state Markov chain, written here in numpy (emissions: the likelihoods)."""
+    rng = np.random.default_rng(3)
+    n, rate, prior = 400, 2.0, 0.3
+    dt = rng.uniform(0.005, 0.02, n)
+    shift = np.where(np.arange(n) < n // 2, 0.2, -0.3)  # the data favour a, then b
+    loglik = np.stack([rng.normal(shift, 0.5), np.zeros(n)], axis=1)
+    p = mode_probabilities(loglik[:, 0], loglik[:, 1], np.ones(n, dtype=bool), dt, rate, prior)
+    s = smoothed_mode_probabilities(p, dt[1:], rate)
+
+    def switch(k: int) -> np.ndarray:
+        pi = min(rate * dt[k], 0.5)
+        return np.array([[1.0 - pi, pi], [pi, 1.0 - pi]])
+
+    alpha, beta = np.empty((n, 2)), np.ones((n, 2))
+    prev = np.array([prior, 1.0 - prior])
+    for k in range(n):
+        a = (switch(k).T @ prev) * np.exp(loglik[k])
+        alpha[k] = prev = a / a.sum()
+    for k in range(n - 2, -1, -1):
+        b = switch(k + 1) @ (np.exp(loglik[k + 1]) * beta[k + 1])
+        beta[k] = b / b.sum()
+    gamma = alpha * beta
+    gamma /= gamma.sum(axis=1, keepdims=True)
+    np.testing.assert_allclose(p, alpha[:, 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s, gamma[:, 0], rtol=0, atol=1e-12)
+    assert s[-1] == p[-1]
+    assert np.abs(s - p).max() > 0.1  # the later samples do move it

@@ -109,10 +109,17 @@ def test_the_smoothed_beta_is_shown_beside_the_causal_one(tmp_path: Path) -> Non
     assert all(base64.b64decode(s.split(",", 1)[1])[:8] == PNG_MAGIC for s in parser.srcs)
 
 
-def test_a_method_without_a_smoother_is_refused_before_anything_runs(tmp_path: Path) -> None:
+def test_a_method_without_a_smoother_is_refused_before_anything_runs(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import dataclasses
+
+    from sideslip import methods
     from sideslip.errors import SideslipError
     from sideslip.report import estimate_report
 
+    registry = dict(methods.REGISTRY)
+    registry["robust"] = dataclasses.replace(registry["robust"], smoothed=None)
+    monkeypatch.setattr(methods, "REGISTRY", registry)
     rec = sideslip.simulate("slalom", duration=4.0, seed=2)
     with pytest.raises(SideslipError, match="'robust' has no smoother") as err:
         estimate_report(rec, tmp_path / "r.html", method="robust", smooth=True)

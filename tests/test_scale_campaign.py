@@ -89,7 +89,6 @@ def test_a_local_cluster_gives_the_serial_table(config: Path, serial: pd.DataFra
     ("[method.x]\nmethod = 'kalman'\n", "\\[method.x\\] method must be one of"),
     ("[method.x]\nmethod = 'robust'\ndrop = ['speed']\n", "'speed' is not a sensor channel"),
     ("[method.x]\nmethod = 'robust'\nkeep = ['ay']\n", "unknown key 'keep'"),
-    ("[method.x]\nmethod = 'robust'\nsmooth = true\n", "'robust' has no smoother"),
     ("[method.x]\nmethod = 'ekf'\nsmooth = 'yes'\n", "smooth must be true or false"),
     ("[campaign]\nmethods = ['x']\n", "unknown method 'x'"),
     ("[campaign]\ncombine = 'all'\n", "combine must be one of"),
@@ -99,6 +98,22 @@ def test_bad_campaigns_are_named_on_one_line(tmp_path: Path, text: str, message:
     path = tmp_path / "c.toml"
     path.write_text(text)
     with pytest.raises(SideslipError, match=message) as caught:
+        load_campaign(path)
+    assert "\n" not in str(caught.value)
+
+
+def test_a_smoothed_variant_of_a_method_without_a_smoother_is_named_on_one_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import dataclasses
+
+    from sideslip import methods
+
+    registry = dict(methods.REGISTRY)
+    registry["robust"] = dataclasses.replace(registry["robust"], smoothed=None)
+    monkeypatch.setattr(methods, "REGISTRY", registry)
+    path = tmp_path / "c.toml"
+    path.write_text("[method.x]\nmethod = 'robust'\nsmooth = true\n")
+    with pytest.raises(SideslipError, match="'robust' has no smoother") as caught:
         load_campaign(path)
     assert "\n" not in str(caught.value)
 

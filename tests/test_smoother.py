@@ -17,6 +17,7 @@ CI runs the linear and segment cases with ``NUMBA_DISABLE_JIT=1`` too (.ci/run).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 
@@ -272,11 +273,14 @@ def test_estimate_smooth_is_the_smoother_with_its_metadata():
     assert not np.array_equal(est["beta"], causal["beta"])
 
 
-@pytest.mark.parametrize("method", ["robust"])
-def test_smooth_for_a_method_without_a_smoother_is_a_one_line_error(method):
-    rec = sideslip.simulate("step", "punto", seed=0)
-    with pytest.raises(SideslipError, match=f"method '{method}' has no smoother") as err:
-        sideslip.estimate(rec, method=method, smooth=True)
+def test_smooth_for_a_method_without_a_smoother_is_a_one_line_error(monkeypatch):
+    from sideslip import methods
+
+    registry = dict(methods.REGISTRY)
+    registry["ukf"] = dataclasses.replace(registry["ukf"], smoothed=None)
+    monkeypatch.setattr(methods, "REGISTRY", registry)
+    with pytest.raises(SideslipError, match="method 'ukf' has no smoother") as err:
+        methods.check_smoother("ukf")
     assert "\n" not in str(err.value)
 
 
@@ -300,6 +304,3 @@ def test_cli_smooth_writes_the_smoothed_estimates(tmp_path):
         warnings.simplefilter("ignore")
         expected = sideslip.estimate(sideslip.read(log), method="ekf", smooth=True)
     np.testing.assert_allclose(written["beta"], expected["beta"], rtol=0, atol=1e-12)
-    failed = runner.invoke(app, ["estimate", str(log), "--smooth", "--out", str(out), "--quiet"])
-    assert failed.exit_code == 2
-    assert "method 'robust' has no smoother" in failed.stderr

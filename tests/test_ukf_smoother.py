@@ -13,6 +13,9 @@
   (not on the others: docs/smoother.md, "The unscented RTS smoother").
 * Segments (a stop: parked samples are the filter's, nothing smoothed across it), chunks
   against the whole log within the documented bound, the API and CLI switch.
+* The robust method's bank: each filter's smoothed covariance below its filtered one, the
+  mixture's probabilities the smoothed ones (tests/test_model_bank.py checks them against a
+  forward-backward), chunked against whole.
 
 CI runs the linear case with ``NUMBA_DISABLE_JIT=1`` too (.ci/run).
 """
@@ -32,18 +35,18 @@ from naive_robust import NaiveRobust
 from naive_robust_model import transition_batch
 from naive_ukf import unscented_transform
 from recordings import kinematic_recording
-from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.filter_policy import Reason
 from sideslip.estimators.robust_config import RobustConfig
 from sideslip.estimators.robust_filter import RobustFilter
-from sideslip.estimators.rts import SMOOTHER_LAG, RtsWork, StoredTransitions, rts_stored
+from sideslip.estimators.rts import RtsWork, StoredTransitions, rts_stored
 from sideslip.estimators.sigma_points import (
     SigmaWeights,
     cross_covariance,
     moments,
     sigma_set,
 )
+from sideslip.estimators.smoother_chunks import SMOOTHER_LAG
 from sideslip.estimators.ukf_smoother import NAME, smooth_outputs, ukf_smoothed_pieces
 from sideslip.recording import Recording
 
@@ -251,11 +254,59 @@ def test_estimate_smooth_ukf_is_the_smoother_with_its_metadata():
     np.testing.assert_array_equal(est["valid"], causal["valid"])
 
 
-def test_the_bank_is_refused_with_a_one_line_error():
-    rec = sideslip.simulate("step", "punto", seed=0)
-    with pytest.raises(SideslipError, match="not the bank") as err:
-        next(ukf_smoothed_pieces(RobustFilter("punto"), rec))
-    assert "\n" not in str(err.value)
+# --- the robust method's bank ------------------------------------------------------------------
+
+def test_the_banks_filters_are_smoothed_below_their_filtered_covariance_but_where_not_bayes():
+    """The adaptive filter with the pose block (15 states) and its fixed twin, on a lane change
+    with GNSS. The twin's update is the Bayes one here, so P_k|N <= P_k|k as for the UKF; the
+    adaptive filter's is not where the excitation gate froze parameter rows (Schmidt): its
+    P_k|k is then not below P_k|k-1 in every direction, and the smoothed variance may exceed
+    the filtered one, on a few samples and by a bounded fraction (docs/smoother.md)."""
+    rec = sideslip.simulate("lane-change", "punto", seed=2)
+    flt = RobustFilter("punto").for_recording(rec)
+    assert flt.layout.has_pose and flt.bank() is not None
+    inputs = flt.loop_inputs(rec)
+    excess = []
+    for f in (flt.fixed_twin(), flt):
+        out = f.output_pass(f.log_rate(inputs), transitions=True)(inputs)
+        xs, ps, failed = smooth_outputs(out)
+        assert failed == 0
+        var_f, var_s = np.einsum("nii->ni", out.p), np.einsum("nii->ni", ps)
+        assert np.mean(var_s[:, 1] < 0.9 * var_f[:, 1]) > 0.5  # Vx: the future helps
+        excess.append((var_s / var_f - 1.0).max(axis=1))
+        # where P_k|N exceeds P_k|k, the filter's update after it raised P somewhere
+        raised = np.linalg.eigvalsh(out.pp[1:] - out.p[1:])[:, 0] < -1e-9 * np.abs(out.p[1:]).max()
+        assert raised.any() or excess[-1].max() <= 1e-9
+    assert excess[0].max() <= 1e-9
+    assert np.mean(excess[1] > 1e-9) < 0.05 and excess[1].max() < 0.25
+
+
+def test_robust_smoothed_mixes_the_smoothed_filters_with_the_smoothed_probabilities():
+    rec = sideslip.simulate("slalom", "punto", seed=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        est = sideslip.estimate(rec, method="robust", smooth=True)
+        causal = sideslip.estimate(rec, method="robust")
+    assert est.metadata["smoother"] == NAME and "smoother_bank" in est.metadata
+    for name in ("valid", "reason", "nis"):
+        np.testing.assert_array_equal(est[name], causal[name], err_msg=name)
+    w_f, w_s = causal["adaptive_probability"], est["adaptive_probability"]
+    assert w_s[-1] == pytest.approx(w_f[-1], abs=1e-12)  # the last sample: nothing after it
+    assert np.abs(w_s - w_f).max() > 0.05
+    m_c, m_s = (sideslip.evaluate(e, rec, "punto") for e in (causal, est))
+    assert 0.85 <= m_s["beta_coverage_2sigma"] <= 1.0
+    assert m_s["beta_rmse_deg"] < 1.5 * m_c["beta_rmse_deg"]  # the grid: docs/smoother.md
+
+
+def test_robust_chunked_equals_whole_log_within_the_documented_tolerance():
+    rec = sideslip.simulate("circle", "punto", seed=0)
+    flt = RobustFilter("punto")
+    whole = Estimates.concatenate(list(ukf_smoothed_pieces(flt, rec, rows=len(rec))))
+    chunked = Estimates.concatenate(list(ukf_smoothed_pieces(flt, rec, rows=256)))
+    np.testing.assert_allclose(chunked["beta"], whole["beta"], rtol=0, atol=math.radians(1e-6))
+    np.testing.assert_allclose(chunked["beta_std"], whole["beta_std"], rtol=1e-6)
+    np.testing.assert_allclose(chunked["adaptive_probability"], whole["adaptive_probability"],
+                               rtol=0, atol=1e-9)
 
 
 def test_cli_smooth_ukf(tmp_path):

@@ -52,7 +52,8 @@ REGISTRY: Mapping[str, Method] = MappingProxyType({
                   "sideslip.estimators.ukf_smoother.run_ukf_smoothed_pieces"),
     "robust": Method("sideslip.estimators.robust_filter", "run_robust_pieces", 2_048,
                      "UKF + load-dependent stiffness + adaptive mu/stiffness + GNSS fusion "
-                     "+ NIS monitor (docs/robust.md)", "robust_steps"),
+                     "+ NIS monitor (docs/robust.md)", "robust_steps",
+                     "sideslip.estimators.ukf_smoother.run_robust_smoothed_pieces"),
 })
 #: Names accepted by ``method``.
 METHODS: tuple[str, ...] = tuple(REGISTRY)

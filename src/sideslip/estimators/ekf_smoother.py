@@ -13,11 +13,12 @@ has no transition from the sample before (:func:`segment_starts`); each stretch 
 samples is smoothed on its own, and parked samples stay as the filter gives them. Samples
 predicted without an update (a gap, every output rejected) are inside a segment and smoothed.
 
-Chunks (:func:`.rts.chunked`): the log is smoothed ``rows`` samples at a time; chunk [a, b) is
-smoothed as part of [a, b + lag), whose last sample starts from the filtered state, and the
-filter runs ``lag`` samples ahead of what it has handed out. Memory grows with ``rows + lag``,
-not with the log; the difference from one backward pass over the whole log (``rows`` >= the
-log's length): docs/smoother.md, "Chunks". Reasons, validity, NIS and innovations are the filter's.
+Chunks (:func:`.smoother_chunks.chunked`): the log is smoothed ``rows`` samples at a time; chunk
+[a, b) is smoothed as part of [a, b + lag), whose last sample starts from the filtered state,
+and the filter runs ``lag`` samples ahead of what it has handed out. Memory grows with
+``rows + lag``, not with the log; the difference from one backward pass over the whole log
+(``rows`` >= the log's length): docs/smoother.md, "Chunks". Reasons, validity, NIS and
+innovations are the filter's.
 """
 
 from __future__ import annotations
@@ -49,14 +50,8 @@ from sideslip.estimators.ekf_transition import (
 from sideslip.estimators.filter_io import ekf_estimates, ekf_metadata, vx_source
 from sideslip.estimators.filter_policy import RESET
 from sideslip.estimators.paper_ekf import PaperEKF
-from sideslip.estimators.rts import (
-    SMOOTHER_LAG,
-    RtsWork,
-    backward_pass,
-    chunked,
-    jacobian_cross,
-    sample_rows,
-)
+from sideslip.estimators.rts import RtsWork, backward_pass, jacobian_cross
+from sideslip.estimators.smoother_chunks import SMOOTHER_LAG, chunked, sample_rows
 from sideslip.estimators.state import CROSS_PAIRS, N_STATES
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams

@@ -104,3 +104,46 @@ def mixture_moments(w: Array, x_a: Array, p_a: Array, x_b: Array, p_b: Array,
     p = (w[:, None, None] * p_a + (1.0 - w)[:, None, None] * p_b
          + wb * (d[:, :, None] * d[:, None, :]))
     return x, p
+
+
+@njit
+def smoothed_mode_probabilities(filtered: Array, dt: Array, switch_rate: float) -> Array:
+    """Probability of hypothesis a given every sample of a stretch (n,), from the filtered
+    :func:`mode_probabilities` of the stretch and the same Markov switch: the fixed-interval
+    smoother of a two-state chain (Kim 1994, eq. 2.18; the discrete RTS form),
+
+        s_k = p_k sum_j T_aj s_k+1(j) / p_k+1|k(j),   p_k+1|k = T^T p_k,
+
+    backward from s_n-1 = p_n-1, with T the switch matrix over each interval (switch
+    probability min(switch_rate dt, 0.5), as :func:`mode_probabilities`). It needs no
+    likelihood: the filtered and predicted probabilities carry them.
+
+    Parameters
+    ----------
+    filtered : ndarray, shape (n,)
+        P(a | samples up to k), in (0, 1).
+    dt : ndarray, shape (n - 1,)
+        Time from sample k to k + 1 [s].
+    switch_rate : float
+        As for :func:`mode_probabilities` [1/s].
+
+    References
+    ----------
+    C.-J. Kim, "Dynamic linear models with Markov-switching", Journal of Econometrics 60,
+    1-22, 1994.
+    """
+    n = filtered.size
+    out = np.empty(n)
+    if n == 0:
+        return out
+    out[n - 1] = filtered[n - 1]
+    for k in range(n - 2, -1, -1):
+        pi = min(switch_rate * dt[k], 0.5)
+        p = filtered[k]
+        pred = (1.0 - pi) * p + pi * (1.0 - p)
+        ra = out[k + 1] / pred
+        rf = (1.0 - out[k + 1]) / (1.0 - pred)
+        sa = p * ((1.0 - pi) * ra + pi * rf)
+        sf = (1.0 - p) * (pi * ra + (1.0 - pi) * rf)
+        out[k] = sa / (sa + sf)
+    return out

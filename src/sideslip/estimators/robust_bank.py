@@ -20,12 +20,15 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sideslip.estimators.filter_io import FilterRun
 from sideslip.estimators.model_bank import mixture_moments, mode_probabilities
 from sideslip.estimators.robust_config import RobustReason
 from sideslip.estimators.robust_model import Layout
 from sideslip.estimators.state import State
+
+Array = NDArray[np.float64]
 
 
 class PassFilter(Protocol):
@@ -76,10 +79,24 @@ def mix(adaptive: FilterRun, fixed: FilterRun, layout: Layout, friction: float, 
     ``friction``), the adaptive filter's innovations. ``prior``: the adaptive hypothesis'
     probability after the sample at ``t_prev`` (the previous piece's last; None for the
     first piece)."""
-    informative = (adaptive.dof > 0) & (adaptive.dof == fixed.dof)
-    t = adaptive.t
+    w = bank_weights(adaptive.t, adaptive.dof, fixed.dof, adaptive.loglik, fixed.loglik,
+                     prior, switch_rate, t_prev)
+    return mixture(adaptive, fixed, w, layout, friction)
+
+
+def bank_weights(t: Array, dof_a: Array, dof_f: Array, loglik_a: Array, loglik_f: Array,
+                 prior: float, switch_rate: float, t_prev: float | None) -> Array:
+    """The adaptive hypothesis' probability after each sample of a piece (:func:`mix`) from
+    both filters' update dof and log-likelihoods: informative where both updated on the
+    same outputs (:func:`.model_bank.mode_probabilities`)."""
+    informative = (dof_a > 0) & (dof_a == dof_f)
     dt = np.diff(t, prepend=t[:1] if t_prev is None else np.array([t_prev]))
-    w = mode_probabilities(adaptive.loglik, fixed.loglik, informative, dt, switch_rate, prior)
+    return mode_probabilities(loglik_a, loglik_f, informative, dt, switch_rate, prior)
+
+
+def mixture(adaptive: FilterRun, fixed: FilterRun, w: Array, layout: Layout,
+            friction: float) -> FilterRun:
+    """The mixture of :func:`mix` with the adaptive hypothesis' probability ``w`` (N,)."""
     n, nx = adaptive.xs.shape
     x_f = np.zeros((n, nx))
     x_f[:, :fixed.xs.shape[1]] = fixed.xs

@@ -22,10 +22,7 @@ its sigma points, and the textbook form the tests check) or recompute them from 
 EKF's, :mod:`.ekf_smoother`, which keeps the smoother's memory to the filtered x and P).
 :func:`backward_pass` makes the compiled loop of a transition.
 
-Chunks (:func:`chunked`, one driver for every filter): the log is smoothed ``rows`` samples at
-a time, chunk [a, b) as part of [a, b + lag), whose last sample starts from the filtered state;
-the filter runs ``lag`` samples ahead of what has been handed out, so the memory grows with
-``rows + lag``, not with the log (docs/smoother.md, "Chunks").
+Chunks of bounded memory, the same for every filter: :mod:`.smoother_chunks`.
 
 References
 ----------
@@ -39,25 +36,17 @@ S. Sarkka, *Bayesian Filtering and Smoothing*, Cambridge University Press, 2013,
 from __future__ import annotations
 
 import types as pytypes
-from collections.abc import Callable, Iterator
-from typing import Any, NamedTuple, TypeVar
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sideslip._jit import inline_kernel, kernel
-from sideslip.estimators.driver import check_rows
 from sideslip.estimators.sigma_points import cholesky
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-#: Per-sample outputs of a filter: a NamedTuple of arrays whose first axis is the sample.
-Rows = TypeVar("Rows", bound=tuple[Any, ...])
-Out = TypeVar("Out")
-
-#: Samples the chunked smoother runs past a chunk's end (5 s at 100 Hz); its difference from
-#: the whole-log smoother: docs/smoother.md, "Chunks".
-SMOOTHER_LAG = 500
 
 
 class RtsWork(NamedTuple):
@@ -219,63 +208,3 @@ def backward_pass(transition: Callable[..., bool]) -> Callable[..., int]:
 #: The backward pass over stored predictions (:class:`StoredTransitions`).
 rts_stored = backward_pass(stored_transition)
 
-
-# --- chunks ----------------------------------------------------------------------------------
-
-def check_lag(lag: int) -> None:
-    """A clear error for a lag that is not a non-negative integer."""
-    if not isinstance(lag, int) or isinstance(lag, bool) or lag < 0:
-        raise ValueError(f"lag must be a non-negative integer, got {lag!r}")
-
-
-def sample_rows(out: Rows, sl: slice) -> Rows:
-    """Rows ``sl`` of every array of ``out`` (views)."""
-    return type(out)._make(f[sl] for f in out)  # type: ignore[attr-defined, no-any-return]
-
-
-def _joined(a: Rows | None, b: Rows) -> Rows:
-    if a is None:
-        return b
-    return type(b)._make(np.concatenate([p, q]) for p, q in  # type: ignore[attr-defined]
-                         zip(a, b, strict=True))
-
-
-def _after(out: Rows, m: int) -> Rows:
-    """Rows m .. of ``out`` as copies: the rows before them are freed."""
-    return type(out)._make(np.ascontiguousarray(f[m:]) for f in out)  # type: ignore[attr-defined]
-
-
-def chunked(n: int, rows: int, lag: int, forward: Callable[[slice], Rows],
-            emit: Callable[[Rows, slice, int], Out]) -> Iterator[Out]:
-    """The chunked smoother of a log of ``n`` samples (module docstring), a chunk at a time.
-
-    Parameters
-    ----------
-    n : int
-        Samples of the log.
-    rows : int
-        Samples per chunk, >= 1; >= ``n``: one backward pass over the whole log.
-    lag : int
-        Samples each chunk's backward pass starts past its end, >= 0.
-    forward : callable
-        ``forward(sl)``: the filter run on over samples ``sl`` (consecutive slices, each from
-        where the last ended), its per-sample outputs (:data:`Rows`).
-    emit : callable
-        ``emit(held, span, m)``: ``held``, the filter's outputs of the samples ``span`` (a
-        chunk and the ``lag`` after it), smoothed from its last sample back; returns what the
-        chunk's first ``m`` samples give (their estimates).
-    """
-    check_rows(rows)
-    check_lag(lag)
-    held = None  # the filter's outputs from a on
-    a = done = 0
-    while a < n:
-        b = min(a + rows, n)
-        e = min(b + lag, n)
-        if e > done:
-            held = _joined(held, forward(slice(done, e)))
-            done = e
-        assert held is not None
-        yield emit(held, slice(a, e), b - a)
-        held = _after(held, b - a)
-        a = b

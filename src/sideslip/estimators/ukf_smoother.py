@@ -1,5 +1,5 @@
-"""The unscented Rauch-Tung-Striebel smoother over the sigma-point filter (``method="ukf"``), in
-chunks of bounded memory.
+"""The unscented Rauch-Tung-Striebel smoother over the sigma-point filters (``method="ukf"`` and
+the ``robust`` bank), in chunks of bounded memory.
 
 The forward pass is the causal filter's compiled loop (:mod:`.ukf_sample`), unchanged but for
 what it stores: per sample, besides the filtered x_k|k and P_k|k, the prediction into it
@@ -16,20 +16,37 @@ paper's 8 states), for ``rows + lag`` samples at a time, never the log.
 
 Segments: a sample the filter did not predict from the one before (a start, a restart after
 parking, a reset, a long gap's restart) starts a segment; each segment is smoothed on its own
-and parked samples stay the filter's. Chunks: :func:`.rts.chunked`, the EKF smoother's driver.
+and parked samples stay the filter's. Chunks: :func:`.smoother_chunks.chunked`, the EKF
+smoother's driver.
 Reasons, validity, NIS and innovations are the filter's; beta_std is the smoothed P's (the
 ``ukf`` method reports the propagated P, no consider terms).
+
+The bank (``robust``, :mod:`.robust_bank`): each of its two filters is smoothed on its own, as
+above: each is a whole filter of its own hypothesis (the file adapted, the file as given), so
+its RTS smoother is the smoother given that hypothesis. They are mixed as the causal bank mixes
+them (:func:`.robust_bank.mixture`, the law of total variance), with the hypotheses'
+probabilities given the whole log: the fixed-interval smoother of the bank's own two-state
+Markov switch over its filtered probabilities (:func:`.model_bank.smoothed_mode_probabilities`,
+Kim 1994), chunked with the same lag. The adaptive filter's update is not the Bayes one where
+the excitation gate froze parameter rows (Schmidt), nor is either's where the NIS monitor
+inflated P: there P_k|k is not below P_k|k-1 in every direction, and P_k|N may exceed P_k|k on
+a few samples (docs/smoother.md, "The bank").
 
 References
 ----------
 S. Sarkka, "Unscented Rauch-Tung-Striebel smoother", IEEE Transactions on Automatic Control
 53(3), 845-849, 2008.
 S. Sarkka, *Bayesian Filtering and Smoothing*, Cambridge University Press, 2013, Alg. 9.3.
+C.-J. Kim, "Dynamic linear models with Markov-switching", Journal of Econometrics 60, 1-22,
+1994.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,16 +54,13 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.driver import backend
+from sideslip.estimators.model_bank import smoothed_mode_probabilities
+from sideslip.estimators.robust_bank import bank_weights, cpus, mixture
 from sideslip.estimators.robust_config import RobustConfig
 from sideslip.estimators.robust_filter import RobustFilter
-from sideslip.estimators.rts import (
-    SMOOTHER_LAG,
-    RtsWork,
-    StoredTransitions,
-    chunked,
-    rts_stored,
-    sample_rows,
-)
+from sideslip.estimators.robust_state import RobustInputs
+from sideslip.estimators.rts import RtsWork, StoredTransitions, rts_stored
+from sideslip.estimators.smoother_chunks import SMOOTHER_LAG, chunked, sample_rows
 from sideslip.estimators.ukf_carry import FilterRun, UkfOutputs
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
@@ -75,49 +89,112 @@ def smooth_outputs(out: UkfOutputs) -> tuple[Array, Array, int]:
     return xs, ps, int(failed)
 
 
+class BankRows(NamedTuple):
+    """What the bank's forward pass holds per sample: each filter's outputs (the transitions
+    stored) and the adaptive hypothesis' filtered probability (N,)."""
+
+    adaptive: UkfOutputs
+    fixed: UkfOutputs
+    weight: Array
+
+
 def ukf_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 2_048,
                         lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
-    """The smoothed estimates of ``recording`` by the sigma-point filter ``flt``, ``rows``
-    samples at a time (module docstring); ``rows`` >= the log's length: one backward pass
-    over the whole log.
+    """The smoothed estimates of ``recording`` by the sigma-point filter ``flt`` (or its bank:
+    :meth:`.RobustFilter.bank`, :func:`bank_smoothed_pieces`), ``rows`` samples at a time
+    (module docstring); ``rows`` >= the log's length: one backward pass over the whole log.
 
     Parameters
     ----------
     flt : RobustFilter
-        A single filter (no bank: :meth:`.RobustFilter.bank` is None); its Vx source and pose
-        block follow the recording (:meth:`.RobustFilter.for_recording`).
+        The filter; its Vx source and pose block follow the recording
+        (:meth:`.RobustFilter.for_recording`).
     recording : Recording
         As for :meth:`.RobustFilter.run`.
     rows : int
         Samples per chunk and piece, >= 1.
     lag : int
         Samples each chunk's backward pass starts past its end, >= 0.
-
-    Raises
-    ------
-    SideslipError
-        ``flt`` is a bank.
     """
     flt = flt.for_recording(recording)
     if flt.bank() is not None:
-        raise SideslipError(f"the unscented RTS smoother runs one filter, not the bank of "
-                            f"method '{flt.config.method}'")
+        return bank_smoothed_pieces(flt, recording, rows=rows, lag=lag)
     inputs = flt.loop_inputs(recording)
     forward = flt.output_pass(flt.log_rate(inputs), transitions=True)
     report = flt.reporter()
-    extra = {"backend": backend(), "smoother": NAME, "smoother_rows": rows,
-             "smoother_lag": lag}
+    extra = _metadata(rows, lag)
 
     def emit(held: UkfOutputs, span: slice, m: int) -> Estimates:
-        xs, ps, _ = smooth_outputs(held)
         chunk = slice(span.start, span.start + m)
-        out = sample_rows(held, slice(0, m))._replace(x=xs[:m], p=ps[:m])
-        est = report(FilterRun.of(inputs.t[chunk], inputs.u_point[chunk], out,
-                                  flt.vx_source))
-        return Estimates(columns=est.columns, metadata={**est.metadata, **extra},
-                         extras=est.extras)
+        return _estimates(report(_smoothed_run(held, inputs, chunk, flt.vx_source)), extra)
 
     return chunked(inputs.t.size, rows, lag, lambda sl: forward(inputs.rows(sl)), emit)
+
+
+def bank_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 2_048,
+                         lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
+    """The smoothed estimates of the bank of ``flt`` (:meth:`.RobustFilter.bank`), ``rows``
+    samples at a time: each filter of the bank smoothed on its own (the unscented RTS smoother
+    of its own model, its own segments), mixed (:func:`.robust_bank.mixture`) with the
+    hypotheses' probabilities given the whole log (:func:`.model_bank.smoothed_mode_probabilities`
+    over the filtered ones, the same switch). The two filters run on two threads as
+    :meth:`.RobustBank.passes` does. Arguments as :func:`ukf_smoothed_pieces`."""
+    flt = flt.for_recording(recording)
+    bank = flt.bank()
+    if bank is None:
+        raise SideslipError("bank_smoothed_pieces: the filter has no bank (use "
+                            "ukf_smoothed_pieces)")
+    twin = flt.fixed_twin()
+    inputs = flt.loop_inputs(recording)
+    rate = flt.log_rate(inputs)
+    passes = (flt.output_pass(rate, transitions=True), twin.output_pass(rate, transitions=True))
+    report = flt.reporter()
+    extra = {**_metadata(rows, lag), "smoother_bank": "each filter smoothed, mixed with the "
+             "smoothed probabilities"}
+    carry: tuple[float, float | None] = (bank.prior, None)  # the filtered probability, its t
+
+    def gen() -> Iterator[Estimates]:
+        workers = 2 if cpus() > 1 and os.environ.get("SIDESLIP_BANK_THREADS", "1") != "0" else 1
+        with ThreadPoolExecutor(workers) as pool:
+            def forward(sl: slice) -> BankRows:
+                nonlocal carry
+                part = inputs.rows(sl)
+                oa, of = pool.map(lambda run: run(part), passes)
+                w = bank_weights(part.t, oa.dof, of.dof, oa.loglik, of.loglik, carry[0],
+                                 bank.switch_rate, carry[1])
+                carry = (float(w[-1]), float(part.t[-1]))
+                return BankRows(oa, of, w)
+
+            def emit(held: BankRows, span: slice, m: int) -> Estimates:
+                chunk = slice(span.start, span.start + m)
+                a, f = pool.map(lambda pair: _smoothed_run(pair[0], inputs, chunk, pair[1]),
+                                ((held.adaptive, flt.vx_source), (held.fixed, twin.vx_source)))
+                s = smoothed_mode_probabilities(held.weight, np.diff(inputs.t[span]),
+                                                bank.switch_rate)
+                run = mixture(a, f, s[:m], flt.layout, bank.friction)
+                return _estimates(report(run), extra)
+
+            yield from chunked(inputs.t.size, rows, lag, forward, emit)
+
+    return gen()
+
+
+def _metadata(rows: int, lag: int) -> dict[str, Any]:
+    return {"backend": backend(), "smoother": NAME, "smoother_rows": rows, "smoother_lag": lag}
+
+
+def _estimates(est: Estimates, extra: dict[str, Any]) -> Estimates:
+    return Estimates(columns=est.columns, metadata={**est.metadata, **extra}, extras=est.extras)
+
+
+def _smoothed_run(held: UkfOutputs, inputs: RobustInputs, chunk: slice,
+                  source: str) -> FilterRun:
+    """The filter's run of ``chunk`` (the first samples of ``held``) with the smoothed x, P
+    of the whole of ``held``."""
+    xs, ps, _ = smooth_outputs(held)
+    m = chunk.stop - chunk.start
+    out = sample_rows(held, slice(0, m))._replace(x=xs[:m], p=ps[:m])
+    return FilterRun.of(inputs.t[chunk], inputs.u_point[chunk], out, source)
 
 
 def run_ukf_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
@@ -130,3 +207,16 @@ def run_ukf_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
     cfg = RobustConfig.ukf() if config is None else config
     return ukf_smoothed_pieces(RobustFilter(vehicle, noise or NoiseSpec(), cfg, with_pose=False),
                                recording, rows=rows, lag=lag)
+
+
+def run_robust_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
+                               noise: NoiseSpec | None = None,
+                               config: RobustConfig | None = None, *, rows: int = 2_048,
+                               lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
+    """The robust estimator (``method="robust"``, :func:`.robust_filter.run_robust`: its bank,
+    GNSS when the log has a pose), smoothed, ``rows`` samples at a time
+    (:func:`ukf_smoothed_pieces`): the ``smoothed`` run of
+    :data:`sideslip.methods.REGISTRY`'s ``robust``."""
+    cfg = RobustConfig() if config is None else config
+    return ukf_smoothed_pieces(RobustFilter(vehicle, noise or NoiseSpec(), cfg), recording,
+                               rows=rows, lag=lag)
