@@ -180,7 +180,11 @@ def chunks(method: str) -> None:
     module, name = where.rsplit(".", 1)
     pieces = getattr(importlib.import_module(module), name)  # (rec, vehicle, *, rows, lag)
 
-    lags = (0, 100, 200, SMOOTHER_LAG)
+    lags: tuple[int, ...] = (0, 100, 200, SMOOTHER_LAG)
+    if method == "robust":
+        from sideslip.estimators.ukf_smoother import BANK_LAG
+
+        lags = (*lags, 1000, 2000, BANK_LAG)
     print(f"\n## Chunked (256 samples) against the whole-log smoother, method {method}: "
           "max |d beta| [deg] / max relative d beta_std\n")
     print("| maneuver | samples | " + " | ".join(f"lag {lag}" for lag in lags) + " |")

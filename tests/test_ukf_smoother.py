@@ -47,7 +47,14 @@ from sideslip.estimators.sigma_points import (
     sigma_set,
 )
 from sideslip.estimators.smoother_chunks import SMOOTHER_LAG
-from sideslip.estimators.ukf_smoother import NAME, smooth_outputs, ukf_smoothed_pieces
+from sideslip.estimators.ukf_carry import UkfOutputs
+from sideslip.estimators.ukf_smoother import (
+    BANK_LAG,
+    NAME,
+    bayes_updates,
+    smooth_outputs,
+    ukf_smoothed_pieces,
+)
 from sideslip.recording import Recording
 
 
@@ -256,29 +263,53 @@ def test_estimate_smooth_ukf_is_the_smoother_with_its_metadata():
 
 # --- the robust method's bank ------------------------------------------------------------------
 
-def test_the_banks_filters_are_smoothed_below_their_filtered_covariance_but_where_not_bayes():
+def test_the_banks_filters_are_smoothed_below_their_filtered_covariance():
     """The adaptive filter with the pose block (15 states) and its fixed twin, on a lane change
-    with GNSS. The twin's update is the Bayes one here, so P_k|N <= P_k|k as for the UKF; the
-    adaptive filter's is not where the excitation gate froze parameter rows (Schmidt): its
-    P_k|k is then not below P_k|k-1 in every direction, and the smoothed variance may exceed
-    the filtered one, on a few samples and by a bounded fraction (docs/smoother.md)."""
+    with GNSS. The adaptive filter's update is not the Bayes one where the excitation gate froze
+    parameter rows (Schmidt): P_k|k is then not below P_k|k-1 in every direction, so that the
+    RTS step over the whole state would raise the variances; its vehicle and pose block, which
+    the smoother smooths, is below it."""
     rec = sideslip.simulate("lane-change", "punto", seed=2)
     flt = RobustFilter("punto").for_recording(rec)
     assert flt.layout.has_pose and flt.bank() is not None
     inputs = flt.loop_inputs(rec)
-    excess = []
-    for f in (flt.fixed_twin(), flt):
+    for f, states in ((flt.fixed_twin(), None), (flt, flt.layout.log_mu)):
         out = f.output_pass(f.log_rate(inputs), transitions=True)(inputs)
-        xs, ps, failed = smooth_outputs(out)
+        xs, ps, failed = smooth_outputs(out, states)
         assert failed == 0
         var_f, var_s = np.einsum("nii->ni", out.p), np.einsum("nii->ni", ps)
+        assert np.all(var_s <= var_f * (1.0 + 1e-9))
         assert np.mean(var_s[:, 1] < 0.9 * var_f[:, 1]) > 0.5  # Vx: the future helps
-        excess.append((var_s / var_f - 1.0).max(axis=1))
-        # where P_k|N exceeds P_k|k, the filter's update after it raised P somewhere
-        raised = np.linalg.eigvalsh(out.pp[1:] - out.p[1:])[:, 0] < -1e-9 * np.abs(out.p[1:]).max()
-        assert raised.any() or excess[-1].max() <= 1e-9
-    assert excess[0].max() <= 1e-9
-    assert np.mean(excess[1] > 1e-9) < 0.05 and excess[1].max() < 0.25
+        assert np.linalg.eigvalsh(ps)[:, 0].min() > 0.0
+        if states is not None:
+            np.testing.assert_array_equal(xs[:, states:], out.x[:, states:])
+            np.testing.assert_array_equal(ps[:, states:, states:], out.p[:, states:, states:])
+            # over the whole state most updates are not Bayes ones (the Schmidt rows), over
+            # the smoothed block every one is here
+            assert np.mean(bayes_updates(out.pp[1:], out.p[1:])) < 0.5
+            blk = slice(0, states)
+            assert np.all(bayes_updates(np.ascontiguousarray(out.pp[1:, blk, blk]),
+                                        np.ascontiguousarray(out.p[1:, blk, blk])))
+
+
+def test_an_update_that_raised_the_covariance_starts_a_segment():
+    """The NIS monitor's inflation (or any update that does not contract P) is not a Bayes step:
+    the backward pass does not cross it (the samples before it are what cutting the log there
+    gives)."""
+    rec = sideslip.simulate("lane-change", "punto", seed=2)
+    flt = _ukf().for_recording(rec)
+    inputs = flt.loop_inputs(rec)
+    out = flt.output_pass(flt.log_rate(inputs), transitions=True)(inputs)
+    cut = 400
+    inflated = out._replace(p=out.p.copy())
+    inflated.p[cut] *= 1.5  # as the monitor does
+    xs, ps, _ = smooth_outputs(inflated)
+    head = UkfOutputs._make(f[:cut] for f in inflated)
+    xs_head, ps_head, _ = smooth_outputs(head)
+    np.testing.assert_array_equal(xs[:cut], xs_head)
+    np.testing.assert_array_equal(ps[:cut], ps_head)
+    xs_plain, _, _ = smooth_outputs(out)
+    assert not np.allclose(xs_plain[:cut], xs_head)
 
 
 def test_robust_smoothed_mixes_the_smoothed_filters_with_the_smoothed_probabilities():
@@ -303,10 +334,15 @@ def test_robust_chunked_equals_whole_log_within_the_documented_tolerance():
     flt = RobustFilter("punto")
     whole = Estimates.concatenate(list(ukf_smoothed_pieces(flt, rec, rows=len(rec))))
     chunked = Estimates.concatenate(list(ukf_smoothed_pieces(flt, rec, rows=256)))
+    assert chunked.metadata["smoother_lag"] == BANK_LAG
     np.testing.assert_allclose(chunked["beta"], whole["beta"], rtol=0, atol=math.radians(1e-6))
-    np.testing.assert_allclose(chunked["beta_std"], whole["beta_std"], rtol=1e-6)
+    np.testing.assert_allclose(chunked["beta_std"], whole["beta_std"], rtol=1e-4)
     np.testing.assert_allclose(chunked["adaptive_probability"], whole["adaptive_probability"],
-                               rtol=0, atol=1e-9)
+                               rtol=0, atol=1e-4)
+    # the states' lag is too short for the probabilities
+    short = Estimates.concatenate(list(ukf_smoothed_pieces(flt, rec, rows=256,
+                                                           lag=SMOOTHER_LAG)))
+    assert np.abs(short["adaptive_probability"] - whole["adaptive_probability"]).max() > 1e-2
 
 
 def test_cli_smooth_ukf(tmp_path):

@@ -70,22 +70,64 @@ Array = NDArray[np.float64]
 
 #: ``metadata["smoother"]`` of these estimates.
 NAME = "unscented-rts"
+#: The bank's lag [samples]: the hypotheses' probabilities remember ~1 / SWITCH_RATE (33 s),
+#: far longer than the states (:data:`.smoother_chunks.SMOOTHER_LAG`); 30 s at 100 Hz. The
+#: difference from the whole-log smoother: docs/smoother.md, "The bank".
+BANK_LAG = 3_000
 
 
-def smooth_outputs(out: UkfOutputs) -> tuple[Array, Array, int]:
+#: Most negative eigenvalue of P_k|k-1 - P_k|k, normalised by the diagonal of P_k|k-1, that is
+#: still a Bayes update (round-off is ~1e-12); below it the sample starts a segment.
+NOT_BAYES = 1e-6
+
+
+def bayes_updates(pp: Array, p: Array) -> NDArray[np.bool_]:
+    """Whether each update contracted the covariance, P_k|k <= P_k|k-1 (to :data:`NOT_BAYES`
+    of the diagonal; ``pp``, ``p`` (n, m, m)). Not so where the NIS monitor inflated P."""
+    if pp.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    d = np.sqrt(np.maximum(np.einsum("nii->ni", pp), 1e-300))
+    lowest = np.linalg.eigvalsh((pp - p) / d[:, :, None] / d[:, None, :])[:, 0]
+    return lowest >= -NOT_BAYES
+
+
+def smooth_outputs(out: UkfOutputs, states: int | None = None) -> tuple[Array, Array, int]:
     """x_k|N (n, nx) and P_k|N (n, nx, nx) of a stretch of the filter's outputs (``out``
     with the transitions stored: :meth:`.RobustFilter.output_pass`), and the count of steps
-    left as filtered because P_k+1|k was not positive definite."""
+    left as filtered because P_k+1|k was not positive definite.
+
+    ``states``: smooth the first ``states`` states only (the vehicle and pose block, None:
+    all); the others (a parameter block) stay as filtered, and their covariance with the
+    smoothed ones is the filtered one carried by T = L_N L_f^-1 (L the Cholesky factors of the
+    smoothed and the filtered block), the cross covariance of the smoothed error modelled as
+    T times the filtered: P_k|N stays positive semi-definite. A sample whose update did not
+    contract the smoothed block (:func:`bayes_updates`) starts a segment: the backward pass
+    never steps through it.
+    """
     n, nx = out.x.shape
     if out.xp.shape[0] != n:
         raise ValueError("the outputs hold no transitions (output_pass(transitions=True))")
-    xs, ps = np.empty_like(out.x), np.empty_like(out.p)
+    m = nx if states is None else states
+    xs, ps = out.x.copy(), out.p.copy()
     if n == 0:
         return xs, ps, 0
+    blk = slice(0, m)
+    own = np.ascontiguousarray
+    pf = own(out.p[:, blk, blk])
+    pp = own(out.pp[:, blk, blk])
     start = ~out.linked
+    start[1:] |= ~bayes_updates(pp[1:], pf[1:])
     start[0] = True
-    failed = rts_stored(n, start, out.x, out.p, StoredTransitions(out.xp, out.pp, out.ct),
-                        RtsWork.empty(nx), xs, ps)
+    xb, pb = np.empty((n, m)), np.empty((n, m, m))
+    failed = rts_stored(n, start, own(out.x[:, blk]), pf,
+                        StoredTransitions(own(out.xp[:, blk]), pp, own(out.ct[:, blk, blk])),
+                        RtsWork.empty(m), xb, pb)
+    xs[:, blk], ps[:, blk, blk] = xb, pb
+    if m < nx:
+        t = np.linalg.cholesky(pb) @ np.linalg.inv(np.linalg.cholesky(pf))
+        cross = t @ out.p[:, blk, m:]
+        ps[:, blk, m:] = cross
+        ps[:, m:, blk] = np.transpose(cross, (0, 2, 1))
     return xs, ps, int(failed)
 
 
@@ -99,7 +141,7 @@ class BankRows(NamedTuple):
 
 
 def ukf_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 2_048,
-                        lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
+                        lag: int | None = None) -> Iterator[Estimates]:
     """The smoothed estimates of ``recording`` by the sigma-point filter ``flt`` (or its bank:
     :meth:`.RobustFilter.bank`, :func:`bank_smoothed_pieces`), ``rows`` samples at a time
     (module docstring); ``rows`` >= the log's length: one backward pass over the whole log.
@@ -113,12 +155,15 @@ def ukf_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 
         As for :meth:`.RobustFilter.run`.
     rows : int
         Samples per chunk and piece, >= 1.
-    lag : int
-        Samples each chunk's backward pass starts past its end, >= 0.
+    lag : int, optional
+        Samples each chunk's backward pass starts past its end, >= 0; default
+        :data:`.smoother_chunks.SMOOTHER_LAG`, :data:`BANK_LAG` with the bank.
     """
     flt = flt.for_recording(recording)
     if flt.bank() is not None:
-        return bank_smoothed_pieces(flt, recording, rows=rows, lag=lag)
+        return bank_smoothed_pieces(flt, recording, rows=rows,
+                                    lag=BANK_LAG if lag is None else lag)
+    lag = SMOOTHER_LAG if lag is None else lag
     inputs = flt.loop_inputs(recording)
     forward = flt.output_pass(flt.log_rate(inputs), transitions=True)
     report = flt.reporter()
@@ -126,13 +171,13 @@ def ukf_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 
 
     def emit(held: UkfOutputs, span: slice, m: int) -> Estimates:
         chunk = slice(span.start, span.start + m)
-        return _estimates(report(_smoothed_run(held, inputs, chunk, flt.vx_source)), extra)
+        return _estimates(report(_smoothed_run(held, inputs, chunk, flt)), extra)
 
     return chunked(inputs.t.size, rows, lag, lambda sl: forward(inputs.rows(sl)), emit)
 
 
 def bank_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 2_048,
-                         lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
+                         lag: int = BANK_LAG) -> Iterator[Estimates]:
     """The smoothed estimates of the bank of ``flt`` (:meth:`.RobustFilter.bank`), ``rows``
     samples at a time: each filter of the bank smoothed on its own (the unscented RTS smoother
     of its own model, its own segments), mixed (:func:`.robust_bank.mixture`) with the
@@ -168,7 +213,7 @@ def bank_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int =
             def emit(held: BankRows, span: slice, m: int) -> Estimates:
                 chunk = slice(span.start, span.start + m)
                 a, f = pool.map(lambda pair: _smoothed_run(pair[0], inputs, chunk, pair[1]),
-                                ((held.adaptive, flt.vx_source), (held.fixed, twin.vx_source)))
+                                ((held.adaptive, flt), (held.fixed, twin)))
                 s = smoothed_mode_probabilities(held.weight, np.diff(inputs.t[span]),
                                                 bank.switch_rate)
                 run = mixture(a, f, s[:m], flt.layout, bank.friction)
@@ -188,19 +233,20 @@ def _estimates(est: Estimates, extra: dict[str, Any]) -> Estimates:
 
 
 def _smoothed_run(held: UkfOutputs, inputs: RobustInputs, chunk: slice,
-                  source: str) -> FilterRun:
+                  flt: RobustFilter) -> FilterRun:
     """The filter's run of ``chunk`` (the first samples of ``held``) with the smoothed x, P
-    of the whole of ``held``."""
-    xs, ps, _ = smooth_outputs(held)
+    of the whole of ``held``: its vehicle and pose states (:func:`smooth_outputs`)."""
+    lay = flt.layout
+    xs, ps, _ = smooth_outputs(held, lay.log_mu if lay.adaptive else None)
     m = chunk.stop - chunk.start
     out = sample_rows(held, slice(0, m))._replace(x=xs[:m], p=ps[:m])
-    return FilterRun.of(inputs.t[chunk], inputs.u_point[chunk], out, source)
+    return FilterRun.of(inputs.t[chunk], inputs.u_point[chunk], out, flt.vx_source)
 
 
 def run_ukf_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
                             noise: NoiseSpec | None = None, config: RobustConfig | None = None,
                             *, rows: int = 2_048,
-                            lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
+                            lag: int | None = None) -> Iterator[Estimates]:
     """The plain UKF (``method="ukf"``, :func:`.robust_filter.run_ukf`), smoothed, ``rows``
     samples at a time (:func:`ukf_smoothed_pieces`): the ``smoothed`` run of
     :data:`sideslip.methods.REGISTRY`'s ``ukf``."""
@@ -212,7 +258,7 @@ def run_ukf_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
 def run_robust_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
                                noise: NoiseSpec | None = None,
                                config: RobustConfig | None = None, *, rows: int = 2_048,
-                               lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
+                               lag: int | None = None) -> Iterator[Estimates]:
     """The robust estimator (``method="robust"``, :func:`.robust_filter.run_robust`: its bank,
     GNSS when the log has a pose), smoothed, ``rows`` samples at a time
     (:func:`ukf_smoothed_pieces`): the ``smoothed`` run of
