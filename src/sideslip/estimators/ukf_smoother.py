@@ -43,6 +43,7 @@ C.-J. Kim, "Dynamic linear models with Markov-switching", Journal of Econometric
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -51,6 +52,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from sideslip._jit import njit
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.driver import backend
@@ -60,6 +62,7 @@ from sideslip.estimators.robust_config import RobustConfig
 from sideslip.estimators.robust_filter import RobustFilter
 from sideslip.estimators.robust_state import RobustInputs
 from sideslip.estimators.rts import RtsWork, StoredTransitions, rts_stored
+from sideslip.estimators.sigma_points import cholesky
 from sideslip.estimators.smoother_chunks import SMOOTHER_LAG, chunked, sample_rows
 from sideslip.estimators.ukf_carry import FilterRun, UkfOutputs
 from sideslip.params.noise import NoiseSpec
@@ -81,14 +84,49 @@ BANK_LAG = 3_000
 NOT_BAYES = 1e-6
 
 
+@njit
 def bayes_updates(pp: Array, p: Array) -> NDArray[np.bool_]:
-    """Whether each update contracted the covariance, P_k|k <= P_k|k-1 (to :data:`NOT_BAYES`
-    of the diagonal; ``pp``, ``p`` (n, m, m)). Not so where the NIS monitor inflated P."""
-    if pp.shape[0] == 0:
-        return np.zeros(0, dtype=bool)
-    d = np.sqrt(np.maximum(np.einsum("nii->ni", pp), 1e-300))
-    lowest = np.linalg.eigvalsh((pp - p) / d[:, :, None] / d[:, None, :])[:, 0]
-    return lowest >= -NOT_BAYES
+    """Whether each update contracted the covariance, P_k|k <= P_k|k-1 (``pp``, ``p`` (n, m, m)):
+    D^-1/2 (P_k|k-1 - P_k|k) D^-1/2 + :data:`NOT_BAYES` I positive definite (Cholesky), D the
+    diagonal of P_k|k-1. Not so where the NIS monitor inflated P."""
+    n, m = pp.shape[0], pp.shape[1]
+    out = np.empty(n, dtype=np.bool_)
+    a, lo, d = np.empty((m, m)), np.empty((m, m)), np.empty(m)
+    for k in range(n):
+        for i in range(m):
+            d[i] = math.sqrt(max(pp[k, i, i], 1e-300))
+        for i in range(m):
+            for j in range(m):
+                a[i, j] = (pp[k, i, j] - p[k, i, j]) / (d[i] * d[j])
+            a[i, i] += NOT_BAYES
+        out[k] = cholesky(a, m, 0.0, lo)
+    return out
+
+
+@njit
+def carried_cross(pf: Array, ps: Array, cross: Array) -> Array:
+    """T C (n, m, r) for each sample, T = L_s L_f^-1 with L_f, L_s the lower Cholesky factors
+    of ``pf`` and ``ps`` (n, m, m) and C = ``cross`` (n, m, r); a sample whose factor fails
+    keeps C (:func:`smooth_outputs`)."""
+    n, m, r = cross.shape
+    out = cross.copy()
+    lf, ls, y = np.empty((m, m)), np.empty((m, m)), np.empty((m, r))
+    for k in range(n):
+        if not (cholesky(pf[k], m, 0.0, lf) and cholesky(ps[k], m, 0.0, ls)):
+            continue
+        for c in range(r):  # Y = L_f^-1 C, forward substitution
+            for i in range(m):
+                acc = cross[k, i, c]
+                for j in range(i):
+                    acc -= lf[i, j] * y[j, c]
+                y[i, c] = acc / lf[i, i]
+        for i in range(m):  # L_s Y
+            for c in range(r):
+                acc = 0.0
+                for j in range(i + 1):
+                    acc += ls[i, j] * y[j, c]
+                out[k, i, c] = acc
+    return out
 
 
 def smooth_outputs(out: UkfOutputs, states: int | None = None) -> tuple[Array, Array, int]:
@@ -124,8 +162,7 @@ def smooth_outputs(out: UkfOutputs, states: int | None = None) -> tuple[Array, A
                         RtsWork.empty(m), xb, pb)
     xs[:, blk], ps[:, blk, blk] = xb, pb
     if m < nx:
-        t = np.linalg.cholesky(pb) @ np.linalg.inv(np.linalg.cholesky(pf))
-        cross = t @ out.p[:, blk, m:]
+        cross = carried_cross(pf, pb, own(out.p[:, blk, m:]))
         ps[:, blk, m:] = cross
         ps[:, m:, blk] = np.transpose(cross, (0, 2, 1))
     return xs, ps, int(failed)
