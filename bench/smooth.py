@@ -181,10 +181,6 @@ def chunks(method: str) -> None:
     pieces = getattr(importlib.import_module(module), name)  # (rec, vehicle, *, rows, lag)
 
     lags: tuple[int, ...] = (0, 100, 200, SMOOTHER_LAG)
-    if method == "robust":
-        from sideslip.estimators.ukf_smoother import BANK_LAG
-
-        lags = (*lags, 1000, 2000, BANK_LAG)
     print(f"\n## Chunked (256 samples) against the whole-log smoother, method {method}: "
           "max |d beta| [deg] / max relative d beta_std\n")
     print("| maneuver | samples | " + " | ".join(f"lag {lag}" for lag in lags) + " |")
@@ -198,6 +194,37 @@ def chunks(method: str) -> None:
             d_beta = np.degrees(np.abs(part["beta"] - whole["beta"]).max())
             d_std = (np.abs(part["beta_std"] - whole["beta_std"]) / whole["beta_std"]).max()
             cells.append(f"{d_beta:.1e} / {d_std:.1e}")
+        print(f"| {maneuver} | {len(rec)} | " + " | ".join(cells) + " |")
+    if method == "robust":
+        bank_chunks()
+
+
+def bank_chunks() -> None:
+    """The bank's probabilities: chunked (256 samples, the states' lag 500) against the
+    whole log for bank lags of 500 .. BANK_LAG samples."""
+    import sideslip
+    from sideslip.estimates import Estimates
+    from sideslip.estimators.robust_filter import RobustFilter
+    from sideslip.estimators.ukf_smoother import BANK_LAG, bank_smoothed_pieces
+    from sideslip.sim import MANEUVERS
+
+    lags = (500, 1000, 2000, BANK_LAG)
+    print("\n## The bank's lag: chunked (256 samples) against the whole log, max |d beta| [deg] "
+          "/ max relative d beta_std / max |d w|\n")
+    print("| maneuver | samples | " + " | ".join(f"bank lag {lag}" for lag in lags) + " |")
+    print("|---" * (len(lags) + 2) + "|")
+    for maneuver in MANEUVERS:
+        rec = sideslip.simulate(maneuver, "punto", seed=0)
+        flt = RobustFilter("punto")
+        whole = Estimates.concatenate(list(bank_smoothed_pieces(flt, rec, rows=len(rec))))
+        cells = []
+        for lag in lags:
+            part = Estimates.concatenate(list(bank_smoothed_pieces(flt, rec, rows=256,
+                                                                   bank_lag=lag)))
+            d_beta = np.degrees(np.abs(part["beta"] - whole["beta"]).max())
+            d_std = (np.abs(part["beta_std"] - whole["beta_std"]) / whole["beta_std"]).max()
+            d_w = np.abs(part["adaptive_probability"] - whole["adaptive_probability"]).max()
+            cells.append(f"{d_beta:.1e} / {d_std:.1e} / {d_w:.1e}")
         print(f"| {maneuver} | {len(rec)} | " + " | ".join(cells) + " |")
 
 

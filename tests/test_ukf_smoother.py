@@ -51,6 +51,7 @@ from sideslip.estimators.ukf_carry import UkfOutputs
 from sideslip.estimators.ukf_smoother import (
     BANK_LAG,
     NAME,
+    bank_smoothed_pieces,
     bayes_updates,
     smooth_outputs,
     ukf_smoothed_pieces,
@@ -334,14 +335,15 @@ def test_robust_chunked_equals_whole_log_within_the_documented_tolerance():
     flt = RobustFilter("punto")
     whole = Estimates.concatenate(list(ukf_smoothed_pieces(flt, rec, rows=len(rec))))
     chunked = Estimates.concatenate(list(ukf_smoothed_pieces(flt, rec, rows=256)))
-    assert chunked.metadata["smoother_lag"] == BANK_LAG
+    assert chunked.metadata["smoother_lag"] == SMOOTHER_LAG
+    assert chunked.metadata["smoother_bank_lag"] == BANK_LAG
     np.testing.assert_allclose(chunked["beta"], whole["beta"], rtol=0, atol=math.radians(1e-6))
     np.testing.assert_allclose(chunked["beta_std"], whole["beta_std"], rtol=1e-4)
     np.testing.assert_allclose(chunked["adaptive_probability"], whole["adaptive_probability"],
                                rtol=0, atol=1e-4)
     # the states' lag is too short for the probabilities
-    short = Estimates.concatenate(list(ukf_smoothed_pieces(flt, rec, rows=256,
-                                                           lag=SMOOTHER_LAG)))
+    short = Estimates.concatenate(list(bank_smoothed_pieces(flt, rec, rows=256,
+                                                            bank_lag=SMOOTHER_LAG)))
     assert np.abs(short["adaptive_probability"] - whole["adaptive_probability"]).max() > 1e-2
 
 

@@ -63,7 +63,7 @@ from sideslip.estimators.robust_filter import RobustFilter
 from sideslip.estimators.robust_state import RobustInputs
 from sideslip.estimators.rts import RtsWork, StoredTransitions, rts_stored
 from sideslip.estimators.sigma_points import cholesky
-from sideslip.estimators.smoother_chunks import SMOOTHER_LAG, chunked, sample_rows
+from sideslip.estimators.smoother_chunks import SMOOTHER_LAG, check_lag, chunked, sample_rows
 from sideslip.estimators.ukf_carry import FilterRun, UkfOutputs
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
@@ -178,7 +178,7 @@ class BankRows(NamedTuple):
 
 
 def ukf_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 2_048,
-                        lag: int | None = None) -> Iterator[Estimates]:
+                        lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
     """The smoothed estimates of ``recording`` by the sigma-point filter ``flt`` (or its bank:
     :meth:`.RobustFilter.bank`, :func:`bank_smoothed_pieces`), ``rows`` samples at a time
     (module docstring); ``rows`` >= the log's length: one backward pass over the whole log.
@@ -192,15 +192,13 @@ def ukf_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 
         As for :meth:`.RobustFilter.run`.
     rows : int
         Samples per chunk and piece, >= 1.
-    lag : int, optional
-        Samples each chunk's backward pass starts past its end, >= 0; default
-        :data:`.smoother_chunks.SMOOTHER_LAG`, :data:`BANK_LAG` with the bank.
+    lag : int
+        Samples each chunk's backward pass starts past its end, >= 0 (the bank's
+        probabilities: :data:`BANK_LAG`).
     """
     flt = flt.for_recording(recording)
     if flt.bank() is not None:
-        return bank_smoothed_pieces(flt, recording, rows=rows,
-                                    lag=BANK_LAG if lag is None else lag)
-    lag = SMOOTHER_LAG if lag is None else lag
+        return bank_smoothed_pieces(flt, recording, rows=rows, lag=lag)
     inputs = flt.loop_inputs(recording)
     forward = flt.output_pass(flt.log_rate(inputs), transitions=True)
     report = flt.reporter()
@@ -214,13 +212,16 @@ def ukf_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 
 
 
 def bank_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int = 2_048,
-                         lag: int = BANK_LAG) -> Iterator[Estimates]:
+                         lag: int = SMOOTHER_LAG,
+                         bank_lag: int = BANK_LAG) -> Iterator[Estimates]:
     """The smoothed estimates of the bank of ``flt`` (:meth:`.RobustFilter.bank`), ``rows``
     samples at a time: each filter of the bank smoothed on its own (the unscented RTS smoother
     of its own model, its own segments), mixed (:func:`.robust_bank.mixture`) with the
     hypotheses' probabilities given the whole log (:func:`.model_bank.smoothed_mode_probabilities`
     over the filtered ones, the same switch). The two filters run on two threads as
-    :meth:`.RobustBank.passes` does. Arguments as :func:`ukf_smoothed_pieces`."""
+    :meth:`.RobustBank.passes` does. Arguments as :func:`ukf_smoothed_pieces`; ``bank_lag``
+    (>= 0): the samples past a chunk's end the probabilities' backward pass starts from
+    (the filters run ``max(lag, bank_lag)`` ahead)."""
     flt = flt.for_recording(recording)
     bank = flt.bank()
     if bank is None:
@@ -231,8 +232,9 @@ def bank_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int =
     rate = flt.log_rate(inputs)
     passes = (flt.output_pass(rate, transitions=True), twin.output_pass(rate, transitions=True))
     report = flt.reporter()
-    extra = {**_metadata(rows, lag), "smoother_bank": "each filter smoothed, mixed with the "
-             "smoothed probabilities"}
+    check_lag(bank_lag)
+    extra = {**_metadata(rows, lag), "smoother_bank_lag": bank_lag,
+             "smoother_bank": "each filter smoothed, mixed with the smoothed probabilities"}
     carry: tuple[float, float | None] = (bank.prior, None)  # the filtered probability, its t
 
     def gen() -> Iterator[Estimates]:
@@ -249,14 +251,16 @@ def bank_smoothed_pieces(flt: RobustFilter, recording: Recording, *, rows: int =
 
             def emit(held: BankRows, span: slice, m: int) -> Estimates:
                 chunk = slice(span.start, span.start + m)
-                a, f = pool.map(lambda pair: _smoothed_run(pair[0], inputs, chunk, pair[1]),
+                states = slice(0, min(m + lag, held.weight.size))
+                a, f = pool.map(lambda pair: _smoothed_run(sample_rows(pair[0], states), inputs,
+                                                           chunk, pair[1]),
                                 ((held.adaptive, flt), (held.fixed, twin)))
                 s = smoothed_mode_probabilities(held.weight, np.diff(inputs.t[span]),
                                                 bank.switch_rate)
                 run = mixture(a, f, s[:m], flt.layout, bank.friction)
                 return _estimates(report(run), extra)
 
-            yield from chunked(inputs.t.size, rows, lag, forward, emit)
+            yield from chunked(inputs.t.size, rows, max(lag, bank_lag), forward, emit)
 
     return gen()
 
@@ -283,7 +287,7 @@ def _smoothed_run(held: UkfOutputs, inputs: RobustInputs, chunk: slice,
 def run_ukf_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
                             noise: NoiseSpec | None = None, config: RobustConfig | None = None,
                             *, rows: int = 2_048,
-                            lag: int | None = None) -> Iterator[Estimates]:
+                            lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
     """The plain UKF (``method="ukf"``, :func:`.robust_filter.run_ukf`), smoothed, ``rows``
     samples at a time (:func:`ukf_smoothed_pieces`): the ``smoothed`` run of
     :data:`sideslip.methods.REGISTRY`'s ``ukf``."""
@@ -295,7 +299,7 @@ def run_ukf_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
 def run_robust_smoothed_pieces(recording: Recording, vehicle: VehicleParams | str,
                                noise: NoiseSpec | None = None,
                                config: RobustConfig | None = None, *, rows: int = 2_048,
-                               lag: int | None = None) -> Iterator[Estimates]:
+                               lag: int = SMOOTHER_LAG) -> Iterator[Estimates]:
     """The robust estimator (``method="robust"``, :func:`.robust_filter.run_robust`: its bank,
     GNSS when the log has a pose), smoothed, ``rows`` samples at a time
     (:func:`ukf_smoothed_pieces`): the ``smoothed`` run of
