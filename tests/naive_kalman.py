@@ -129,3 +129,14 @@ def ekf_update(
     """EKF measurement update (paper Eq 13) for an observation returning (h(x), dh/dx)."""
     y_pred, h = observe(x_pred)
     return update(x_pred, p_pred, z - y_pred, h, r)
+
+
+def rts_smooth(xf: Array, pf: Array, xp: Array, pp: Array, a: Array) -> tuple[Array, Array]:
+    """The Rauch-Tung-Striebel smoother of one segment (Sarkka 2013, Theorem 8.2): filtered
+    ``xf``, ``pf``; rows k + 1 of ``xp``, ``pp``, ``a`` the prediction from k to k + 1."""
+    xs, ps = xf.copy(), pf.copy()
+    for k in range(len(xf) - 2, -1, -1):
+        g = np.linalg.solve(pp[k + 1], a[k + 1] @ pf[k]).T  # P A^T Pp^-1 (Pp symmetric)
+        xs[k] = xf[k] + g @ (xs[k + 1] - xp[k + 1])
+        ps[k] = pf[k] + g @ (ps[k + 1] - pp[k + 1]) @ g.T
+    return xs, ps

@@ -9,7 +9,8 @@
   and its +-2 sigma bands hold.
 * Segments: a stop in the middle is not smoothed across and parked samples are the filter's;
   a short gap (prediction only) is smoothed. Chunked equals whole-log within the documented
-  tolerance (docs/smoother.md, "Chunks").
+  tolerance (docs/smoother.md, "Chunks"). These for the UKF's smoother too (the rest of it:
+  tests/test_ukf_smoother.py).
 * The API and CLI switch (smooth=True, --smooth) and their errors.
 
 CI runs the linear and segment cases with ``NUMBA_DISABLE_JIT=1`` too (.ci/run).
@@ -18,6 +19,7 @@ CI runs the linear and segment cases with ``NUMBA_DISABLE_JIT=1`` too (.ci/run).
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 import warnings
 
@@ -26,14 +28,13 @@ import pytest
 
 import sideslip
 from bench_scripts import load_bench
-from naive_kalman import kf_predict, kf_update
+from naive_kalman import kf_predict, kf_update, rts_smooth
 from recordings import kinematic_recording
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.ekf_sample import EkfInputs, EkfOutputs
 from sideslip.estimators.ekf_smoother import (
     SMOOTHER_LAG,
-    ekf_smoothed_pieces,
     ekf_transition,
     ekf_transitions,
     filter_pass,
@@ -48,18 +49,6 @@ from sideslip.params import NoiseSpec
 from sideslip.recording import Recording
 
 # --- the backward kernel on a linear-Gaussian model --------------------------------------------
-
-def _textbook_rts(xf, pf, xp, pp, a):
-    """Sarkka (2013), Theorem 8.2, over one segment: rows k + 1 of xp, pp, a are the
-    prediction from k to k + 1."""
-    n = len(xf)
-    xs, ps = xf.copy(), pf.copy()
-    for k in range(n - 2, -1, -1):
-        g = np.linalg.solve(pp[k + 1], a[k + 1] @ pf[k]).T  # P A^T Pp^-1 (Pp symmetric)
-        xs[k] = xf[k] + g @ (xs[k + 1] - xp[k + 1])
-        ps[k] = pf[k] + g @ (ps[k + 1] - pp[k + 1]) @ g.T
-    return xs, ps
-
 
 def _linear_run(n: int, seed: int):
     """A constant-velocity target, position measured: the Kalman filter's filtered and
@@ -102,7 +91,7 @@ def test_backward_kernel_equals_textbook_rts_on_a_linear_model():
     failed = rts_stored(n, start, xf, pf, _stored(xp, pp, a, pf), RtsWork.empty(2), xs, ps)
     assert failed == 0
     for sl in (slice(0, 120), slice(120, n)):
-        ref_x, ref_p = _textbook_rts(xf[sl], pf[sl], xp[sl], pp[sl], a[sl])
+        ref_x, ref_p = rts_smooth(xf[sl], pf[sl], xp[sl], pp[sl], a[sl])
         np.testing.assert_allclose(xs[sl], ref_x, rtol=0, atol=1e-12 * np.abs(ref_x).max())
         np.testing.assert_allclose(ps[sl], ref_p, rtol=0, atol=1e-12 * np.abs(ref_p).max())
     np.testing.assert_array_equal(ps, np.transpose(ps, (0, 2, 1)))  # exactly symmetric
@@ -119,7 +108,7 @@ def test_backward_kernel_leaves_a_non_positive_prediction_as_filtered():
     failed = rts_stored(n, start, xf, pf, _stored(xp, pp, a, pf), RtsWork.empty(2), xs, ps)
     assert failed == 1
     np.testing.assert_array_equal(xs[9], xf[9])
-    ref_x, _ = _textbook_rts(xf[:10], pf[:10], xp[:10], pp[:10], a[:10])
+    ref_x, _ = rts_smooth(xf[:10], pf[:10], xp[:10], pp[:10], a[:10])
     np.testing.assert_allclose(xs[:10], ref_x, rtol=0, atol=1e-12 * np.abs(ref_x).max())
 
 
@@ -198,15 +187,31 @@ def _stop_and_go() -> Recording:
     return kinematic_recording(speed, 0.04 * np.sin(2 * np.pi * 0.4 * t), seed=3)
 
 
-def _smoothed(rec: Recording, noise: NoiseSpec | None = None, **kw) -> Estimates:
-    ekf = PaperEKF("punto", noise)
-    return Estimates.concatenate(list(ekf_smoothed_pieces(ekf, rec, **kw)), extras=True)
+def _pieces(method: str, smooth: bool):
+    spec = sideslip.methods.REGISTRY[method]
+    where = spec.smoothed if smooth else f"{spec.module}.{spec.pieces}"
+    assert where is not None
+    module, name = where.rsplit(".", 1)
+    return getattr(importlib.import_module(module), name)
 
 
-def test_a_stop_is_not_smoothed_across_and_parked_samples_are_the_filters():
+def _smoothed(rec: Recording, noise: NoiseSpec | None = None, method: str = "ekf",
+              **kw) -> Estimates:
+    """The method's smoother (``rows``, ``lag``) as ``sideslip.estimate(smooth=True)`` runs it."""
+    return Estimates.concatenate(list(_pieces(method, True)(rec, "punto", noise, **kw)),
+                                 extras=True)
+
+
+def _causal(rec: Recording, method: str) -> Estimates:
+    return Estimates.concatenate(list(_pieces(method, False)(rec, "punto", rows=len(rec))),
+                                 extras=True)
+
+
+@pytest.mark.parametrize("method", ["ekf", "ukf"])
+def test_a_stop_is_not_smoothed_across_and_parked_samples_are_the_filters(method):
     rec = _stop_and_go()
-    causal = PaperEKF("punto").run(rec)
-    whole = _smoothed(rec, rows=len(rec))
+    causal = _causal(rec, method)
+    whole = _smoothed(rec, method=method, rows=len(rec))
     parked = causal["reason"] == Reason.LOW_SPEED
     assert parked.sum() > 100
     first = int(np.argmax(parked))
@@ -215,21 +220,22 @@ def test_a_stop_is_not_smoothed_across_and_parked_samples_are_the_filters():
     for name in ("valid", "reason", "nis"):
         np.testing.assert_array_equal(whole[name], causal[name], err_msg=name)
     # before the stop: what the log cut at the stop gives (nothing after it reached back)
-    before = _smoothed(rec.slice(None, rec.t[first]), rows=len(rec))
+    before = _smoothed(rec.slice(None, rec.t[first]), method=method, rows=len(rec))
     for name in ("beta", "beta_std", "vy", "fy_fl", "fx_front"):
         np.testing.assert_array_equal(whole[name][:first], before[name], err_msg=name)
     assert not np.allclose(whole["beta"][:first - 1], causal["beta"][:first - 1], rtol=0,
                            atol=1e-9)
 
 
-def test_a_short_gap_is_smoothed():
+@pytest.mark.parametrize("method", ["ekf", "ukf"])
+def test_a_short_gap_is_smoothed(method):
     rec = sideslip.simulate("lane-change", "punto", seed=2)
     gap = np.zeros(len(rec))
     at = len(rec) // 2
     gap[at:at + 30] = 1.0  # 0.3 s: predicted without an update, the filter keeps running
     rec = rec.with_channels({"gap": gap})
-    causal = PaperEKF("punto").run(rec)
-    whole = _smoothed(rec, rows=len(rec))
+    causal = _causal(rec, method)
+    whole = _smoothed(rec, method=method, rows=len(rec))
     inside = slice(at, at + 30)
     assert np.all(causal["reason"][inside] == Reason.GAP)
     assert np.all(whole["beta_std"][inside] < causal["beta_std"][inside])
@@ -241,16 +247,17 @@ def test_a_short_gap_is_smoothed():
         np.abs(causal["beta"][inside] - truth).mean()
 
 
+@pytest.mark.parametrize("method", ["ekf", "ukf"])
 @pytest.mark.parametrize("maneuver", ["circle", "slalom"])
-def test_chunked_equals_whole_log_within_the_documented_tolerance(maneuver):
+def test_chunked_equals_whole_log_within_the_documented_tolerance(maneuver, method):
     rec = sideslip.simulate(maneuver, "punto", seed=0)
-    whole = _smoothed(rec, rows=len(rec))
-    chunked = _smoothed(rec, rows=256)
+    whole = _smoothed(rec, method=method, rows=len(rec))
+    chunked = _smoothed(rec, method=method, rows=256)
     assert chunked.metadata["smoother_lag"] == SMOOTHER_LAG
     np.testing.assert_allclose(chunked["beta"], whole["beta"], rtol=0, atol=math.radians(1e-9))
     np.testing.assert_allclose(chunked["beta_std"], whole["beta_std"], rtol=1e-9)
     np.testing.assert_allclose(chunked["fy_fl"], whole["fy_fl"], rtol=0, atol=1e-6)
-    no_lag = _smoothed(rec, rows=256, lag=0)  # the lag is what makes them agree
+    no_lag = _smoothed(rec, method=method, rows=256, lag=0)  # the lag makes them agree
     assert np.abs(no_lag["beta"] - whole["beta"]).max() > math.radians(1e-3)
 
 

@@ -11,8 +11,8 @@
   filter where the EKF's does.
 * On the own simulator: +-2 sigma coverage in [85, 99] % on sine-dwell, lane-change and circle
   (not on the others: docs/smoother.md, "The unscented RTS smoother").
-* Segments (a stop: parked samples are the filter's, nothing smoothed across it), chunks
-  against the whole log within the documented bound, the API and CLI switch.
+* An update that raised the covariance starts a segment; the API and CLI switch (segments,
+  gaps and chunks: tests/test_smoother.py, for both methods).
 * The robust method's bank: each filter's smoothed covariance below its filtered one, the
   mixture's probabilities the smoothed ones (tests/test_model_bank.py checks them against a
   forward-backward), chunked against whole.
@@ -30,13 +30,11 @@ import pytest
 
 import sideslip
 from bench_scripts import load_bench
-from naive_kalman import kf_predict, kf_update
+from naive_kalman import kf_predict, kf_update, rts_smooth
 from naive_robust import NaiveRobust
 from naive_robust_model import transition_batch
 from naive_ukf import unscented_transform
-from recordings import kinematic_recording
 from sideslip.estimates import Estimates
-from sideslip.estimators.filter_policy import Reason
 from sideslip.estimators.robust_config import RobustConfig
 from sideslip.estimators.robust_filter import RobustFilter
 from sideslip.estimators.rts import RtsWork, StoredTransitions, rts_stored
@@ -57,16 +55,6 @@ from sideslip.estimators.ukf_smoother import (
     ukf_smoothed_pieces,
 )
 from sideslip.recording import Recording
-
-
-def _textbook_rts(xf, pf, xp, pp, a):
-    """Sarkka (2013), Theorem 8.2: rows k + 1 of xp, pp, a are the prediction from k to k + 1."""
-    xs, ps = xf.copy(), pf.copy()
-    for k in range(len(xf) - 2, -1, -1):
-        g = np.linalg.solve(pp[k + 1], a[k + 1] @ pf[k]).T  # P A^T Pp^-1 (Pp symmetric)
-        xs[k] = xf[k] + g @ (xs[k + 1] - xp[k + 1])
-        ps[k] = pf[k] + g @ (ps[k + 1] - pp[k + 1]) @ g.T
-    return xs, ps
 
 
 def test_unscented_rts_equals_textbook_rts_on_a_linear_model():
@@ -111,7 +99,7 @@ def test_unscented_rts_equals_textbook_rts_on_a_linear_model():
     failed = rts_stored(n, start, xf, pf, StoredTransitions(xp, pp, ct), RtsWork.empty(nx),
                         xs, ps)
     assert failed == 0
-    ref_x, ref_p = _textbook_rts(xf, pf, kf_xp, kf_pp, a_all)
+    ref_x, ref_p = rts_smooth(xf, pf, kf_xp, kf_pp, a_all)
     np.testing.assert_allclose(xs, ref_x, rtol=0, atol=1e-10 * np.abs(ref_x).max())
     np.testing.assert_allclose(ps, ref_p, rtol=0, atol=1e-10 * np.abs(ref_p).max())
     assert not np.allclose(xs, xf)
@@ -203,52 +191,19 @@ def test_coverage_on_the_own_simulator(maneuver):
     assert 0.85 <= np.mean(cover) <= 0.99
 
 
-def _stop_and_go() -> Recording:
-    """12 m/s with steering, braking to a stop at t = 6-7 s, away again."""
-    t = np.arange(1400) / 100.0
-    speed = np.clip(np.maximum((6.0 - t) * 4.0, (t - 7.0) * 4.0), 0.0, 12.0)
-    return kinematic_recording(speed, 0.04 * np.sin(2 * np.pi * 0.4 * t), seed=3)
-
-
-def test_a_stop_is_not_smoothed_across_and_parked_samples_are_the_filters():
-    rec = _stop_and_go()
-    causal = _ukf().run(rec)
-    whole = _smoothed(rec, rows=len(rec))
-    parked = causal["reason"] == Reason.LOW_SPEED
-    assert parked.sum() > 100
-    first = int(np.argmax(parked))
-    for name in causal.columns:
-        np.testing.assert_array_equal(whole[name][parked], causal[name][parked], err_msg=name)
-    for name in ("valid", "reason", "nis"):
-        np.testing.assert_array_equal(whole[name], causal[name], err_msg=name)
-    before = _smoothed(rec.slice(None, rec.t[first]), rows=len(rec))
-    for name in ("beta", "beta_std", "vy", "fy_fl", "fx_front"):
-        np.testing.assert_array_equal(whole[name][:first], before[name], err_msg=name)
-    assert not np.allclose(whole["beta"][:first - 1], causal["beta"][:first - 1], rtol=0,
-                           atol=1e-9)
-
-
-@pytest.mark.parametrize("maneuver", ["circle", "slalom"])
-def test_chunked_equals_whole_log_within_the_documented_tolerance(maneuver):
-    rec = sideslip.simulate(maneuver, "punto", seed=0)
-    whole = _smoothed(rec, rows=len(rec))
-    chunked = _smoothed(rec, rows=256)
-    assert chunked.metadata["smoother_lag"] == SMOOTHER_LAG
-    np.testing.assert_allclose(chunked["beta"], whole["beta"], rtol=0, atol=math.radians(1e-9))
-    np.testing.assert_allclose(chunked["beta_std"], whole["beta_std"], rtol=1e-9)
-    np.testing.assert_allclose(chunked["fy_fl"], whole["fy_fl"], rtol=0, atol=1e-6)
-    no_lag = _smoothed(rec, rows=256, lag=0)  # the lag is what makes them agree
-    assert np.abs(no_lag["beta"] - whole["beta"]).max() > math.radians(1e-3)
-
-
 # --- API and CLI -------------------------------------------------------------------------------
+
+def _estimated(rec: Recording, method: str) -> tuple[Estimates, Estimates]:
+    """``sideslip.estimate`` of ``rec`` smoothed and causal."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return (sideslip.estimate(rec, method=method, smooth=True),
+                sideslip.estimate(rec, method=method))
+
 
 def test_estimate_smooth_ukf_is_the_smoother_with_its_metadata():
     rec = sideslip.simulate("lane-change", "punto", seed=3)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        est = sideslip.estimate(rec, method="ukf", smooth=True)
-        causal = sideslip.estimate(rec, method="ukf")
+    est, causal = _estimated(rec, "ukf")
     assert est.metadata["smoother"] == NAME
     assert est.metadata["method"] == "ukf"
     assert "smoother" not in causal.metadata
@@ -315,10 +270,7 @@ def test_an_update_that_raised_the_covariance_starts_a_segment():
 
 def test_robust_smoothed_mixes_the_smoothed_filters_with_the_smoothed_probabilities():
     rec = sideslip.simulate("slalom", "punto", seed=1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        est = sideslip.estimate(rec, method="robust", smooth=True)
-        causal = sideslip.estimate(rec, method="robust")
+    est, causal = _estimated(rec, "robust")
     assert est.metadata["smoother"] == NAME and "smoother_bank" in est.metadata
     for name in ("valid", "reason", "nis"):
         np.testing.assert_array_equal(est[name], causal[name], err_msg=name)
