@@ -100,11 +100,11 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
         accelerometers moved to the CG before the filter (:mod:`sideslip.sensor_frame`).
     smooth : bool
         Offline best estimate: the filter's fixed-interval smoother (Rauch-Tung-Striebel over
-        the EKF, the unscented RTS smoother over the UKF; in chunks of bounded memory;
+        the EKF, the unscented RTS smoother over the UKF and over each filter of the robust
+        bank, mixed with the probabilities given the whole log; in chunks of bounded memory;
         docs/smoother.md), which also uses the samples after each one. beta, the forces, mu_y
         and their standard deviations are smoothed; ``metadata["smoother"]`` says which ran
-        (with its chunking). ``method="ekf"`` and ``"ukf"`` are smoothed, ``"robust"`` not
-        yet. Default: the causal filter (the online path).
+        (with its chunking). Default: the causal filter (the online path).
 
     Returns
     -------

@@ -226,7 +226,7 @@ def estimate(
     as_json: bool = typer.Option(False, "--json", help="Print the summary (rows, valid rows, "
                                  "method, vehicle, warnings) as JSON on stdout."),
     smooth: bool = typer.Option(False, "--smooth", help="Offline best estimate: the method's "
-                                "RTS smoother (uses the samples after each one; ekf, ukf; "
+                                "RTS smoother (uses the samples after each one; "
                                 "docs/smoother.md). Default: the causal filter."),
 ) -> None:
     """Estimate sideslip, tire forces and friction use from a log."""
@@ -314,7 +314,7 @@ def report(
     channels: Path | None = typer.Option(None, "--channels",
                                          help="Channel map TOML (docs/logs.md)."),
     smooth: bool = typer.Option(False, "--smooth", help="Also the method's smoother: its "
-                                "beta and band beside the causal filter's (ekf, ukf; "
+                                "beta and band beside the causal filter's ("
                                 "docs/smoother.md)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar, warnings or summary."),
 ) -> None:

@@ -15,22 +15,24 @@ prediction the filter made; the cost is 2 n^2 + n floats per sample of a chunk (
 paper's 8 states), for ``rows + lag`` samples at a time, never the log.
 
 Segments: a sample the filter did not predict from the one before (a start, a restart after
-parking, a reset, a long gap's restart) starts a segment; each segment is smoothed on its own
-and parked samples stay the filter's. Chunks: :func:`.smoother_chunks.chunked`, the EKF
-smoother's driver.
-Reasons, validity, NIS and innovations are the filter's; beta_std is the smoothed P's (the
-``ukf`` method reports the propagated P, no consider terms).
+parking, a reset, a long gap's restart) starts a segment, and so does one whose update did not
+contract the covariance (:func:`bayes_updates`: the NIS monitor's inflation is no Bayes step
+to run back through); each segment is smoothed on its own and parked samples stay the
+filter's. Chunks: :func:`.smoother_chunks.chunked`, the EKF smoother's driver. Reasons,
+validity, NIS and innovations are the filter's; beta_std is computed from the smoothed P as
+the filter's from its P (for ``ukf`` the propagated P alone; for ``robust`` with its budget's
+consider terms, :mod:`.beta_budget`).
 
-The bank (``robust``, :mod:`.robust_bank`): each of its two filters is smoothed on its own, as
-above: each is a whole filter of its own hypothesis (the file adapted, the file as given), so
-its RTS smoother is the smoother given that hypothesis. They are mixed as the causal bank mixes
-them (:func:`.robust_bank.mixture`, the law of total variance), with the hypotheses'
-probabilities given the whole log: the fixed-interval smoother of the bank's own two-state
-Markov switch over its filtered probabilities (:func:`.model_bank.smoothed_mode_probabilities`,
-Kim 1994), chunked with the same lag. The adaptive filter's update is not the Bayes one where
-the excitation gate froze parameter rows (Schmidt), nor is either's where the NIS monitor
-inflated P: there P_k|k is not below P_k|k-1 in every direction, and P_k|N may exceed P_k|k on
-a few samples (docs/smoother.md, "The bank").
+The bank (``robust``, :mod:`.robust_bank`, :func:`bank_smoothed_pieces`): each of its two
+filters is smoothed on its own, as above: each is a whole filter of its own hypothesis (the file
+adapted, the file as given), so its RTS smoother is the smoother given that hypothesis. They are
+mixed as the causal bank mixes them (:func:`.robust_bank.mixture`, the law of total variance),
+with the hypotheses' probabilities given the whole log: the fixed-interval smoother of the
+bank's own two-state Markov switch over its filtered probabilities
+(:func:`.model_bank.smoothed_mode_probabilities`, Kim 1994), whose longer memory has its own
+lag (:data:`BANK_LAG`). The adaptive filter's update is not the Bayes one where the excitation
+gate froze parameter rows (Schmidt): its parameter block is left as filtered and only the
+vehicle and pose block, which the update does contract, is smoothed (:func:`smooth_outputs`).
 
 References
 ----------
