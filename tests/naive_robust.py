@@ -444,7 +444,9 @@ class NaiveRobust:
         (:class:`UkfOutputs`); returns the state after the last sample. With ``state`` (the
         filter at time ``t_prev``, after an earlier piece) the first sample is an ordinary step
         from it. ``avail`` (n, 4): the outputs measured at each sample (all by default)."""
-        xs, ps, innov, s_all, pose_innov, nis, dof, valid, reason, active, exc, loglik = out
+        xs, ps, innov, s_all, pose_innov = out.x, out.p, out.innov, out.s, out.pose_innov
+        nis, dof, valid, reason, active = out.nis, out.dof, out.valid, out.reason, out.active
+        exc, loglik = out.exc, out.loglik
         n = t.size
 
         def pose_at(k: int) -> PoseSample | None:
