@@ -17,9 +17,12 @@ exactly symmetric.
 What the forward pass predicted comes from a *transition* kernel,
 ``transition(k, xf, pf, model, wk) -> bool``: the prediction from sample k to k + 1 into
 ``wk.xp``, ``wk.pp``, ``wk.ct`` (C_k+1, i.e. A P_k|k), False when there is none. A filter can
-store its predictions (:func:`stored_transition`, the textbook form the tests check) or
-recompute them from x_k|k (the EKF's, :mod:`.ekf_smoother`, which keeps the smoother's memory
-to the filtered x and P). :func:`backward_pass` makes the compiled loop of a transition.
+store its predictions (:func:`stored_transition`: the UKF's, :mod:`.ukf_smoother`, with C from
+its sigma points, and the textbook form the tests check) or recompute them from x_k|k (the
+EKF's, :mod:`.ekf_smoother`, which keeps the smoother's memory to the filtered x and P).
+:func:`backward_pass` makes the compiled loop of a transition.
+
+Chunks of bounded memory, the same for every filter: :mod:`.smoother_chunks`.
 
 References
 ----------
@@ -138,25 +141,26 @@ def rts_step(xf: Array, pf: Array, xs_next: Array, ps_next: Array, wk: RtsWork, 
 
 class StoredTransitions(NamedTuple):
     """Predictions a forward pass stored, one row per sample, row k + 1 over the interval
-    from k to k + 1 (row 0 unused): ``xp`` (n, m), ``pp`` (n, m, m), ``a`` (n, m, m) the
-    transition's (linearised) matrix."""
+    from k to k + 1 (row 0 unused): ``xp`` (n, m), ``pp`` (n, m, m) and the cross covariance
+    ``ct`` (n, m, m), C_k+1 = cov(x_k+1, x_k | y_1..k) (A P_k|k for a linear model, the sigma
+    points' for the unscented transform: :func:`.sigma_points.cross_covariance`)."""
 
     xp: Array
     pp: Array
-    a: Array
+    ct: Array
 
 
 @inline_kernel
 def stored_transition(k: int, xf: Array, pf: Array, model: StoredTransitions,
                       wk: RtsWork) -> bool:
     """The stored prediction from sample k to k + 1 into ``wk`` (a transition kernel for
-    :func:`backward_pass`), C = A P_k|k."""
+    :func:`backward_pass`)."""
     n = xf.shape[1]
     for i in range(n):
         wk.xp[i] = model.xp[k + 1, i]
         for j in range(n):
             wk.pp[i, j] = model.pp[k + 1, i, j]
-    jacobian_cross(model.a[k + 1], pf[k], wk.ct)
+            wk.ct[i, j] = model.ct[k + 1, i, j]
     return True
 
 
@@ -203,3 +207,4 @@ def backward_pass(transition: Callable[..., bool]) -> Callable[..., int]:
 
 #: The backward pass over stored predictions (:class:`StoredTransitions`).
 rts_stored = backward_pass(stored_transition)
+
