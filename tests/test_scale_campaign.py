@@ -91,6 +91,7 @@ def test_a_local_cluster_gives_the_serial_table(config: Path, serial: pd.DataFra
     ("[method.x]\nmethod = 'robust'\nkeep = ['ay']\n", "unknown key 'keep'"),
     ("[method.x]\nmethod = 'robust'\nsmooth = true\n", "'robust' has no smoother"),
     ("[method.x]\nmethod = 'ekf'\nsmooth = 'yes'\n", "smooth must be true or false"),
+    ("[method.x]\nmethod = 'ekf'\ntold = 1\n", "told must be true or false"),
     ("[campaign]\nmethods = ['x']\n", "unknown method 'x'"),
     ("[campaign]\ncombine = 'all'\n", "combine must be one of"),
     ("[campaign]\nbaselines = ['mean']\n", "unknown baseline 'mean'"),
@@ -260,6 +261,62 @@ def test_a_smoothed_variant_is_the_methods_smoother(tmp_path: Path) -> None:
     assert run.loc["smoothed", "beta_rmse_deg"] != run.loc["ekf", "beta_rmse_deg"]
 
 
+def test_told_sensors_say_what_a_sensors_file_would() -> None:
+    from sideslip.params import NoiseSpec
+    from sideslip.scale.campaign import told_sensors
+
+    noise = NoiseSpec(accel_std=0.5, gyro_std=0.003, steer_bias=0.01, gyro_bias=-0.002,
+                      accel_bias_y=0.2, imu_position_x=0.5, gravity_in_accel=True)
+    told = told_sensors(noise)
+    assert (told.accel_std, told.gyro_std, told.steer_std) == (0.5, 0.003, noise.steer_std)
+    assert (told.wheel_speed_std, told.position_std, told.heading_std) == (
+        0.05, 0.02, noise.heading_std)
+    assert (told.steer_bias, told.gyro_bias, told.accel_bias_x, told.accel_bias_y) == (
+        0.01, -0.002, 0.0, 0.2)
+    assert told.imu_position == (0.5, 0.0, 0.0) and told.gravity_in_accel
+    # a sensors file has no noise level proportional to the wheel speed: left to the log
+    relative = told_sensors(NoiseSpec(wheel_speed_std=0.0, wheel_speed_relative_std=0.005))
+    assert relative.wheel_speed_std is None
+
+
+def test_a_told_variant_is_given_the_runs_sensors(tmp_path: Path) -> None:
+    """On a 0.5 deg steering offset the told EKF is the EKF given a sensors file with that
+    offset and the simulator's levels (written out here), and it is the more accurate: the
+    untold one steers the model by the offset."""
+    import math
+    import warnings
+
+    import numpy as np
+
+    import sideslip
+    from sideslip.params import NoiseSpec
+    from sideslip.params.sensors import Sensors
+
+    path = tmp_path / "told.toml"
+    path.write_text('[campaign]\nmaneuvers = ["paper-sine"]\nseeds = [1]\n'
+                    'methods = ["ekf", "told"]\nbaselines = ["zero"]\n'
+                    '[method.told]\nmethod = "ekf"\ntold = true\n'
+                    '[truth.nominal]\n[sensors."steer offset"]\n'
+                    'set = { steer_bias = 0.008726646259971648 }\n')
+    run = campaign(path).set_index("estimator")
+    offset = math.radians(0.5)
+    rec = _untold(sideslip.simulate("paper-sine", seed=1, noise=NoiseSpec(steer_bias=offset)))
+    d = NoiseSpec()
+    given = Sensors(accel_std=d.accel_std, gyro_std=d.gyro_std, steer_std=d.steer_std,
+                    wheel_speed_std=d.wheel_speed_std, position_std=d.position_std,
+                    heading_std=d.heading_std, steer_bias=offset)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        untold = sideslip.estimate(rec, "punto", "ekf")
+        told = sideslip.estimate(rec, "punto", "ekf", sensors=given)
+    common = untold.valid & told.valid
+    for name, est in (("ekf", untold), ("told", told)):
+        err = (est["beta"] - rec["true_beta"])[common]
+        assert run.loc[name, "beta_rmse_deg"] == pytest.approx(
+            np.degrees(np.sqrt(np.mean(err**2))), rel=1e-9)
+    assert run.loc["told", "beta_rmse_deg"] < 0.7 * run.loc["ekf", "beta_rmse_deg"]
+
+
 def _limit_rec(beta_deg: float, use: float, seconds: float):  # type: ignore[no-untyped-def]
     import numpy as np
 
@@ -295,7 +352,9 @@ def test_the_benchmark_grids_load() -> None:
                                                                         "structural"))
     # 7 truths; the reference, 2 truths and 24 sensors, one at a time (docs/structural.md)
     assert (len(default.cells()), len(structural.cells())) == (7, 27)
-    assert [m.name for m in structural.methods] == ["ekf", "robust", "robust-nognss"]
+    assert [m.name for m in structural.methods] == ["ekf", "robust", "robust-nognss",
+                                                    "robust-told"]
+    assert [m.told for m in structural.methods] == [False, False, False, True]
     assert [m.name for m in default.methods] == ["ekf", "robust", "robust-nognss",
                                                  "ekf-smoothed"]
     assert default.seeds == tuple(range(5)) and structural.seeds == tuple(range(10))

@@ -20,6 +20,10 @@ A campaign is a TOML file (docs/scale.md, "Campaigns"; bench/campaigns/ has two 
     method = "ekf"
     smooth = true
 
+    [method."robust-told"]                      # given the run's sensors as a sensors
+    method = "robust"                           # file says them (told_sensors)
+    told = true
+
     [truth.nominal]                             # the truth is the vehicle file itself
 
     [truth."stiffness x0.7"]                    # factors on the file's values
@@ -79,7 +83,8 @@ if TYPE_CHECKING:
     from distributed import Client
 
     from sideslip.estimates import Estimates
-    from sideslip.params import VehicleParams
+    from sideslip.params import NoiseSpec, VehicleParams
+    from sideslip.params.sensors import Sensors
     from sideslip.recording import Recording
 
 #: The columns of the tidy table.
@@ -142,13 +147,34 @@ def simulate_run(run: Run) -> tuple[Recording, VehicleParams, VehicleParams]:
                                                if k != "noise"}), nominal, true_vehicle)
 
 
-def estimate_with(rec: Recording, nominal: VehicleParams, method: MethodRun) -> Estimates:
+def told_sensors(noise: NoiseSpec) -> Sensors:
+    """The simulated sensors ``noise`` as a user's sensors file describes them
+    (:mod:`sideslip.params.sensors`): white-noise levels, constant offsets, the IMU's position
+    and whether its accelerations hold gravity. A sensors file has no level proportional to the
+    wheel speed: where the simulator adds one, the wheel speeds' level is left to the log
+    (:func:`sideslip.sensor_noise.noise_from_log`), as is every level a file does not give."""
+    from sideslip.params.sensors import Sensors
+
+    wheels = noise.wheel_speed_std if noise.wheel_speed_relative_std == 0.0 else None
+    return Sensors(accel_std=noise.accel_std, gyro_std=noise.gyro_std,
+                   steer_std=noise.steer_std, wheel_speed_std=wheels,
+                   position_std=noise.position_std, heading_std=noise.heading_std,
+                   steer_bias=noise.steer_bias, gyro_bias=noise.gyro_bias,
+                   accel_bias_x=noise.accel_bias_x, accel_bias_y=noise.accel_bias_y,
+                   imu_position=(noise.imu_position_x, noise.imu_position_y,
+                                 noise.imu_position_z),
+                   gravity_in_accel=noise.gravity_in_accel, source="the run's sensors")
+
+
+def estimate_with(rec: Recording, nominal: VehicleParams, method: MethodRun,
+                  sensors: Sensors | None = None) -> Estimates:
     """:func:`sideslip.estimate` of ``method`` on ``rec`` without the method's dropped
-    channels, given the nominal vehicle."""
+    channels, given the nominal vehicle, and ``sensors`` when the method is ``told``."""
     import sideslip
 
-    told = rec.select(n for n in rec.names if n not in method.drop) if method.drop else rec
-    return sideslip.estimate(told, vehicle=nominal, method=method.method, smooth=method.smooth)
+    kept = rec.select(n for n in rec.names if n not in method.drop) if method.drop else rec
+    return sideslip.estimate(kept, vehicle=nominal, method=method.method, smooth=method.smooth,
+                             sensors=sensors if method.told else None)
 
 
 def run_one(run: Run, methods: Sequence[MethodRun], baselines: Sequence[str] = BASELINES
@@ -169,11 +195,12 @@ def run_one(run: Run, methods: Sequence[MethodRun], baselines: Sequence[str] = B
     key["peak_beta_deg"] = float(np.degrees(np.max(np.abs(beta))))
     key["beyond_limit"] = beyond_limit(rec, true_vehicle.tires.friction)
     estimates, seconds = {}, {}
+    told = told_sensors(setup(run)[3]) if any(m.told for m in methods) else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for m in methods:
             start = time.perf_counter()
-            estimates[m.name] = estimate_with(rec, nominal, m)
+            estimates[m.name] = estimate_with(rec, nominal, m, told)
             seconds[m.name] = time.perf_counter() - start
     common = np.logical_and.reduce([e.valid for e in estimates.values()])
     base, defined = baseline_betas(rec, nominal)
@@ -246,4 +273,4 @@ def summary(frame: pd.DataFrame) -> pd.DataFrame:
 
 __all__ = ["BASELINES", "COLUMNS", "TABLE_NAME", "Campaign", "MethodRun", "Variant",
            "beyond_limit", "campaign", "estimate_with", "load_campaign", "run_one",
-           "simulate_run", "summary"]
+           "simulate_run", "summary", "told_sensors"]

@@ -53,13 +53,16 @@ class Variant:
 @dataclass(frozen=True, slots=True)
 class MethodRun:
     """An estimator of the campaign: a method of :data:`sideslip.methods.REGISTRY` run on the
-    recording without the channels ``drop`` (e.g. the pose, for a car without GNSS), and with
-    its smoother when ``smooth`` (``sideslip.estimate(..., smooth=True)``)."""
+    recording without the channels ``drop`` (e.g. the pose, for a car without GNSS), with
+    its smoother when ``smooth`` (``sideslip.estimate(..., smooth=True)``), and given the
+    run's sensors as a sensors file describes them when ``told``
+    (:func:`sideslip.scale.campaign.told_sensors`)."""
 
     name: str
     method: str
     drop: tuple[str, ...] = ()
     smooth: bool = False
+    told: bool = False
 
 
 #: One run: (maneuver, vehicle, truth, sensors, seed).
@@ -145,14 +148,15 @@ def _method(name: str, table: Any, where: str, registry: Sequence[str]) -> Metho
     from sideslip.sim.sensors import SENSOR_CHANNELS
 
     what = f"[method.{name}]"
-    table = _keys(table, what, ("method", "drop", "smooth"), where)
+    table = _keys(table, what, ("method", "drop", "smooth", "told"), where)
     method = table.get("method")
     if method not in registry:
         raise SideslipError(f"{where}: {what} method must be one of {', '.join(registry)}, "
                             f"got {method!r}")
-    smooth = table.get("smooth", False)
-    if not isinstance(smooth, bool):
-        raise SideslipError(f"{where}: {what} smooth must be true or false, got {smooth!r}")
+    smooth, told = table.get("smooth", False), table.get("told", False)
+    for key, value in (("smooth", smooth), ("told", told)):
+        if not isinstance(value, bool):
+            raise SideslipError(f"{where}: {what} {key} must be true or false, got {value!r}")
     if smooth:
         from sideslip.methods import check_smoother
 
@@ -165,7 +169,7 @@ def _method(name: str, table: Any, where: str, registry: Sequence[str]) -> Metho
         if channel not in SENSOR_CHANNELS:
             raise SideslipError(f"{where}: {what} drop: '{channel}' is not a sensor channel "
                                 f"of the simulator (known: {', '.join(SENSOR_CHANNELS)})")
-    return MethodRun(name, method, drop, smooth)
+    return MethodRun(name, method, drop, smooth, told)
 
 
 def load_campaign(path: str | Path) -> Campaign:
