@@ -3,7 +3,7 @@ overhead per task, and a batch of 1 000 short logs. Prints every figure and rati
 this run, with the machine and its load.
 
 Run:  python bench/scale.py [--quick] [--method ekf] [--repeat 5] [--keep DIR]
-                            [--campaign-only | --long-only | --memory]
+                            [--logs N] [--seconds S] [--campaign-only | --long-only | --memory]
 
 * Long logs (default 24 logs of 5 min at 100 Hz; ``--quick`` 8 of 1 min): the serial path
   (``sideslip.estimate_to_file`` on each log in turn, in this process, warm, with
@@ -236,11 +236,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--memory", action="store_true", help="only the memory of a 1-hour log")
     ap.add_argument("--long-only", action="store_true", help="only the long logs (e.g. for "
                     "the default method: --method robust --quick --long-only)")
+    ap.add_argument("--logs", type=int, default=None, help="how many long logs (default 24, "
+                    "--quick 8)")
+    ap.add_argument("--seconds", type=float, default=None, help="each long log's length [s] "
+                    "(default 300, --quick 60)")
     args = ap.parse_args(argv)
     # the serial path runs as the workers and `sideslip estimate` do (before pyarrow loads)
     os.environ["SIDESLIP_BANK_THREADS"] = "0"
     os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     n_long, long_s = (8, 60.0) if args.quick else (24, 300.0)
+    n_long, long_s = args.logs or n_long, args.seconds or long_s
     n_short, short_s = (100, 10.0) if args.quick else (1000, 10.0)
     base = args.keep or Path(tempfile.mkdtemp(prefix="sideslip-scale-"))
     print(f"machine: {platform.platform()}, python {platform.python_version()}, "
