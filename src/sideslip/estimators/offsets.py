@@ -1,0 +1,413 @@
+"""Online sensor offsets: a small Kalman filter on the three constant offsets a log carries,
+updated only when the data excite them (docs/offsets.md).
+
+States x = [delta0, b_r, a_y0, s]: the steer channel's offset [rad], the yaw-rate bias [rad/s],
+the lateral-acceleration offset [m/s^2] (an IMU's mounting and a road's bank read the same) and,
+with a heading channel, s = psi - integral of the measured yaw rate [rad], the heading's
+integration constant. The offsets are a random walk with a small Q, from a prior of 0 with the
+standard deviation a car's offsets have (:data:`PRIOR_STD`). The log is cut into windows of
+:data:`WINDOW` s; at the end of each window the filter is updated with the pseudo-measurements
+whose gate the window meets (each window's means, its noise the sensors' white noise over the
+window's samples plus a model floor):
+
+* straight and steady (speed above :data:`MIN_SPEED`, |r| and |a_y| small, steer, r and a_y
+  steady across the window's sub-windows): the linear single-track steady-state yaw rate
+  ``r_m = V (delta_m - delta0) / (L + K V^2) + b_r`` (K the vehicle file's understeer gradient;
+  Gillespie 1992, eq. 6-15; Rajamani 2012, sec. 3.4);
+* steady (straight or cornering, |a_y| below :data:`STEADY_AY`): ``a_y,m - V r_m = a_y0 - V b_r``
+  (the body's a_y = dv_y/dt + V r with dv_y/dt ~ 0 when steady);
+* standstill (speed below :data:`STANDSTILL_SPEED`, steer steady): ``r_m = b_r``,
+  ``a_y,m = a_y0``;
+* a new heading fix psi_m: ``psi_m - integral r_m dt = s``, s carried from fix to fix as
+  ``s' = s - b_r dt`` with the gyro's integrated white noise as its Q.
+
+delta0 and b_r enter the first as ``delta0 + (L + K V^2) / V b_r``: at one speed only that sum is
+seen, and speed changes, standstill or a heading separate them. An offset is applied (subtracted
+from its channel, at each sample the value learned up to that sample: causal) only where its
+estimate exceeds :data:`APPLY_SIGMAS` standard deviations; otherwise 0 is. An estimate beyond
+:data:`LIMIT` stops the learner (nothing is applied from there on) and says so. As in openpilot's
+``paramsd`` (selfdrive/locationd/paramsd.py: the angle offset learned by a Kalman filter only
+while driving in the linear range, with validity ranges), the covariance is kept bounded: no
+variance grows beyond its prior's.
+
+References
+----------
+Gillespie, T. D. (1992). *Fundamentals of Vehicle Dynamics*, SAE, ch. 6.
+Rajamani, R. (2012). *Vehicle Dynamics and Control*, 2nd ed., Springer, sec. 3.4.
+comma.ai openpilot, ``selfdrive/locationd/paramsd.py`` (MIT licence).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sideslip._jit import inline_kernel, kernel
+from sideslip.estimators.baselines import understeer_gradient
+from sideslip.estimators.gnss import HEADING_FLOOR
+from sideslip.params.noise import NoiseSpec
+from sideslip.params.vehicle import VehicleParams
+
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class Offset(IntEnum):
+    """The learner's states (module docstring)."""
+
+    STEER = 0
+    YAW_RATE = 1
+    AY = 2
+    HEADING = 3
+
+
+#: The offsets, in state order: (name in the estimates' columns, recording channel, unit).
+OFFSETS: tuple[tuple[str, str, str], ...] = (
+    ("steer_offset", "steer", "rad"), ("yaw_rate_bias", "yaw_rate", "rad/s"),
+    ("ay_offset", "ay", "m/s^2"))
+N_OFFSETS = 3
+#: Prior standard deviation of each offset: a car's steering zero within 1 deg, an automotive
+#: gyro's bias within 1 deg/s, an IMU mounted within ~2 deg of level or a road banked ~2 deg
+#: (g sin 1.75 deg = 0.3 m/s^2).
+PRIOR_STD = (math.radians(1.0), math.radians(1.0), 0.3)
+#: Validity: an estimate beyond this stops the learner (3 prior standard deviations).
+LIMIT = tuple(3.0 * s for s in PRIOR_STD)
+#: Random walk: over 1000 s an offset drifts by a tenth of its prior std (temperature drift of a
+#: gyro, a load change); variance rate [unit^2/s].
+WALK_TIME = 1000.0
+WALK_VAR = tuple((0.1 * s) ** 2 / WALK_TIME for s in PRIOR_STD)
+#: An offset is applied where |estimate| > APPLY_SIGMAS std (a 2-sigma significance test).
+APPLY_SIGMAS = 2.0
+#: Window [s] of the pseudo-measurements, and its sub-windows (steadiness is judged by the
+#: spread of the sub-window means).
+WINDOW = 1.0
+SUB_WINDOWS = 4
+#: Gates: speed [m/s] above which the steady-state equations hold, below which the car stands.
+MIN_SPEED = 5.0
+STANDSTILL_SPEED = 0.1
+#: Straight: |r| [rad/s] (2 deg/s) and |a_y| [m/s^2] of every sub-window mean.
+STRAIGHT_YAW_RATE = math.radians(2.0)
+STRAIGHT_AY = 1.0
+#: Steady cornering: |a_y| [m/s^2] below which the a_y equation is used (roll's gravity term
+#: grows with a_y: :data:`AY_FLOOR_SLOPE`).
+STEADY_AY = 4.0
+#: Steadiness: the spread of the sub-window means of steer [rad], r [rad/s], a_y [m/s^2] and
+#: speed [m/s] at most this plus 4 times the noise of a sub-window mean.
+STEADY_STEER = math.radians(0.1)
+STEADY_YAW_RATE = math.radians(0.3)
+STEADY_AY_SPREAD = 0.1
+STEADY_SPEED = 1.0
+#: Model floors of the pseudo-measurements: yaw rate [rad/s] (tire relaxation, road crown,
+#: wind); a_y [m/s^2] plus a share of |a_y| (gravity through body roll, ~0.5 deg per m/s^2 of
+#: a_y: g sin 0.5 deg ~ 0.09) and of |V r| (wheel-speed scale error, 1 %).
+YAW_FLOOR = math.radians(0.1)
+AY_FLOOR = 0.05
+AY_FLOOR_SLOPE = 0.1
+SPEED_SCALE_STD = 0.01
+#: The understeer gradient's uncertainty: this share of |K| plus :data:`UNDERSTEER_ABS`
+#: [s^2/m]; its error on the straight-line equation is |r| V^2 dK / (L + K V^2).
+UNDERSTEER_REL = 0.5
+UNDERSTEER_ABS = 5e-4
+#: Gyro scale-factor error [-] in the heading state's Q (|delta psi| times it).
+GYRO_SCALE_STD = 0.005
+#: A heading innovation beyond this many std restarts the heading state (a jump of the fix).
+HEADING_GATE = 5.0
+
+#: Bits of a window's ``used`` output: which pseudo-measurements it took.
+USED_STRAIGHT, USED_STEADY, USED_STANDSTILL, USED_HEADING = 1, 2, 4, 8
+
+
+class OffsetParams(NamedTuple):
+    """What the learner's kernel reads (:func:`offset_params`): vehicle [m], [s^2/m], the
+    sensors' white noise per sample [rad], [rad/s], [m/s^2], [rad], the sample interval [s]."""
+
+    wheelbase: float
+    understeer: float
+    understeer_std: float
+    steer_std: float
+    gyro_std: float
+    accel_std: float
+    heading_std: float
+    dt: float
+    sub_samples: int
+
+
+def offset_params(vehicle: VehicleParams, noise: NoiseSpec, dt: float) -> OffsetParams:
+    """The kernel's parameters from the vehicle file, the noise the filter assumes and the
+    sample interval ``dt`` [s]."""
+    k = understeer_gradient(vehicle)
+    sub = max(1, round(WINDOW / (SUB_WINDOWS * dt)))
+    return OffsetParams(vehicle.wheelbase, k, UNDERSTEER_REL * abs(k) + UNDERSTEER_ABS,
+                        noise.steer_std, noise.gyro_std, noise.accel_std,
+                        math.hypot(noise.heading_std, HEADING_FLOOR), dt, sub)
+
+
+class Windows(NamedTuple):
+    """A log's windows (:func:`windows`), one row each: the last sample's index and time, the
+    sub-window means' mean, spread (max - min) and largest magnitude of speed, steer, r and
+    a_y ([:, 0..3]), whether every sample is usable, and the last heading fix at the window's
+    end: its time [s], value [rad], the measured yaw rate's integral there [rad], and whether it
+    is a new fix (NaN/False without a heading)."""
+
+    end: NDArray[np.int64]
+    t: Array
+    mean: Array
+    spread: Array
+    peak: Array
+    usable: BoolArray
+    fix_t: Array
+    fix_psi: Array
+    fix_integral: Array
+    fix_new: BoolArray
+
+
+def windows(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Array,
+            usable: BoolArray, heading: Array | None, heading_fresh: BoolArray | None,
+            sub_samples: int) -> Windows:
+    """The non-overlapping windows of ``SUB_WINDOWS * sub_samples`` samples (a trailing part
+    window is not used): causal, each ends at its last sample."""
+    n = len(t)
+    size = SUB_WINDOWS * sub_samples
+    count = n // size
+    cut = count * size
+    signals = np.stack([speed[:cut], steer[:cut], yaw_rate[:cut], ay[:cut]], axis=1)
+    sub = signals.reshape(count, SUB_WINDOWS, sub_samples, 4).mean(axis=2)
+    end = np.arange(1, count + 1, dtype=np.int64) * size - 1
+    ok = usable[:cut].reshape(count, size).all(axis=1) & np.isfinite(sub).all(axis=(1, 2))
+    if heading is None or heading_fresh is None:
+        nan = np.full(count, np.nan)
+        return Windows(end, t[end], sub.mean(axis=1), np.ptp(sub, axis=1),
+                       np.abs(sub).max(axis=1), ok, nan, nan, nan, np.zeros(count, bool))
+    integral = np.concatenate(([0.0], np.cumsum(0.5 * (yaw_rate[1:] + yaw_rate[:-1])
+                                                * np.diff(t))))
+    fresh = heading_fresh & np.isfinite(heading) & np.isfinite(integral)
+    last = np.maximum.accumulate(np.where(fresh, np.arange(n), -1))[end]
+    has = last >= 0
+    prev = np.concatenate(([-1], last[:-1]))
+    at = np.where(has, last, 0)
+    return Windows(end, t[end], sub.mean(axis=1), np.ptp(sub, axis=1), np.abs(sub).max(axis=1),
+                   ok, np.where(has, t[at], np.nan), np.where(has, heading[at], np.nan),
+                   np.where(has, integral[at], np.nan), has & (last > prev))
+
+
+@inline_kernel
+def _update(x: Array, p: Array, h: Array, innovation: Array, r: Array) -> None:
+    """Kalman update of ``x``, ``p`` in place with one or two measurements: rows of ``h``
+    (m x 4), ``innovation`` (m), noise covariance ``r`` (m x m), Joseph form."""
+    m = innovation.shape[0]
+    ht = np.ascontiguousarray(h.T)
+    ph = p @ ht
+    s = h @ ph + r
+    if m == 1:
+        s_inv = np.array([[1.0 / s[0, 0]]])
+    else:
+        det = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]
+        s_inv = np.array([[s[1, 1], -s[0, 1]], [-s[1, 0], s[0, 0]]]) / det
+    gain = ph @ s_inv
+    x += gain @ innovation
+    a = np.eye(4) - gain @ h
+    p[:, :] = a @ p @ np.ascontiguousarray(a.T) + gain @ r @ np.ascontiguousarray(gain.T)
+
+
+@inline_kernel
+def _bound(p: Array, prior_var: Array) -> None:
+    """No offset's variance beyond its prior's: row and column scaled (stays PSD)."""
+    for i in range(N_OFFSETS):
+        if p[i, i] > prior_var[i]:
+            f = math.sqrt(prior_var[i] / p[i, i])
+            p[i, :] *= f
+            p[:, i] *= f
+
+
+@kernel
+def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
+           fix_t: Array, fix_psi: Array, fix_integral: Array, fix_new: BoolArray,
+           prior_std: Array, walk_var: Array, limit: Array, p_: OffsetParams
+           ) -> tuple[Array, Array, NDArray[np.int64], NDArray[np.int64]]:
+    """The learner over the windows (module docstring): per window the offsets and their std
+    after it, the bits of the pseudo-measurements it took, and -1 or, once stopped, the
+    offset that left its range."""
+    count = t.shape[0]
+    values = np.zeros((count, N_OFFSETS))
+    stds = np.zeros((count, N_OFFSETS))
+    used = np.zeros(count, dtype=np.int64)
+    stopped = np.full(count, -1, dtype=np.int64)
+    x = np.zeros(4)
+    p = np.zeros((4, 4))
+    prior_var = prior_std**2
+    for i in range(N_OFFSETS):
+        p[i, i] = prior_var[i]
+    heading_on = False
+    last_t, last_fix_t, last_integral = t[0] if count else 0.0, 0.0, 0.0
+    refused = -1
+    m_sub = float(p_.sub_samples)
+    m_win = m_sub * SUB_WINDOWS
+    for j in range(count):
+        if refused >= 0:
+            values[j] = x[:N_OFFSETS]
+            stds[j] = np.sqrt(np.diag(p)[:N_OFFSETS])
+            stopped[j] = refused
+            continue
+        step = t[j] - last_t
+        last_t = t[j]
+        for i in range(N_OFFSETS):
+            p[i, i] += walk_var[i] * step
+        v, d, r, a = mean[j, 0], mean[j, 1], mean[j, 2], mean[j, 3]
+        steady = (usable[j] and spread[j, 1] <= STEADY_STEER + 4.0 * p_.steer_std / math.sqrt(m_sub)
+                  and spread[j, 2] <= STEADY_YAW_RATE + 4.0 * p_.gyro_std / math.sqrt(m_sub)
+                  and spread[j, 3] <= STEADY_AY_SPREAD + 4.0 * p_.accel_std / math.sqrt(m_sub))
+        var_r = p_.gyro_std**2 / m_win
+        var_d = p_.steer_std**2 / m_win
+        var_a = p_.accel_std**2 / m_win
+        if steady and peak[j, 0] < STANDSTILL_SPEED:
+            h = np.zeros((2, 4))
+            h[0, Offset.YAW_RATE] = 1.0
+            h[1, Offset.AY] = 1.0
+            rr = np.zeros((2, 2))
+            rr[0, 0] = var_r + YAW_FLOOR**2
+            rr[1, 1] = var_a + AY_FLOOR**2
+            _update(x, p, h, np.array([r - x[1], a - x[2]]), rr)
+            used[j] |= USED_STANDSTILL
+        elif (steady and v > MIN_SPEED and mean[j, 0] - 0.5 * spread[j, 0] > MIN_SPEED
+              and spread[j, 0] <= STEADY_SPEED and peak[j, 3] < STEADY_AY):
+            straight = peak[j, 2] < STRAIGHT_YAW_RATE and peak[j, 3] < STRAIGHT_AY
+            den = p_.wheelbase + p_.understeer * v * v
+            gain = v / den  # r / delta of the linear single-track model [1/s]
+            # the a_y equation: noise of a - V r, with V's scale error and roll's gravity
+            var_ay = (var_a + v * v * var_r + AY_FLOOR**2 + (AY_FLOOR_SLOPE * a) ** 2
+                      + (SPEED_SCALE_STD * v * r) ** 2)
+            if straight:
+                model = abs(r) * v * v * p_.understeer_std / den
+                var_yaw = var_r + gain * gain * var_d + YAW_FLOOR**2 + model * model
+                h = np.zeros((2, 4))
+                h[0, Offset.STEER] = -gain
+                h[0, Offset.YAW_RATE] = 1.0
+                h[1, Offset.YAW_RATE] = -v
+                h[1, Offset.AY] = 1.0
+                rr = np.zeros((2, 2))
+                rr[0, 0] = var_yaw
+                rr[1, 1] = var_ay
+                rr[0, 1] = rr[1, 0] = -v * var_r  # both read the same mean yaw rate
+                innovation = np.array([r - (gain * (d - x[0]) + x[1]),
+                                       (a - v * r) - (x[2] - v * x[1])])
+                _update(x, p, h, innovation, rr)
+                used[j] |= USED_STRAIGHT | USED_STEADY
+            else:
+                h = np.zeros((1, 4))
+                h[0, Offset.YAW_RATE] = -v
+                h[0, Offset.AY] = 1.0
+                rr = np.array([[var_ay]])
+                _update(x, p, h, np.array([(a - v * r) - (x[2] - v * x[1])]), rr)
+                used[j] |= USED_STEADY
+        if fix_new[j]:
+            z = fix_psi[j] - fix_integral[j]
+            r_var = p_.heading_std**2
+            if heading_on:
+                gap = fix_t[j] - last_fix_t
+                turned = fix_integral[j] - last_integral
+                # s' = s - b_r gap, Q the gyro's integrated white noise and scale error
+                x[Offset.HEADING] -= x[Offset.YAW_RATE] * gap
+                f = np.eye(4)
+                f[Offset.HEADING, Offset.YAW_RATE] = -gap
+                p[:, :] = f @ p @ f.T
+                p[Offset.HEADING, Offset.HEADING] += (p_.gyro_std**2 * p_.dt * gap
+                                                      + (GYRO_SCALE_STD * turned) ** 2)
+                innovation = (z - x[Offset.HEADING] + math.pi) % (2.0 * math.pi) - math.pi
+                s_var = p[Offset.HEADING, Offset.HEADING] + r_var
+                if abs(innovation) <= HEADING_GATE * math.sqrt(s_var):
+                    h = np.zeros((1, 4))
+                    h[0, Offset.HEADING] = 1.0
+                    _update(x, p, h, np.array([innovation]), np.array([[r_var]]))
+                    used[j] |= USED_HEADING
+                else:
+                    heading_on = False
+            if not heading_on:  # (re)start s at this fix, uncorrelated with the offsets
+                x[Offset.HEADING] = z
+                p[Offset.HEADING, :] = 0.0
+                p[:, Offset.HEADING] = 0.0
+                p[Offset.HEADING, Offset.HEADING] = r_var
+                heading_on = True
+            last_fix_t, last_integral = fix_t[j], fix_integral[j]
+        _bound(p, prior_var)
+        for i in range(N_OFFSETS):
+            if abs(x[i]) > limit[i]:
+                refused = i
+        values[j] = x[:N_OFFSETS]
+        stds[j] = np.sqrt(np.diag(p)[:N_OFFSETS])
+        stopped[j] = refused
+    return values, stds, used, stopped
+
+
+@dataclass(frozen=True, slots=True)
+class LearnedOffsets:
+    """The learner's result over a log (:func:`learn_offsets`), per sample: the offsets'
+    estimates and std after the samples up to it (the prior before the first window ends),
+    [n, 3] in :data:`OFFSETS` order, and the offsets applied there (0 where not significant,
+    not learned or refused); ``learned`` the offsets it was asked to learn (the others are a
+    sensors file's), ``stopped`` the offset that left its range (-1: none) and the time [s]."""
+
+    value: Array
+    std: Array
+    applied: Array
+    learned: tuple[bool, bool, bool]
+    stopped: int
+    stopped_at: float
+    windows_used: dict[str, int]
+
+
+def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Array,
+                  usable: BoolArray, heading: Array | None, heading_fresh: BoolArray | None,
+                  params: OffsetParams, learned: tuple[bool, bool, bool] = (True, True, True)
+                  ) -> LearnedOffsets:
+    """Run the learner (module docstring) over a log's arrays on a regular time base.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Time [s], regular (interval ``params.dt``).
+    speed, steer, yaw_rate, ay : ndarray, shape (n,)
+        Measured speed [m/s], road-wheel angle [rad], yaw rate [rad/s], lateral acceleration
+        [m/s^2].
+    usable : ndarray of bool, shape (n,)
+        Samples whose measurements are available (a window with one that is not is skipped).
+    heading, heading_fresh : ndarray, optional
+        Heading [rad] (held between fixes) and where a new fix arrives; None without.
+    params : OffsetParams
+        From :func:`offset_params`.
+    learned : tuple of 3 bool
+        The offsets to learn; one not learned is held at 0 with no uncertainty (a sensors file
+        gives it: it is removed already).
+    """
+    w = windows(t, speed, steer, yaw_rate, ay, usable, heading, heading_fresh,
+                params.sub_samples)
+    prior = np.array([s if on else 0.0 for s, on in zip(PRIOR_STD, learned)])
+    walk = np.array([q if on else 0.0 for q, on in zip(WALK_VAR, learned)])
+    limit = np.array(LIMIT)
+    values, stds, used, stopped = _learn(w.t, w.mean, w.spread, w.peak, w.usable, w.fix_t,
+                                         w.fix_psi, w.fix_integral, w.fix_new, prior, walk,
+                                         limit, params)
+    n = len(t)
+    # window j's result holds from its last sample to the next window's last sample
+    at = np.searchsorted(w.end, np.arange(n), side="right") - 1
+    first = at < 0
+    at = np.maximum(at, 0)
+    if len(w.end):
+        value = np.where(first[:, None], 0.0, values[at])
+        std = np.where(first[:, None], prior[None, :], stds[at])
+        halted = np.where(first, -1, stopped[at])
+    else:
+        value, std = np.zeros((n, 3)), np.broadcast_to(prior, (n, 3)).copy()
+        halted = np.full(n, -1)
+    applied = np.where((np.abs(value) > APPLY_SIGMAS * std) & (halted[:, None] < 0)
+                       & np.array(learned)[None, :], value, 0.0)
+    stop = int(stopped[-1]) if len(stopped) else -1
+    stop_at = float(w.t[np.argmax(stopped >= 0)]) if stop >= 0 else math.nan
+    counts = {name: int(np.count_nonzero(used & bit)) for name, bit in (
+        ("straight", USED_STRAIGHT), ("steady", USED_STEADY), ("standstill", USED_STANDSTILL),
+        ("heading", USED_HEADING))}
+    return LearnedOffsets(value, std, applied, learned, stop, stop_at, counts)
