@@ -1,7 +1,7 @@
 """Real-car benchmark: every method and baseline on a real log with an independent beta truth.
 
 Run:  python bench/real.py [--data DIR] [--log mbds_race_dev.csv] [--vehicle mbds_race.toml]
-          [--figure FILE] [--json FILE]
+          [--figure FILE] [--json FILE] [--offsets online|off]
 
 The log is the development half of a real race (``../shared/data/README.md``: Stanford Revs via
 MBDS/sideslip-angle-vehicle-estimation, beta from an onboard INS, no wheel speeds, no pose),
@@ -117,10 +117,14 @@ def main() -> int:
     parser.add_argument("--vehicle", default="mbds_race.toml")
     parser.add_argument("--figure", type=Path, default=ROOT / "bench" / "out" / "real_beta.png")
     parser.add_argument("--json", type=Path, default=None, help="also write the scores here")
+    parser.add_argument("--offsets", choices=("online", "off"), default=None,
+                        help="the online offsets (docs/offsets.md); default the library's")
     args = parser.parse_args()
 
     rec, vehicle = load(args.data, args.log, args.vehicle)
     print(f"{args.log}: {len(rec)} samples, {rec.duration:.0f} s (development set)")
+    mode = args.offsets or sideslip.methods.DEFAULT_OFFSETS
+    print(f"offsets: {mode}")
     estimates, seconds = {}, {}
     from sideslip.methods import REGISTRY
 
@@ -129,7 +133,9 @@ def main() -> int:
     for method, smooth in runs:
         name = f"{method} smoothed" if smooth else method
         t0 = time.perf_counter()
-        estimates[name] = sideslip.estimate(rec, vehicle=vehicle, method=method, smooth=smooth)
+        offsets = {} if args.offsets is None else {"offsets": args.offsets}
+        estimates[name] = sideslip.estimate(rec, vehicle=vehicle, method=method, smooth=smooth,
+                                            **offsets)
         seconds[name] = time.perf_counter() - t0
     common = np.logical_and.reduce([est.valid for est in estimates.values()])
     truth = np.asarray(rec["true_beta"])

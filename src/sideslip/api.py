@@ -18,8 +18,18 @@ from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
 from sideslip.estimators.filter_io import measured_vx, vx_source
 from sideslip.estimators.guard import Measured, guard_start, implausible, measured_for_guard
+from sideslip.estimators.offsets import LearnedOffsets
 from sideslip.estimators.paper_ekf import Reason
-from sideslip.methods import DEFAULT_METHOD, MIN_VALIDATED_RATE, REGISTRY, check_smoother
+from sideslip.learned_offsets import check_mode, learn, remove
+from sideslip.learned_offsets import columns as offset_columns
+from sideslip.learned_offsets import metadata as offsets_metadata
+from sideslip.methods import (
+    DEFAULT_METHOD,
+    DEFAULT_OFFSETS,
+    MIN_VALIDATED_RATE,
+    REGISTRY,
+    check_smoother,
+)
 from sideslip.methods import METHODS as METHODS  # re-exported: sideslip.api.METHODS
 from sideslip.metrics import Metrics
 from sideslip.params.loader import load_vehicle, vehicle_from_dict
@@ -69,7 +79,8 @@ def read(path: str | Path, channels: str | Path | None = None, *,
 def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
              vehicle: str | Path | VehicleParams = "punto",
              method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None, *,
-             sensors: str | Path | Sensors | None = None, smooth: bool = False) -> Estimates:
+             sensors: str | Path | Sensors | None = None, smooth: bool = False,
+             offsets: str = DEFAULT_OFFSETS) -> Estimates:
     """Estimate sideslip, tire forces and friction use from a recording.
 
     Parameters
@@ -104,6 +115,13 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
         after each one. beta, the forces, mu_y and their standard deviations are smoothed;
         ``metadata["smoother"]`` says which ran (with its chunking). Only ``method="ekf"`` is
         smoothed yet. Default: the causal filter (the online path).
+    offsets : {"online", "off"}
+        ``"online"`` (default): the steer offset, yaw-rate bias and a_y offset a sensors file
+        does not give are learned from the log (:mod:`sideslip.estimators.offsets`: a gated
+        Kalman filter, causal) and each is removed where it is significant; the estimates
+        carry them as columns (``steer_offset``, ``yaw_rate_bias``, ``ay_offset`` and their
+        ``_std``) and ``metadata["offsets"]``, and a note says what was learned
+        (docs/offsets.md). ``"off"``: only a sensors file's offsets are removed.
 
     Returns
     -------
@@ -129,7 +147,7 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
     --------
     estimate_to_file : the same estimates written to a file piece by piece (bounded memory).
     """
-    job = _Job.start(as_recording(recording), vehicle, method, noise, sensors, smooth)
+    job = _Job.start(as_recording(recording), vehicle, method, noise, sensors, smooth, offsets)
     est = job.finish(job.run_whole(), 0, guard_start())[0]
     return est if job.times is None else TimeMap(job.recording.t, job.times).map(est)
 
@@ -140,7 +158,7 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
                      noise: NoiseSpec | None = None, *, rows: int | None = None,
                      sensors: str | Path | Sensors | None = None, time_offset: float = 0.0,
                      progress: Callable[[int], None] | None = None,
-                     smooth: bool = False) -> WrittenEstimates:
+                     smooth: bool = False, offsets: str = DEFAULT_OFFSETS) -> WrittenEstimates:
     """Estimate as :func:`estimate` does and write the estimates to ``out``, piece by piece.
 
     The file is the one ``save_estimates(estimate(recording, ...), out)`` writes (same
@@ -177,6 +195,8 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
         (they add up to ``len(recording)``), e.g. to drive a progress bar.
     smooth : bool
         As for :func:`estimate` (the smoother's chunks are the pieces).
+    offsets : {"online", "off"}
+        As for :func:`estimate`.
 
     Returns
     -------
@@ -197,7 +217,7 @@ def estimate_to_file(recording: Recording | str | os.PathLike[str] | pd.DataFram
                         f"{type(progress).__name__}")
     writer = EstimatesWriter(out, time_offset=time_offset)  # checks the suffix first
     pieces = estimate_pieces(recording, vehicle, method, noise, rows=rows, sensors=sensors,
-                             smooth=smooth)
+                             smooth=smooth, offsets=offsets)
     with writer:
         for piece in pieces:
             writer.write(piece)
@@ -212,7 +232,7 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
                     method: str = DEFAULT_METHOD, noise: NoiseSpec | None = None, *,
                     rows: int | None = None,
                     sensors: str | Path | Sensors | None = None,
-                    smooth: bool = False) -> Iterator[Estimates]:
+                    smooth: bool = False, offsets: str = DEFAULT_OFFSETS) -> Iterator[Estimates]:
     """The estimates of :func:`estimate`, ``rows`` samples at a time, in bounded memory.
 
     The inputs are checked and prepared now (errors and warnings as for :func:`estimate`);
@@ -242,6 +262,8 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
     smooth : bool
         As for :func:`estimate`; the smoother's chunks are the pieces, so ``rows`` also sets
         how far apart its backward passes start (docs/smoother.md, "Chunks").
+    offsets : {"online", "off"}
+        As for :func:`estimate`: learned over the whole log now, before the first piece.
 
     Returns
     -------
@@ -260,7 +282,7 @@ def estimate_pieces(recording: Recording | str | os.PathLike[str] | pd.DataFrame
         rows = REGISTRY[method].rows if method in REGISTRY else 1
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         raise SideslipError(f"rows must be a positive integer, got {rows!r}")
-    job = _Job.start(recording, vehicle, method, noise, sensors, smooth)
+    job = _Job.start(recording, vehicle, method, noise, sensors, smooth, offsets)
     mapper = None if job.times is None else TimeMap(job.recording.t, job.times)
 
     def pieces() -> Iterator[Estimates]:
@@ -306,13 +328,16 @@ class _Job:
     log_noise: LogNoise
     sensors: Sensors | None = None  # the user's sensor description, if any
     smooth: bool = False  # the method's smoother instead of its causal filter
+    offsets: LearnedOffsets | None = None  # learned online (None: off, or all given)
 
     @classmethod
     def start(cls, recording: Recording, vehicle: str | Path | VehicleParams,
               method: str, noise: NoiseSpec | None,
-              sensors: str | Path | Sensors | None = None, smooth: bool = False) -> _Job:
-        """Check, prepare (warnings emitted), estimate the sensors' noise and compute the
-        kinematic beta of the whole log."""
+              sensors: str | Path | Sensors | None = None, smooth: bool = False,
+              offsets: str = DEFAULT_OFFSETS) -> _Job:
+        """Check, prepare (warnings emitted), estimate the sensors' noise, learn the offsets
+        and compute the kinematic beta of the whole log."""
+        check_mode(offsets)
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
         if smooth:
@@ -360,9 +385,16 @@ class _Job:
             warn_all(frame_notes, recording.source, RepairWarning)
             found += frame_notes
             assumed = described.noise(assumed)
+        assumed = assumed if noise is None else noise
+        learned = None
+        if offsets == "online":
+            learned = learn(recording, params, assumed,
+                            measured_vx(recording, speed_source, params), described)
+            if learned is not None:
+                recording = remove(recording, learned)
         return cls(method, params, recording, found, kinematic,
-                   measured_for_guard(recording, params), times,
-                   assumed if noise is None else noise, log_noise, described, bool(smooth))
+                   measured_for_guard(recording, params), times, assumed, log_noise, described,
+                   bool(smooth), learned)
 
     def run_whole(self) -> Estimates:
         """The method's estimates of the whole recording: one piece of the filter; the
@@ -399,6 +431,8 @@ class _Job:
         if self.kinematic is not None:
             beta_k, ok = self.kinematic
             columns.update({"beta_kinematic": beta_k[sl], "beta_kinematic_valid": ok[sl]})
+        if self.offsets is not None:
+            columns.update(offset_columns(self.offsets, sl))
         if columns:
             est = est.with_columns(columns)
         codes = {**est.metadata.get("reason_codes", {}),
@@ -409,7 +443,9 @@ class _Job:
                 "reason_codes": codes, "noise": dataclasses.asdict(self.noise),
                 "noise_from_log": {**self.log_noise.as_dict(),
                                    "used": self.noise == self.log_noise.spec},
-                **({"sensors": dataclasses.asdict(self.sensors)} if self.sensors else {})}
+                **({"sensors": dataclasses.asdict(self.sensors)} if self.sensors else {}),
+                "offsets": (offsets_metadata(self.offsets, self.recording.t)
+                            if self.offsets is not None else {"mode": "off"})}
         return Estimates(columns=est.columns, metadata=meta, extras=est.extras), carry
 
 

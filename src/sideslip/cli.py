@@ -25,10 +25,11 @@ import typer
 
 from sideslip import termination
 from sideslip.errors import SideslipError
-from sideslip.methods import DEFAULT_METHOD, REGISTRY
+from sideslip.methods import DEFAULT_METHOD, DEFAULT_OFFSETS, OFFSET_MODES, REGISTRY
 
 #: The ``--method`` choices, from :data:`sideslip.methods.REGISTRY`.
 Method = enum.Enum("Method", {name: name for name in REGISTRY}, type=str)  # type: ignore[misc]
+OffsetMode = enum.Enum("OffsetMode", {m: m for m in OFFSET_MODES}, type=str)  # type: ignore[misc]
 
 _METHOD_HELP = ("Estimator: robust (adaptive UKF bank + GNSS, the most accurate; docs/robust.md), "
                 "ekf (the paper's EKF, ~5x faster), ukf (unscented KF on the paper's model).")
@@ -228,6 +229,10 @@ def estimate(
     smooth: bool = typer.Option(False, "--smooth", help="Offline best estimate: the method's "
                                 "RTS smoother (uses the samples after each one; ekf only; "
                                 "docs/smoother.md). Default: the causal filter."),
+    offsets: OffsetMode = typer.Option(DEFAULT_OFFSETS, "--offsets",
+                                       help="online: learn the steer offset, yaw-rate bias and "
+                                       "ay offset a sensors file does not give, where the log "
+                                       "excites them (docs/offsets.md); off: none."),
 ) -> None:
     """Estimate sideslip, tire forces and friction use from a log."""
     from functools import partial
@@ -247,6 +252,7 @@ def estimate(
         rec = _read_log(source, channels, quiet)
         # streamed: the estimates are written piece by piece, never held for the whole log
         run = partial(estimate_to_file, out=target, sensors=sensors, smooth=smooth,
+                      offsets=offsets.value,
                       time_offset=float(rec.metadata.get("time_offset", 0.0)))
         with _numba_without_blas():
             written = _run_estimate(run, rec, vehicle, method.value, quiet, streamed=True)
@@ -256,7 +262,8 @@ def estimate(
                      "method": meta.get("method", method.value), "vehicle": meta.get("vehicle"),
                      "smoother": meta.get("smoother"),
                      "warnings": list(meta.get("warnings", [])),
-                     "noise_from_log": meta.get("noise_from_log")})
+                     "noise_from_log": meta.get("noise_from_log"),
+                     "offsets": meta.get("offsets")})
     elif not quiet:
         typer.echo(f"wrote {'<stdout>' if str(out) == '-' else out}: {written.rows} rows, "
                    f"{written.valid} valid (method {meta.get('method', method.value)}"
@@ -265,6 +272,9 @@ def estimate(
         levels = _noise_levels(meta.get("noise_from_log") or {})
         if levels:
             typer.echo(f"sensor noise from the log: {levels}", err=str(out) == "-")
+        learned = (meta.get("offsets") or {}).get("note")
+        if learned:
+            typer.echo(learned, err=str(out) == "-")
 
 
 def _noise_levels(found: dict[str, Any]) -> str:

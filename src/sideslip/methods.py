@@ -59,6 +59,11 @@ METHODS: tuple[str, ...] = tuple(REGISTRY)
 #: mean beta RMSE against the paper EKF's 0.182 deg; docs/robust.md). ``"ekf"``, the paper's
 #: filter, is ~4x faster end to end (docs/performance.md).
 DEFAULT_METHOD = "robust"
+#: The ``offsets=`` / ``--offsets`` modes: learn the sensor offsets online or not
+#: (:mod:`sideslip.learned_offsets`), and the default, chosen on the development set
+#: (docs/offsets.md, "Default").
+OFFSET_MODES: tuple[str, ...] = ("online", "off")
+DEFAULT_OFFSETS = "online"
 #: The lowest log rate [Hz] the methods are validated at: on the simulated maneuvers every
 #: method beats the steady-state baselines on every maneuver at 10 Hz; at 5 Hz beta errors
 #: grow 2-8x over 100 Hz on the sine and slalom maneuvers (docs/accuracy.md, "Log rate").

@@ -47,7 +47,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from sideslip._jit import inline_kernel, kernel
+from sideslip._jit import kernel
 from sideslip.estimators.baselines import understeer_gradient
 from sideslip.estimators.gnss import HEADING_FLOOR
 from sideslip.params.noise import NoiseSpec
@@ -195,26 +195,44 @@ def windows(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Array,
                    np.where(has, integral[at], np.nan), has & (last > prev))
 
 
-@inline_kernel
+@kernel
+def _mul_t(a: Array, b: Array) -> Array:
+    """a @ b.T by loops (the compiled loops use no BLAS: cli._numba_without_blas)."""
+    out = np.zeros((a.shape[0], b.shape[0]))
+    for i in range(a.shape[0]):
+        for j in range(b.shape[0]):
+            acc = 0.0
+            for k in range(a.shape[1]):
+                acc += a[i, k] * b[j, k]
+            out[i, j] = acc
+    return out
+
+
+@kernel
 def _update(x: Array, p: Array, h: Array, innovation: Array, r: Array) -> None:
     """Kalman update of ``x``, ``p`` in place with one or two measurements: rows of ``h``
     (m x 4), ``innovation`` (m), noise covariance ``r`` (m x m), Joseph form."""
     m = innovation.shape[0]
-    ht = np.ascontiguousarray(h.T)
-    ph = p @ ht
-    s = h @ ph + r
+    ph = _mul_t(p, h)  # p symmetric: p @ h.T
+    s = _mul_t(h, ph.T.copy()) + r
+    s_inv = np.zeros((m, m))
     if m == 1:
-        s_inv = np.array([[1.0 / s[0, 0]]])
+        s_inv[0, 0] = 1.0 / s[0, 0]
     else:
         det = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]
-        s_inv = np.array([[s[1, 1], -s[0, 1]], [-s[1, 0], s[0, 0]]]) / det
-    gain = ph @ s_inv
-    x += gain @ innovation
-    a = np.eye(4) - gain @ h
-    p[:, :] = a @ p @ np.ascontiguousarray(a.T) + gain @ r @ np.ascontiguousarray(gain.T)
+        s_inv[0, 0], s_inv[1, 1] = s[1, 1] / det, s[0, 0] / det
+        s_inv[0, 1], s_inv[1, 0] = -s[0, 1] / det, -s[1, 0] / det
+    gain = _mul_t(ph, s_inv)  # s_inv symmetric
+    for i in range(4):
+        for k in range(m):
+            x[i] += gain[i, k] * innovation[k]
+    a = np.eye(4) - _mul_t(gain, h.T.copy())
+    keep = _mul_t(_mul_t(a, p), a)
+    noise = _mul_t(_mul_t(gain, r), gain)
+    p[:, :] = keep + noise
 
 
-@inline_kernel
+@kernel
 def _bound(p: Array, prior_var: Array) -> None:
     """No offset's variance beyond its prior's: row and column scaled (stays PSD)."""
     for i in range(N_OFFSETS):
@@ -314,7 +332,7 @@ def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
                 x[Offset.HEADING] -= x[Offset.YAW_RATE] * gap
                 f = np.eye(4)
                 f[Offset.HEADING, Offset.YAW_RATE] = -gap
-                p[:, :] = f @ p @ f.T
+                p[:, :] = _mul_t(_mul_t(f, p), f)
                 p[Offset.HEADING, Offset.HEADING] += (p_.gyro_std**2 * p_.dt * gap
                                                       + (GYRO_SCALE_STD * turned) ** 2)
                 innovation = (z - x[Offset.HEADING] + math.pi) % (2.0 * math.pi) - math.pi
@@ -385,8 +403,8 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
     """
     w = windows(t, speed, steer, yaw_rate, ay, usable, heading, heading_fresh,
                 params.sub_samples)
-    prior = np.array([s if on else 0.0 for s, on in zip(PRIOR_STD, learned)])
-    walk = np.array([q if on else 0.0 for q, on in zip(WALK_VAR, learned)])
+    prior = np.array([s if on else 0.0 for s, on in zip(PRIOR_STD, learned, strict=True)])
+    walk = np.array([q if on else 0.0 for q, on in zip(WALK_VAR, learned, strict=True)])
     limit = np.array(LIMIT)
     values, stds, used, stopped = _learn(w.t, w.mean, w.spread, w.peak, w.usable, w.fix_t,
                                          w.fix_psi, w.fix_integral, w.fix_new, prior, walk,

@@ -18,8 +18,10 @@ A TOML file with one ``[sensors]`` table, every key optional, SI units (radians)
     gravity_in_accel = true      # the accelerometers feel gravity through roll and pitch
 
 A noise level given here is used as it is; one not given is estimated from the log
-(:func:`sideslip.sensor_noise.noise_from_log`). What the estimator does with the rest:
-:mod:`sideslip.sensor_frame`.
+(:func:`sideslip.sensor_noise.noise_from_log`). An offset given here (0 included) is removed as
+it is; a steer, yaw-rate or a_y offset not given is learned online
+(:mod:`sideslip.estimators.offsets`, unless ``offsets="off"``). What the estimator does with the
+rest: :mod:`sideslip.sensor_frame`.
 """
 
 from __future__ import annotations
@@ -53,8 +55,10 @@ class Sensors:
     ----------
     accel_std, gyro_std, steer_std, wheel_speed_std, position_std, heading_std : float or None
         White-noise standard deviations [m/s^2], [rad/s], [rad], [rad/s], [m], [rad].
-    steer_bias, gyro_bias, accel_bias_x, accel_bias_y : float
-        Constant offsets in the log's channels [rad], [rad/s], [m/s^2] (default 0).
+    steer_bias, gyro_bias, accel_bias_x, accel_bias_y : float or None
+        Constant offsets in the log's channels [rad], [rad/s], [m/s^2]. Not given: 0 for
+        ``accel_bias_x``; the others learned online where the estimate is asked to
+        (:mod:`sideslip.estimators.offsets`), 0 otherwise.
     imu_position : tuple of 3 float
         The accelerometers' position relative to the CG in body axes (x forward, y left, z up)
         [m] (default: at the CG).
@@ -70,10 +74,10 @@ class Sensors:
     wheel_speed_std: float | None = None
     position_std: float | None = None
     heading_std: float | None = None
-    steer_bias: float = 0.0
-    gyro_bias: float = 0.0
-    accel_bias_x: float = 0.0
-    accel_bias_y: float = 0.0
+    steer_bias: float | None = None
+    gyro_bias: float | None = None
+    accel_bias_x: float | None = None
+    accel_bias_y: float | None = None
     imu_position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gravity_in_accel: bool = False
     source: str = "sensors"
@@ -82,6 +86,11 @@ class Sensors:
         """``estimated`` (the log's own levels) with the levels this description gives."""
         given = {k: getattr(self, k) for k in NOISE_KEYS if getattr(self, k) is not None}
         return replace(estimated, **given)
+
+    @property
+    def given_biases(self) -> tuple[str, ...]:
+        """The offsets this description gives (a given 0 included)."""
+        return tuple(k for k in BIAS_KEYS if getattr(self, k) is not None)
 
     @property
     def given_noise(self) -> tuple[str, ...]:

@@ -20,6 +20,10 @@ A campaign is a TOML file (docs/scale.md, "Campaigns"; bench/campaigns/ has two 
     method = "ekf"
     smooth = true
 
+    [method."robust-nooffsets"]                 # without the online offsets (docs/offsets.md)
+    method = "robust"
+    offsets = "off"
+
     [truth.nominal]                             # the truth is the vehicle file itself
 
     [truth."stiffness x0.7"]                    # factors on the file's values
@@ -148,7 +152,8 @@ def estimate_with(rec: Recording, nominal: VehicleParams, method: MethodRun) -> 
     import sideslip
 
     told = rec.select(n for n in rec.names if n not in method.drop) if method.drop else rec
-    return sideslip.estimate(told, vehicle=nominal, method=method.method, smooth=method.smooth)
+    return sideslip.estimate(told, vehicle=nominal, method=method.method, smooth=method.smooth,
+                             offsets=method.offsets)
 
 
 def run_one(run: Run, methods: Sequence[MethodRun], baselines: Sequence[str] = BASELINES

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from sideslip.errors import SideslipError
+from sideslip.methods import DEFAULT_OFFSETS, OFFSET_MODES
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -53,13 +54,15 @@ class Variant:
 @dataclass(frozen=True, slots=True)
 class MethodRun:
     """An estimator of the campaign: a method of :data:`sideslip.methods.REGISTRY` run on the
-    recording without the channels ``drop`` (e.g. the pose, for a car without GNSS), and with
-    its smoother when ``smooth`` (``sideslip.estimate(..., smooth=True)``)."""
+    recording without the channels ``drop`` (e.g. the pose, for a car without GNSS), with
+    its smoother when ``smooth`` (``sideslip.estimate(..., smooth=True)``), and the online
+    offsets ``offsets`` (``sideslip.estimate(..., offsets=...)``)."""
 
     name: str
     method: str
     drop: tuple[str, ...] = ()
     smooth: bool = False
+    offsets: str = DEFAULT_OFFSETS
 
 
 #: One run: (maneuver, vehicle, truth, sensors, seed).
@@ -145,7 +148,7 @@ def _method(name: str, table: Any, where: str, registry: Sequence[str]) -> Metho
     from sideslip.sim.sensors import SENSOR_CHANNELS
 
     what = f"[method.{name}]"
-    table = _keys(table, what, ("method", "drop", "smooth"), where)
+    table = _keys(table, what, ("method", "drop", "smooth", "offsets"), where)
     method = table.get("method")
     if method not in registry:
         raise SideslipError(f"{where}: {what} method must be one of {', '.join(registry)}, "
@@ -165,7 +168,11 @@ def _method(name: str, table: Any, where: str, registry: Sequence[str]) -> Metho
         if channel not in SENSOR_CHANNELS:
             raise SideslipError(f"{where}: {what} drop: '{channel}' is not a sensor channel "
                                 f"of the simulator (known: {', '.join(SENSOR_CHANNELS)})")
-    return MethodRun(name, method, drop, smooth)
+    offsets = table.get("offsets", DEFAULT_OFFSETS)
+    if offsets not in OFFSET_MODES:
+        raise SideslipError(f"{where}: {what} offsets must be one of {', '.join(OFFSET_MODES)}, "
+                            f"got {offsets!r}")
+    return MethodRun(name, method, drop, smooth, offsets)
 
 
 def load_campaign(path: str | Path) -> Campaign:
