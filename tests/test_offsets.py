@@ -69,7 +69,7 @@ def test_two_speeds_separate_steer_offset_and_gyro_bias() -> None:
     # separated: far below what one speed leaves (the next test)
     assert std[Offset.STEER] < 0.25 * _limit_std(10.0)[0]
     assert std[Offset.YAW_RATE] < 0.25 * _limit_std(10.0)[1]
-    assert (found.applied[-1] == value).all()  # all three significant, so applied
+    assert (found.applied == found.value).all()  # the posterior mean, as learned so far
 
 
 def test_one_speed_leaves_the_confounded_part_at_the_prior() -> None:
@@ -84,8 +84,12 @@ def test_one_speed_leaves_the_confounded_part_at_the_prior() -> None:
     std_d, std_b = _limit_std(v)
     assert std_d <= std[Offset.STEER] <= 1.1 * std_d
     assert std_b <= std[Offset.YAW_RATE] <= 1.1 * std_b
-    # the gyro bias is not significant there, so it is not applied
-    assert (found.applied[:, Offset.YAW_RATE] == 0.0).all()
+    # along the line the data allow, the mean is where the priors put it: by hand, minimising
+    # delta0^2 / s_d^2 + b^2 / s_b^2 + a^2 / s_a^2 with delta0 = k1 - c b, a = k2 + V b
+    s_d, s_b, s_a = PRIOR_STD
+    k1, k2 = delta0 + c * bias, ay0 - v * bias
+    b_mean = (c * k1 / s_d**2 - v * k2 / s_a**2) / (c**2 / s_d**2 + 1 / s_b**2 + v**2 / s_a**2)
+    assert value[Offset.YAW_RATE] == pytest.approx(b_mean, abs=0.2 * std_b)
 
 
 def test_standstill_gives_gyro_bias_and_ay_offset() -> None:
@@ -116,7 +120,7 @@ def test_no_excitation_leaves_the_prior_and_says_so() -> None:
     np.testing.assert_allclose(found.std[-1], PRIOR_STD)
     from sideslip.learned_offsets import note
 
-    assert note(found, t).count("not applied") == 3
+    assert note(found, t).count("std 100% of its prior's") == 3
 
 
 def test_an_offset_beyond_its_range_is_refused() -> None:
@@ -145,7 +149,7 @@ def test_simulator_offset_is_learned(maneuver: str, field: str, value: float,
     learned, std = est[name][-1], est[f"{name}_std"][-1]
     assert abs(learned - value) <= 3.0 * std
     assert std < value / 3.0  # determined, not the prior
-    assert est.metadata["offsets"][name]["applied_from"] is not None
+    assert est.metadata["offsets"][name]["determined_from"] < rec.duration
 
 
 def _beta_rmse(rec: sideslip.Recording, **kwargs: object) -> float:
@@ -175,3 +179,24 @@ def test_modes_and_a_sensors_file_that_gives_an_offset() -> None:
     assert "steer offset from the sensors file" in meta["note"]
     with pytest.raises(SideslipError, match="offsets must be one of online, off"):
         sideslip.estimate(rec, offsets="on")
+
+
+def test_a_wrong_understeer_gradient_costs_r_v_dk() -> None:
+    # a gentle steady curve (r = 0.02 rad/s, below the straight gate) driven by a car whose
+    # understeer gradient is the file's and by one whose gradient is 1.5 x the file's: by hand
+    # the steer equation infers delta0 + r V (K_true - K_file), so the two learned sums
+    # delta0 + c b_r differ by r V dK (the priors shrink both alike, by a few %)
+    v, r, delta0 = 20.0, 0.02, math.radians(0.4)
+    k_file = understeer_gradient(PUNTO)
+    t = np.arange(int(40 * RATE)) / RATE
+    c = (PUNTO.wheelbase + k_file * v**2) / v
+    seen = []
+    for k_true in (k_file, 1.5 * k_file):
+        steer = np.full(t.size, r * (PUNTO.wheelbase + k_true * v**2) / v + delta0)
+        found = _learn(t, np.full(t.size, v), steer, np.full(t.size, r),
+                       np.full(t.size, v * r))
+        seen.append(found.value[-1, Offset.STEER] + c * found.value[-1, Offset.YAW_RATE])
+    assert seen[0] == pytest.approx(delta0, rel=0.05)
+    error = r * v * 0.5 * k_file
+    assert seen[1] - seen[0] == pytest.approx(error, rel=0.05)
+    assert error < math.radians(0.02)  # punto: 0.016 deg

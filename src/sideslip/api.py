@@ -118,7 +118,7 @@ def estimate(recording: Recording | str | os.PathLike[str] | pd.DataFrame,
     offsets : {"online", "off"}
         ``"online"`` (default): the steer offset, yaw-rate bias and a_y offset a sensors file
         does not give are learned from the log (:mod:`sideslip.estimators.offsets`: a gated
-        Kalman filter, causal) and each is removed where it is significant; the estimates
+        Kalman filter, causal) and removed sample by sample as learned so far; the estimates
         carry them as columns (``steer_offset``, ``yaw_rate_bias``, ``ay_offset`` and their
         ``_std``) and ``metadata["offsets"]``, and a note says what was learned
         (docs/offsets.md). ``"off"``: only a sensors file's offsets are removed.

@@ -17,9 +17,9 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.offsets import (
-    APPLY_SIGMAS,
     LIMIT,
     OFFSETS,
+    PRIOR_STD,
     LearnedOffsets,
     learn_offsets,
     offset_params,
@@ -34,6 +34,8 @@ Array = NDArray[np.float64]
 
 #: The sensors-file key of each offset, in :data:`~sideslip.estimators.offsets.OFFSETS` order.
 SENSOR_KEYS = ("steer_bias", "gyro_bias", "accel_bias_y")
+#: An offset is called determined once its std is below this share of its prior's.
+DETERMINED = 0.5
 #: How each offset is shown in the note: label, unit, scale from SI.
 _SHOWN = (("steer offset", "deg", math.degrees(1.0)),
           ("yaw-rate bias", "deg/s", math.degrees(1.0)), ("ay offset", "m/s^2", 1.0))
@@ -47,10 +49,13 @@ def check_mode(offsets: str) -> str:
 
 
 def _usable(recording: Recording) -> NDArray[np.bool_]:
+    """The samples whose steer, yaw rate, a_y and speed are all there (no gap, not masked)."""
     ok = np.ones(len(recording), dtype=bool)
     for name in ("avail_yaw_rate", "avail_vx", "avail_ay"):
         if name in recording:
             ok &= np.asarray(recording[name]) > 0.5
+    if "gap" in recording:
+        ok &= np.asarray(recording["gap"]) < 0.5
     return ok
 
 
@@ -81,8 +86,9 @@ def remove(recording: Recording, found: LearnedOffsets) -> Recording:
 
 
 def note(found: LearnedOffsets, t: Array) -> str:
-    """One line: each offset learned, its 2-sigma band, and whether and from when it is
-    applied (or why not)."""
+    """One line: each offset's final estimate, its 2-sigma band and its std against the
+    prior's (near 100 %: the log did not determine it, and the estimate stays near 0), or
+    where it left its validity range."""
     parts = []
     for i, (label, unit, scale) in enumerate(_SHOWN):
         if not found.learned[i]:
@@ -90,14 +96,10 @@ def note(found: LearnedOffsets, t: Array) -> str:
             continue
         value, std = found.value[-1, i] * scale, found.std[-1, i] * scale
         text = f"{label} {value:+.3g} +- {2 * std:.2g} {unit} (2 sigma)"
-        on = np.flatnonzero(found.applied[:, i])
+        text += f", std {found.std[-1, i] / PRIOR_STD[i]:.0%} of its prior's"
         if found.stopped == i:
             text += (f": beyond its validity range +-{LIMIT[i] * scale:.3g} {unit} at "
                      f"t = {found.stopped_at:.1f} s, refused")
-        elif on.size:
-            text += f", applied from t = {t[on[0]]:.1f} s"
-        else:
-            text += f", not applied (within {APPLY_SIGMAS:g} sigma of 0: not learned)"
         parts.append(text)
     if found.stopped >= 0:
         parts.append("the learner stopped there: nothing is applied after it")
@@ -116,14 +118,15 @@ def columns(found: LearnedOffsets, rows: slice) -> dict[str, Array]:
 
 def metadata(found: LearnedOffsets, t: Array) -> dict[str, Any]:
     """The estimates' ``metadata["offsets"]``: per offset the final estimate and std (SI), the
-    time it was first applied (None: never) and whether it was learned; the one-line
+    time from which its std is below :data:`DETERMINED` of its prior's (None: never) and
+    whether it was learned; the one-line
     :func:`note`; the pseudo-measurements taken; where the learner stopped."""
     per: dict[str, Any] = {}
     for i, (name, _, unit) in enumerate(OFFSETS):
-        on = np.flatnonzero(found.applied[:, i])
+        sure = np.flatnonzero(found.std[:, i] < DETERMINED * PRIOR_STD[i])
         per[name] = {"value": float(found.value[-1, i]), "std": float(found.std[-1, i]),
                      "unit": unit, "learned": found.learned[i],
-                     "applied_from": float(t[on[0]]) if on.size else None}
+                     "determined_from": float(t[sure[0]]) if sure.size else None}
     return {"mode": "online", **per, "note": note(found, t), "windows_used": found.windows_used,
             "stopped": OFFSETS[found.stopped][0] if found.stopped >= 0 else None,
             "stopped_at": found.stopped_at if found.stopped >= 0 else None}

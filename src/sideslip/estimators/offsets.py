@@ -22,10 +22,13 @@ window's samples plus a model floor):
   ``s' = s - b_r dt`` with the gyro's integrated white noise as its Q.
 
 delta0 and b_r enter the first as ``delta0 + (L + K V^2) / V b_r``: at one speed only that sum is
-seen, and speed changes, standstill or a heading separate them. An offset is applied (subtracted
-from its channel, at each sample the value learned up to that sample: causal) only where its
-estimate exceeds :data:`APPLY_SIGMAS` standard deviations; otherwise 0 is. An estimate beyond
-:data:`LIMIT` stops the learner (nothing is applied from there on) and says so. As in openpilot's
+seen, and speed changes, standstill or a heading separate them. The offsets applied
+(subtracted from their channels, at each sample the values learned up to that sample: causal)
+are the posterior mean: along a direction the data do not determine it stays at the prior's 0,
+and the combinations they do determine (delta0 + c b_r, a_y0 - V b_r) are applied whole. (An
+offset applied only where it alone is significant breaks those combinations: docs/offsets.md.)
+An estimate beyond :data:`LIMIT` stops the learner (nothing is applied from there on) and says
+so. As in openpilot's
 ``paramsd`` (selfdrive/locationd/paramsd.py: the angle offset learned by a Kalman filter only
 while driving in the linear range, with validity ranges), the covariance is kept bounded: no
 variance grows beyond its prior's.
@@ -81,8 +84,6 @@ LIMIT = tuple(3.0 * s for s in PRIOR_STD)
 #: gyro, a load change); variance rate [unit^2/s].
 WALK_TIME = 1000.0
 WALK_VAR = tuple((0.1 * s) ** 2 / WALK_TIME for s in PRIOR_STD)
-#: An offset is applied where |estimate| > APPLY_SIGMAS std (a 2-sigma significance test).
-APPLY_SIGMAS = 2.0
 #: Window [s] of the pseudo-measurements, and its sub-windows (steadiness is judged by the
 #: spread of the sub-window means).
 WINDOW = 1.0
@@ -96,12 +97,16 @@ STRAIGHT_AY = 1.0
 #: Steady cornering: |a_y| [m/s^2] below which the a_y equation is used (roll's gravity term
 #: grows with a_y: :data:`AY_FLOOR_SLOPE`).
 STEADY_AY = 4.0
-#: Steadiness: the spread of the sub-window means of steer [rad], r [rad/s], a_y [m/s^2] and
-#: speed [m/s] at most this plus 4 times the noise of a sub-window mean.
-STEADY_STEER = math.radians(0.1)
-STEADY_YAW_RATE = math.radians(0.3)
-STEADY_AY_SPREAD = 0.1
-STEADY_SPEED = 1.0
+#: Steadiness: the spread of the sub-window means of steer [rad], r [rad/s] and a_y [m/s^2] at
+#: most this plus 4 times the noise of a sub-window mean. What is left of a transient enters
+#: the noise of each window (:data:`YAW_LAG`, the a_y equation's lever).
+STEADY_STEER = math.radians(0.3)
+STEADY_YAW_RATE = math.radians(1.0)
+STEADY_AY_SPREAD = 1.0
+#: The yaw rate's lag behind its steady state [s] (|2 zeta / omega_n - T_z| of the linear
+#: single-track model's yaw response, 0.05-0.15 s for cars; Gillespie 1992, ch. 6): a window
+#: whose r changes by dr has its mean r that lag times dr / WINDOW off the steady state.
+YAW_LAG = 0.2
 #: Model floors of the pseudo-measurements: yaw rate [rad/s] (tire relaxation, road crown,
 #: wind); a_y [m/s^2] plus a share of |a_y| (gravity through body roll, ~0.5 deg per m/s^2 of
 #: a_y: g sin 0.5 deg ~ 0.09) and of |V r| (wheel-speed scale error, 1 %).
@@ -123,12 +128,16 @@ USED_STRAIGHT, USED_STEADY, USED_STANDSTILL, USED_HEADING = 1, 2, 4, 8
 
 
 class OffsetParams(NamedTuple):
-    """What the learner's kernel reads (:func:`offset_params`): vehicle [m], [s^2/m], the
-    sensors' white noise per sample [rad], [rad/s], [m/s^2], [rad], the sample interval [s]."""
+    """What the learner's kernel reads (:func:`offset_params`): vehicle (wheelbase [m],
+    understeer gradient K and its std [s^2/m], the steady-state v_y / r lever
+    b - m a V^2 / (L C_r) as b [m] and m a / (L C_r) [s^2/m]), the sensors' white noise per
+    sample [rad], [rad/s], [m/s^2], [rad], the sample interval [s], samples per sub-window."""
 
     wheelbase: float
     understeer: float
     understeer_std: float
+    lever: float
+    lever_speed: float
     steer_std: float
     gyro_std: float
     accel_std: float
@@ -142,17 +151,35 @@ def offset_params(vehicle: VehicleParams, noise: NoiseSpec, dt: float) -> Offset
     sample interval ``dt`` [s]."""
     k = understeer_gradient(vehicle)
     sub = max(1, round(WINDOW / (SUB_WINDOWS * dt)))
+    body = vehicle.body
+    c_r = 2.0 * vehicle.tires.cornering_stiffness_rear
     return OffsetParams(vehicle.wheelbase, k, UNDERSTEER_REL * abs(k) + UNDERSTEER_ABS,
+                        body.cg_to_rear_axle,
+                        body.mass * body.cg_to_front_axle / (body.wheelbase * c_r),
                         noise.steer_std, noise.gyro_std, noise.accel_std,
                         math.hypot(noise.heading_std, HEADING_FLOOR), dt, sub)
 
 
+class Signal(IntEnum):
+    """The columns of a window's means (:class:`Windows`): V [m/s], steer [rad], r [rad/s],
+    a_y [m/s^2], the steady-state gain g = V / (L + K V^2) [1/s], g steer [rad/s] and V r
+    [m/s^2] (means of products, so that the equations hold while the speed changes)."""
+
+    SPEED = 0
+    STEER = 1
+    YAW_RATE = 2
+    AY = 3
+    GAIN = 4
+    GAIN_STEER = 5
+    SPEED_YAW_RATE = 6
+
+
 class Windows(NamedTuple):
     """A log's windows (:func:`windows`), one row each: the last sample's index and time, the
-    sub-window means' mean, spread (max - min) and largest magnitude of speed, steer, r and
-    a_y ([:, 0..3]), whether every sample is usable, and the last heading fix at the window's
-    end: its time [s], value [rad], the measured yaw rate's integral there [rad], and whether it
-    is a new fix (NaN/False without a heading)."""
+    sub-window means' mean, spread (max - min) and largest magnitude of each :class:`Signal`
+    ([:, signal]), whether every sample is usable, and the last heading fix at the window's
+    end: its time [s], value [rad], the measured yaw rate's integral there [rad], and whether
+    it is a new fix (NaN/False without a heading)."""
 
     end: NDArray[np.int64]
     t: Array
@@ -168,15 +195,18 @@ class Windows(NamedTuple):
 
 def windows(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Array,
             usable: BoolArray, heading: Array | None, heading_fresh: BoolArray | None,
-            sub_samples: int) -> Windows:
-    """The non-overlapping windows of ``SUB_WINDOWS * sub_samples`` samples (a trailing part
-    window is not used): causal, each ends at its last sample."""
+            params: OffsetParams) -> Windows:
+    """The non-overlapping windows of ``SUB_WINDOWS * params.sub_samples`` samples (a trailing
+    part window is not used): causal, each ends at its last sample."""
     n = len(t)
-    size = SUB_WINDOWS * sub_samples
+    size = SUB_WINDOWS * params.sub_samples
     count = n // size
     cut = count * size
-    signals = np.stack([speed[:cut], steer[:cut], yaw_rate[:cut], ay[:cut]], axis=1)
-    sub = signals.reshape(count, SUB_WINDOWS, sub_samples, 4).mean(axis=2)
+    v = speed[:cut]
+    gain = v / (params.wheelbase + params.understeer * v * v)
+    signals = np.stack([v, steer[:cut], yaw_rate[:cut], ay[:cut], gain, gain * steer[:cut],
+                        v * yaw_rate[:cut]], axis=1)
+    sub = signals.reshape(count, SUB_WINDOWS, params.sub_samples, len(Signal)).mean(axis=2)
     end = np.arange(1, count + 1, dtype=np.int64) * size - 1
     ok = usable[:cut].reshape(count, size).all(axis=1) & np.isfinite(sub).all(axis=(1, 2))
     if heading is None or heading_fresh is None:
@@ -275,14 +305,17 @@ def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
         last_t = t[j]
         for i in range(N_OFFSETS):
             p[i, i] += walk_var[i] * step
-        v, d, r, a = mean[j, 0], mean[j, 1], mean[j, 2], mean[j, 3]
-        steady = (usable[j] and spread[j, 1] <= STEADY_STEER + 4.0 * p_.steer_std / math.sqrt(m_sub)
-                  and spread[j, 2] <= STEADY_YAW_RATE + 4.0 * p_.gyro_std / math.sqrt(m_sub)
-                  and spread[j, 3] <= STEADY_AY_SPREAD + 4.0 * p_.accel_std / math.sqrt(m_sub))
+        v, r, a = mean[j, Signal.SPEED], mean[j, Signal.YAW_RATE], mean[j, Signal.AY]
+        d_r = spread[j, Signal.YAW_RATE]
+        root = math.sqrt(m_sub)
+        steady = (usable[j]
+                  and spread[j, Signal.STEER] <= STEADY_STEER + 4.0 * p_.steer_std / root
+                  and d_r <= STEADY_YAW_RATE + 4.0 * p_.gyro_std / root
+                  and spread[j, Signal.AY] <= STEADY_AY_SPREAD + 4.0 * p_.accel_std / root)
         var_r = p_.gyro_std**2 / m_win
         var_d = p_.steer_std**2 / m_win
         var_a = p_.accel_std**2 / m_win
-        if steady and peak[j, 0] < STANDSTILL_SPEED:
+        if steady and peak[j, Signal.SPEED] < STANDSTILL_SPEED:
             h = np.zeros((2, 4))
             h[0, Offset.YAW_RATE] = 1.0
             h[1, Offset.AY] = 1.0
@@ -291,17 +324,23 @@ def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
             rr[1, 1] = var_a + AY_FLOOR**2
             _update(x, p, h, np.array([r - x[1], a - x[2]]), rr)
             used[j] |= USED_STANDSTILL
-        elif (steady and v > MIN_SPEED and mean[j, 0] - 0.5 * spread[j, 0] > MIN_SPEED
-              and spread[j, 0] <= STEADY_SPEED and peak[j, 3] < STEADY_AY):
-            straight = peak[j, 2] < STRAIGHT_YAW_RATE and peak[j, 3] < STRAIGHT_AY
-            den = p_.wheelbase + p_.understeer * v * v
-            gain = v / den  # r / delta of the linear single-track model [1/s]
-            # the a_y equation: noise of a - V r, with V's scale error and roll's gravity
+        elif (steady and v - spread[j, Signal.SPEED] > MIN_SPEED
+              and peak[j, Signal.AY] < STEADY_AY):
+            straight = (peak[j, Signal.YAW_RATE] < STRAIGHT_YAW_RATE
+                        and peak[j, Signal.AY] < STRAIGHT_AY)
+            # the a_y equation a_y - V r = a_y0 - V b_r: its noise with V's scale error, roll's
+            # gravity and what is left of a transient, dv_y = (b - m a V^2 / (L C_r)) dr
+            lever = abs(p_.lever - p_.lever_speed * v * v)
             var_ay = (var_a + v * v * var_r + AY_FLOOR**2 + (AY_FLOOR_SLOPE * a) ** 2
-                      + (SPEED_SCALE_STD * v * r) ** 2)
+                      + (SPEED_SCALE_STD * v * r) ** 2 + (lever * d_r / WINDOW) ** 2)
+            innovation_ay = (a - mean[j, Signal.SPEED_YAW_RATE]) - (x[2] - v * x[1])
             if straight:
+                # r = g (steer - delta0) + b_r, g = V / (L + K V^2), averaged over the window
+                gain = mean[j, Signal.GAIN]
+                den = p_.wheelbase + p_.understeer * v * v
                 model = abs(r) * v * v * p_.understeer_std / den
-                var_yaw = var_r + gain * gain * var_d + YAW_FLOOR**2 + model * model
+                var_yaw = (var_r + gain * gain * var_d + YAW_FLOOR**2 + model * model
+                           + (YAW_LAG * d_r / WINDOW) ** 2)
                 h = np.zeros((2, 4))
                 h[0, Offset.STEER] = -gain
                 h[0, Offset.YAW_RATE] = 1.0
@@ -311,16 +350,15 @@ def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
                 rr[0, 0] = var_yaw
                 rr[1, 1] = var_ay
                 rr[0, 1] = rr[1, 0] = -v * var_r  # both read the same mean yaw rate
-                innovation = np.array([r - (gain * (d - x[0]) + x[1]),
-                                       (a - v * r) - (x[2] - v * x[1])])
+                innovation = np.array([r - (mean[j, Signal.GAIN_STEER] - gain * x[0] + x[1]),
+                                       innovation_ay])
                 _update(x, p, h, innovation, rr)
                 used[j] |= USED_STRAIGHT | USED_STEADY
             else:
                 h = np.zeros((1, 4))
                 h[0, Offset.YAW_RATE] = -v
                 h[0, Offset.AY] = 1.0
-                rr = np.array([[var_ay]])
-                _update(x, p, h, np.array([(a - v * r) - (x[2] - v * x[1])]), rr)
+                _update(x, p, h, np.array([innovation_ay]), np.array([[var_ay]]))
                 used[j] |= USED_STEADY
         if fix_new[j]:
             z = fix_psi[j] - fix_integral[j]
@@ -365,9 +403,10 @@ def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
 class LearnedOffsets:
     """The learner's result over a log (:func:`learn_offsets`), per sample: the offsets'
     estimates and std after the samples up to it (the prior before the first window ends),
-    [n, 3] in :data:`OFFSETS` order, and the offsets applied there (0 where not significant,
-    not learned or refused); ``learned`` the offsets it was asked to learn (the others are a
-    sensors file's), ``stopped`` the offset that left its range (-1: none) and the time [s]."""
+    [n, 3] in :data:`OFFSETS` order, and the offsets applied there (the estimate; 0 where not
+    learned, and after the learner stopped); ``learned`` the offsets it was asked to learn
+    (the others are a sensors file's), ``stopped`` the offset that left its range (-1: none)
+    and the time [s], ``windows_used`` the windows each pseudo-measurement took."""
 
     value: Array
     std: Array
@@ -401,8 +440,7 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
         The offsets to learn; one not learned is held at 0 with no uncertainty (a sensors file
         gives it: it is removed already).
     """
-    w = windows(t, speed, steer, yaw_rate, ay, usable, heading, heading_fresh,
-                params.sub_samples)
+    w = windows(t, speed, steer, yaw_rate, ay, usable, heading, heading_fresh, params)
     prior = np.array([s if on else 0.0 for s, on in zip(PRIOR_STD, learned, strict=True)])
     walk = np.array([q if on else 0.0 for q, on in zip(WALK_VAR, learned, strict=True)])
     limit = np.array(LIMIT)
@@ -421,8 +459,7 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
     else:
         value, std = np.zeros((n, 3)), np.broadcast_to(prior, (n, 3)).copy()
         halted = np.full(n, -1)
-    applied = np.where((np.abs(value) > APPLY_SIGMAS * std) & (halted[:, None] < 0)
-                       & np.array(learned)[None, :], value, 0.0)
+    applied = np.where((halted[:, None] < 0) & np.array(learned)[None, :], value, 0.0)
     stop = int(stopped[-1]) if len(stopped) else -1
     stop_at = float(w.t[np.argmax(stopped >= 0)]) if stop >= 0 else math.nan
     counts = {name: int(np.count_nonzero(used & bit)) for name, bit in (
