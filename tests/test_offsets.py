@@ -13,6 +13,7 @@ import sideslip
 from sideslip.errors import SideslipError
 from sideslip.estimators.baselines import understeer_gradient
 from sideslip.estimators.offsets import (
+    CHI2_99,
     LIMIT,
     PRIOR_STD,
     Offset,
@@ -69,7 +70,9 @@ def test_two_speeds_separate_steer_offset_and_gyro_bias() -> None:
     # separated: far below what one speed leaves (the next test)
     assert std[Offset.STEER] < 0.25 * _limit_std(10.0)[0]
     assert std[Offset.YAW_RATE] < 0.25 * _limit_std(10.0)[1]
-    assert (found.applied == found.value).all()  # the posterior mean, as learned so far
+    # jointly far from 0 at the end: the posterior mean as learned so far is applied
+    assert found.distance[-1] > CHI2_99[2]
+    assert (found.applied[-1] == value).all()
 
 
 def test_one_speed_leaves_the_confounded_part_at_the_prior() -> None:

@@ -24,9 +24,12 @@ window's samples plus a model floor):
 delta0 and b_r enter the first as ``delta0 + (L + K V^2) / V b_r``: at one speed only that sum is
 seen, and speed changes, standstill or a heading separate them. The offsets applied
 (subtracted from their channels, at each sample the values learned up to that sample: causal)
-are the posterior mean: along a direction the data do not determine it stays at the prior's 0,
-and the combinations they do determine (delta0 + c b_r, a_y0 - V b_r) are applied whole. (An
-offset applied only where it alone is significant breaks those combinations: docs/offsets.md.)
+are the posterior mean where the three are jointly away from 0 (x' P^-1 x above the 99 %
+chi-square quantile, :data:`CHI2_99`), and 0 elsewhere: the combinations the data determine
+(delta0 + c b_r, a_y0 - V b_r) are applied whole, and along a direction they do not determine
+the mean stays at the prior's 0. (A noisy estimate of no offset costs beta as much as an
+offset; one offset applied alone, where it alone is significant, breaks those combinations:
+docs/offsets.md.)
 An estimate beyond :data:`LIMIT` stops the learner (nothing is applied from there on) and says
 so. As in openpilot's
 ``paramsd`` (selfdrive/locationd/paramsd.py: the angle offset learned by a Kalman filter only
@@ -84,6 +87,9 @@ LIMIT = tuple(3.0 * s for s in PRIOR_STD)
 #: gyro, a load change); variance rate [unit^2/s].
 WALK_TIME = 1000.0
 WALK_VAR = tuple((0.1 * s) ** 2 / WALK_TIME for s in PRIOR_STD)
+#: The 99 % quantiles of chi-square with 1, 2, 3 degrees of freedom: the offsets are applied
+#: where x' P^-1 x over the offsets learned exceeds it (jointly away from 0).
+CHI2_99 = (6.635, 9.210, 11.345)
 #: Window [s] of the pseudo-measurements, and its sub-windows (steadiness is judged by the
 #: spread of the sub-window means).
 WINDOW = 1.0
@@ -273,18 +279,48 @@ def _bound(p: Array, prior_var: Array) -> None:
 
 
 @kernel
+def _distance(x: Array, p: Array) -> float:
+    """x' P^-1 x over the three offsets (one held at 0 with no variance left out), by the
+    3 x 3 adjugate."""
+    a = np.empty((3, 3))
+    for i in range(3):
+        for k in range(3):
+            a[i, k] = p[i, k]
+        if a[i, i] <= 0.0:  # not learned: x_i = 0, row and column 0
+            a[i, i] = 1.0
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    inv = np.empty((3, 3))
+    inv[0, 0], inv[0, 1], inv[0, 2] = c00, a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2], \
+        a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
+    inv[1, 0], inv[1, 1], inv[1, 2] = c01, a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0], \
+        a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
+    inv[2, 0], inv[2, 1], inv[2, 2] = c02, a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1], \
+        a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    out = 0.0
+    for i in range(3):
+        for k in range(3):
+            out += x[i] * inv[i, k] * x[k]
+    return out / det
+
+
+@kernel
 def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
            fix_t: Array, fix_psi: Array, fix_integral: Array, fix_new: BoolArray,
            prior_std: Array, walk_var: Array, limit: Array, p_: OffsetParams
-           ) -> tuple[Array, Array, NDArray[np.int64], NDArray[np.int64]]:
+           ) -> tuple[Array, Array, Array, NDArray[np.int64], NDArray[np.int64]]:
     """The learner over the windows (module docstring): per window the offsets and their std
-    after it, the bits of the pseudo-measurements it took, and -1 or, once stopped, the
-    offset that left its range."""
+    after it, the offsets' squared Mahalanobis distance from 0 (:func:`_distance`), the bits of
+    the pseudo-measurements it took, and -1 or, once stopped, the offset that left its
+    range."""
     count = t.shape[0]
     values = np.zeros((count, N_OFFSETS))
     stds = np.zeros((count, N_OFFSETS))
     used = np.zeros(count, dtype=np.int64)
     stopped = np.full(count, -1, dtype=np.int64)
+    distance = np.zeros(count)
     x = np.zeros(4)
     p = np.zeros((4, 4))
     prior_var = prior_std**2
@@ -396,20 +432,23 @@ def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
         values[j] = x[:N_OFFSETS]
         stds[j] = np.sqrt(np.diag(p)[:N_OFFSETS])
         stopped[j] = refused
-    return values, stds, used, stopped
+        distance[j] = _distance(x, p)
+    return values, stds, distance, used, stopped
 
 
 @dataclass(frozen=True, slots=True)
 class LearnedOffsets:
     """The learner's result over a log (:func:`learn_offsets`), per sample: the offsets'
     estimates and std after the samples up to it (the prior before the first window ends),
-    [n, 3] in :data:`OFFSETS` order, and the offsets applied there (the estimate; 0 where not
-    learned, and after the learner stopped); ``learned`` the offsets it was asked to learn
-    (the others are a sensors file's), ``stopped`` the offset that left its range (-1: none)
-    and the time [s], ``windows_used`` the windows each pseudo-measurement took."""
+    [n, 3] in :data:`OFFSETS` order, their squared Mahalanobis distance from 0 [n], and the
+    offsets applied there (the estimate where that distance exceeds :data:`CHI2_99`; 0 where
+    not, where not learned, and after the learner stopped); ``learned`` the offsets it was
+    asked to learn (the others are a sensors file's), ``stopped`` the offset that left its
+    range (-1: none) and the time [s], ``windows_used`` the windows each pseudo-measurement took."""
 
     value: Array
     std: Array
+    distance: Array
     applied: Array
     learned: tuple[bool, bool, bool]
     stopped: int
@@ -444,9 +483,9 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
     prior = np.array([s if on else 0.0 for s, on in zip(PRIOR_STD, learned, strict=True)])
     walk = np.array([q if on else 0.0 for q, on in zip(WALK_VAR, learned, strict=True)])
     limit = np.array(LIMIT)
-    values, stds, used, stopped = _learn(w.t, w.mean, w.spread, w.peak, w.usable, w.fix_t,
-                                         w.fix_psi, w.fix_integral, w.fix_new, prior, walk,
-                                         limit, params)
+    values, stds, distance, used, stopped = _learn(w.t, w.mean, w.spread, w.peak, w.usable, w.fix_t,
+                                                   w.fix_psi, w.fix_integral, w.fix_new,
+                                                   prior, walk, limit, params)
     n = len(t)
     # window j's result holds from its last sample to the next window's last sample
     at = np.searchsorted(w.end, np.arange(n), side="right") - 1
@@ -456,13 +495,17 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
         value = np.where(first[:, None], 0.0, values[at])
         std = np.where(first[:, None], prior[None, :], stds[at])
         halted = np.where(first, -1, stopped[at])
+        far = np.where(first, 0.0, distance[at])
     else:
         value, std = np.zeros((n, 3)), np.broadcast_to(prior, (n, 3)).copy()
-        halted = np.full(n, -1)
-    applied = np.where((halted[:, None] < 0) & np.array(learned)[None, :], value, 0.0)
+        halted, far = np.full(n, -1), np.zeros(n)
+    # all three together where they are jointly away from 0 (module docstring)
+    found = far > CHI2_99[sum(learned) - 1]
+    applied = np.where(found[:, None] & (halted[:, None] < 0) & np.array(learned)[None, :],
+                       value, 0.0)
     stop = int(stopped[-1]) if len(stopped) else -1
     stop_at = float(w.t[np.argmax(stopped >= 0)]) if stop >= 0 else math.nan
     counts = {name: int(np.count_nonzero(used & bit)) for name, bit in (
         ("straight", USED_STRAIGHT), ("steady", USED_STEADY), ("standstill", USED_STANDSTILL),
         ("heading", USED_HEADING))}
-    return LearnedOffsets(value, std, applied, learned, stop, stop_at, counts)
+    return LearnedOffsets(value, std, far, applied, learned, stop, stop_at, counts)
