@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.offsets import (
+    DETERMINED,
     LIMIT,
     OFFSETS,
     PRIOR_STD,
@@ -34,8 +35,6 @@ Array = NDArray[np.float64]
 
 #: The sensors-file key of each offset, in :data:`~sideslip.estimators.offsets.OFFSETS` order.
 SENSOR_KEYS = ("steer_bias", "gyro_bias", "accel_bias_y")
-#: An offset is called determined once its std is below this share of its prior's.
-DETERMINED = 0.5
 #: How each offset is shown in the note: label, unit, scale from SI.
 _SHOWN = (("steer offset", "deg", math.degrees(1.0)),
           ("yaw-rate bias", "deg/s", math.degrees(1.0)), ("ay offset", "m/s^2", 1.0))

@@ -24,12 +24,12 @@ window's samples plus a model floor):
 delta0 and b_r enter the first as ``delta0 + (L + K V^2) / V b_r``: at one speed only that sum is
 seen, and speed changes, standstill or a heading separate them. The offsets applied
 (subtracted from their channels, at each sample the values learned up to that sample: causal)
-are the posterior mean where the three are jointly away from 0 (x' P^-1 x above the 99 %
-chi-square quantile, :data:`CHI2_99`), and 0 elsewhere: the combinations the data determine
-(delta0 + c b_r, a_y0 - V b_r) are applied whole, and along a direction they do not determine
-the mean stays at the prior's 0. (A noisy estimate of no offset costs beta as much as an
-offset; one offset applied alone, where it alone is significant, breaks those combinations:
-docs/offsets.md.)
+are their posterior means where two conditions hold, 0 elsewhere: the offsets are jointly away
+from 0 (x' P^-1 x above the 99 % chi-square quantile, :data:`CHI2_99`: a noisy estimate of
+offsets that are not there costs beta as an offset does), and the offset is determined (its std
+below :data:`DETERMINED` of its prior's: where the data see only delta0 + c b_r or
+a_y0 - V b_r, the mean of a part they do not determine is the priors' split of the sum, not a
+measurement of it). Why these two: docs/offsets.md, "What is applied".
 An estimate beyond :data:`LIMIT` stops the learner (nothing is applied from there on) and says
 so. As in openpilot's
 ``paramsd`` (selfdrive/locationd/paramsd.py: the angle offset learned by a Kalman filter only
@@ -90,6 +90,9 @@ WALK_VAR = tuple((0.1 * s) ** 2 / WALK_TIME for s in PRIOR_STD)
 #: The 99 % quantiles of chi-square with 1, 2, 3 degrees of freedom: the offsets are applied
 #: where x' P^-1 x over the offsets learned exceeds it (jointly away from 0).
 CHI2_99 = (6.635, 9.210, 11.345)
+#: An offset is determined where its std is below this share of its prior's: only a determined
+#: offset is applied.
+DETERMINED = 0.5
 #: Window [s] of the pseudo-measurements, and its sub-windows (steadiness is judged by the
 #: spread of the sub-window means).
 WINDOW = 1.0
@@ -441,10 +444,11 @@ class LearnedOffsets:
     """The learner's result over a log (:func:`learn_offsets`), per sample: the offsets'
     estimates and std after the samples up to it (the prior before the first window ends),
     [n, 3] in :data:`OFFSETS` order, their squared Mahalanobis distance from 0 [n], and the
-    offsets applied there (the estimate where that distance exceeds :data:`CHI2_99`; 0 where
-    not, where not learned, and after the learner stopped); ``learned`` the offsets it was
-    asked to learn (the others are a sensors file's), ``stopped`` the offset that left its
-    range (-1: none) and the time [s], ``windows_used`` the windows each pseudo-measurement took."""
+    offsets applied there (the estimate where that distance exceeds :data:`CHI2_99` and the
+    offset is determined; 0 elsewhere, where not learned, and after the learner stopped);
+    ``learned`` the offsets it was asked to learn (the others are a sensors file's),
+    ``stopped`` the offset that left its range (-1: none) and the time [s], ``windows_used``
+    the windows each pseudo-measurement took."""
 
     value: Array
     std: Array
@@ -499,10 +503,10 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
     else:
         value, std = np.zeros((n, 3)), np.broadcast_to(prior, (n, 3)).copy()
         halted, far = np.full(n, -1), np.zeros(n)
-    # all three together where they are jointly away from 0 (module docstring)
-    found = far > CHI2_99[sum(learned) - 1]
-    applied = np.where(found[:, None] & (halted[:, None] < 0) & np.array(learned)[None, :],
-                       value, 0.0)
+    # where they are jointly away from 0, those the log determines (module docstring)
+    found = (far > CHI2_99[sum(learned) - 1]) & (halted < 0)
+    sure = std < DETERMINED * np.array(PRIOR_STD)[None, :]
+    applied = np.where(found[:, None] & sure & np.array(learned)[None, :], value, 0.0)
     stop = int(stopped[-1]) if len(stopped) else -1
     stop_at = float(w.t[np.argmax(stopped >= 0)]) if stop >= 0 else math.nan
     counts = {name: int(np.count_nonzero(used & bit)) for name, bit in (
