@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import sideslip
+from cli_runner import cli_runner
+from sideslip.cli import app
 from sideslip.errors import SideslipError
 from sideslip.estimators.baselines import understeer_gradient
 from sideslip.estimators.offsets import (
@@ -203,3 +206,21 @@ def test_a_wrong_understeer_gradient_costs_r_v_dk() -> None:
     error = r * v * 0.5 * k_file
     assert seen[1] - seen[0] == pytest.approx(error, rel=0.05)
     assert error < math.radians(0.02)  # punto: 0.016 deg
+
+
+def test_cli_says_what_it_learned_and_takes_off(tmp_path: Path) -> None:
+    log = tmp_path / "log.csv"
+    sideslip.simulate("paper-sine", seed=0, noise=replace(NoiseSpec(), steer_bias=0.01)
+                      ).without_truth().to_pandas().to_csv(log, index=False)
+    runner = cli_runner()
+    out = tmp_path / "est.csv"
+    result = runner.invoke(app, ["estimate", str(log), "--method", "ekf", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    line = next(x for x in result.output.splitlines() if x.startswith("offsets learned online"))
+    assert "steer offset +0.57" in line  # 0.01 rad
+    off = runner.invoke(app, ["estimate", str(log), "--method", "ekf", "--offsets", "off",
+                              "--out", str(out)])
+    assert off.exit_code == 0, off.output
+    assert "offsets learned" not in off.output
+    bad = runner.invoke(app, ["estimate", str(log), "--offsets", "on", "--out", str(out)])
+    assert bad.exit_code == 2
