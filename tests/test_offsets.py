@@ -224,3 +224,21 @@ def test_cli_says_what_it_learned_and_takes_off(tmp_path: Path) -> None:
     assert "offsets learned" not in off.output
     bad = runner.invoke(app, ["estimate", str(log), "--offsets", "on", "--out", str(out)])
     assert bad.exit_code == 2
+
+
+def test_bench_paired_table_counts_by_hand() -> None:
+    import pandas as pd
+
+    from bench_scripts import load_bench
+
+    bench = load_bench("offsets")
+    rows = []
+    for seed in range(4):
+        for name, value in (("ekf", 0.05 + 0.01 * seed), ("ekf-off", 0.04 + 0.01 * seed)):
+            rows.append({"maneuver": "step", "vehicle": "punto", "sensors": "default",
+                         "seed": seed, "estimator": name, "beta_rmse_deg": value,
+                         "coverage_2sigma": 0.9})
+    table, worse = bench.paired_table(pd.DataFrame(rows))
+    # online is 0.01 deg worse on every seed: the one run-cell is worse, none better
+    assert "| nominal | `ekf` | 0.065 / 0.055 | 90 / 90 % | 0 / 1 of 1 |" in table
+    assert worse == ["ekf step / punto / default: 0.065 vs off 0.055 (+0.0100 +- 0.0000 s.e.)"]

@@ -29,12 +29,11 @@ from 0 (x' P^-1 x above the 99 % chi-square quantile, :data:`CHI2_99`: a noisy e
 offsets that are not there costs beta as an offset does), and the offset is determined (its std
 below :data:`DETERMINED` of its prior's: where the data see only delta0 + c b_r or
 a_y0 - V b_r, the mean of a part they do not determine is the priors' split of the sum, not a
-measurement of it). Why these two: docs/offsets.md, "What is applied".
-An estimate beyond :data:`LIMIT` stops the learner (nothing is applied from there on) and says
-so. As in openpilot's
-``paramsd`` (selfdrive/locationd/paramsd.py: the angle offset learned by a Kalman filter only
-while driving in the linear range, with validity ranges), the covariance is kept bounded: no
-variance grows beyond its prior's.
+measurement of it). Why these two: docs/offsets.md, "What is applied". An estimate beyond
+:data:`LIMIT` stops the learner (nothing is applied from there on) and says so. As in
+openpilot's ``paramsd`` (selfdrive/locationd/paramsd.py: the angle offset learned by a Kalman
+filter only while driving in the linear range, with validity ranges), the covariance is kept
+bounded: no variance grows beyond its prior's.
 
 References
 ----------
