@@ -3,7 +3,8 @@ fault of its module docstring (late, duplicate, out of order, a silent channel, 
 
 The references are sideslip.estimate on the same samples (a canonical recording, or the
 resampler's grid of multi-rate signals, sideslip.io.resample), with the noise given to both,
-since a live estimator cannot measure the log's noise ahead of time.
+since a live estimator cannot measure the log's noise ahead of time, and without the online
+offsets, which the live estimator does not learn (docs/offsets.md).
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def assert_equal_estimates(got: Estimates, want: Estimates, tol: float = 1e-9) -
 @pytest.mark.parametrize("method", ["ekf", "ukf", "robust"])
 def test_equals_the_batch_estimate_on_the_same_samples(run, method):
     got, est = online(run, SENSORS + POSE, method=method)
-    want = sideslip.estimate(run, method=method, noise=NOISE)
+    want = sideslip.estimate(run, method=method, noise=NOISE, offsets="off")
     assert_equal_estimates(got, want)
     # the vehicle recorded as the batch estimates record it: evaluate finds it
     assert got.metadata["vehicle_params"] == want.metadata["vehicle_params"]
@@ -69,7 +70,8 @@ def test_equals_the_batch_estimate_on_the_same_samples(run, method):
 def test_robust_without_pose_equals_the_batch_estimate(run):
     got, _ = online(run, SENSORS, method="robust")
     channels = {n: run[n] for n in SENSORS}
-    want = sideslip.estimate(Recording(run.t, channels), method="robust", noise=NOISE)
+    want = sideslip.estimate(Recording(run.t, channels), method="robust", noise=NOISE,
+                             offsets="off")
     assert_equal_estimates(got, want)
     assert not got.metadata["gnss"]
 
@@ -99,7 +101,8 @@ def test_multirate_channels_equal_the_resampled_batch_estimate(run):
     rng = np.random.default_rng(0)
     signals = multirate_signals(run, rng)
     grid = resample(signals, rate=100.0, max_gap=0.1, required=SENSORS, where="test")
-    want = sideslip.estimate(Recording(grid.t, grid.channels), method="ekf", noise=NOISE)
+    want = sideslip.estimate(Recording(grid.t, grid.channels), method="ekf", noise=NOISE,
+                             offsets="off")
     arrivals = [(float(t), s.name, float(v))
                 for s in signals for t, v in zip(s.t, s.values, strict=True)]
     arrival_time = np.array([a[0] for a in arrivals]) + rng.uniform(0, 0.005, len(arrivals))
@@ -190,7 +193,7 @@ def test_a_clock_jump_restarts_the_run_without_a_flood_of_steps(run):
     assert out.valid[after][0] == 0 and out.valid[after][-100:].all()
     part = run.t >= 4.0
     alone = sideslip.estimate(Recording(run.t[part] + jump, {n: run[n][part] for n in SENSORS}),
-                              method="ekf", noise=NOISE)
+                              method="ekf", noise=NOISE, offsets="off")
     np.testing.assert_allclose(out["beta"][after], alone["beta"], rtol=0, atol=1e-9)
 
 
@@ -213,7 +216,7 @@ def test_sensor_offsets_are_removed_as_estimate_removes_them(run):
     channels = {n: biased[n] for n in SENSORS}
     with pytest.warns(UserWarning, match="offsets of sensors removed"):
         want = sideslip.estimate(Recording(run.t, channels), method="ekf", noise=NOISE,
-                                 sensors=sensors)
+                                 offsets="off", sensors=sensors)
     assert_equal_estimates(got, want)
 
 
@@ -226,7 +229,7 @@ def test_a_steering_wheel_angle_with_its_ratio_equals_the_batch_estimate(run, ra
     rec = Recording(run.t, channels, metadata={"steering_ratio": ratio})
     got, _ = online(rec, tuple(channels), method="ekf", steering_ratio=ratio)
     with pytest.warns(UserWarning, match="road-wheel angle from steering_wheel"):
-        want = sideslip.estimate(rec, method="ekf", noise=NOISE)
+        want = sideslip.estimate(rec, method="ekf", noise=NOISE, offsets="off")
     assert_equal_estimates(got, want)
 
 
