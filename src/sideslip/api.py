@@ -329,6 +329,7 @@ class _Job:
     sensors: Sensors | None = None  # the user's sensor description, if any
     smooth: bool = False  # the method's smoother instead of its causal filter
     offsets: LearnedOffsets | None = None  # learned online (None: off, or all given)
+    offset_mode: str = DEFAULT_OFFSETS
 
     @classmethod
     def start(cls, recording: Recording, vehicle: str | Path | VehicleParams,
@@ -394,7 +395,7 @@ class _Job:
                 recording = remove(recording, learned)
         return cls(method, params, recording, found, kinematic,
                    measured_for_guard(recording, params), times, assumed, log_noise, described,
-                   bool(smooth), learned)
+                   bool(smooth), learned, offsets)
 
     def run_whole(self) -> Estimates:
         """The method's estimates of the whole recording: one piece of the filter; the
@@ -445,7 +446,7 @@ class _Job:
                                    "used": self.noise == self.log_noise.spec},
                 **({"sensors": dataclasses.asdict(self.sensors)} if self.sensors else {}),
                 "offsets": (offsets_metadata(self.offsets, self.recording.t)
-                            if self.offsets is not None else {"mode": "off"})}
+                            if self.offsets is not None else {"mode": self.offset_mode})}
         return Estimates(columns=est.columns, metadata=meta, extras=est.extras), carry
 
 

@@ -85,9 +85,9 @@ def remove(recording: Recording, found: LearnedOffsets) -> Recording:
 
 
 def note(found: LearnedOffsets, t: Array) -> str:
-    """One line: each offset's final estimate, its 2-sigma band and its std against the
-    prior's (near 100 %: the log did not determine it, and the estimate stays near 0), or
-    where it left its validity range."""
+    """One line: each offset's final estimate, its 2-sigma band, its std against the prior's
+    (near 100 %: the log did not determine it, and the estimate stays near 0) and whether it
+    is applied at the end, or where it left its validity range."""
     parts = []
     for i, (label, unit, scale) in enumerate(_SHOWN):
         if not found.learned[i]:
@@ -96,6 +96,7 @@ def note(found: LearnedOffsets, t: Array) -> str:
         value, std = found.value[-1, i] * scale, found.std[-1, i] * scale
         text = f"{label} {value:+.3g} +- {2 * std:.2g} {unit} (2 sigma)"
         text += f", std {found.std[-1, i] / PRIOR_STD[i]:.0%} of its prior's"
+        text += ", applied" if found.applied[-1, i] else ", not applied"
         if found.stopped == i:
             text += (f": beyond its validity range +-{LIMIT[i] * scale:.3g} {unit} at "
                      f"t = {found.stopped_at:.1f} s, refused")
@@ -118,8 +119,8 @@ def columns(found: LearnedOffsets, rows: slice) -> dict[str, Array]:
 def metadata(found: LearnedOffsets, t: Array) -> dict[str, Any]:
     """The estimates' ``metadata["offsets"]``: per offset the final estimate and std (SI), the
     time from which its std is below :data:`DETERMINED` of its prior's (None: never) and
-    whether it was learned; the one-line
-    :func:`note`; the pseudo-measurements taken; where the learner stopped."""
+    whether it was learned; the one-line :func:`note`; the pseudo-measurements taken; where
+    the learner stopped."""
     per: dict[str, Any] = {}
     for i, (name, _, unit) in enumerate(OFFSETS):
         sure = np.flatnonzero(found.std[:, i] < DETERMINED * PRIOR_STD[i])
