@@ -52,7 +52,7 @@ def test_python_dash_m_sideslip() -> None:
 
 def test_shell_completion_script(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = _main(["--show-completion", "bash"], capsys)
-    assert code == 0 and "_sideslip_completion" in out and "complete " in out
+    assert code == 0 and "_sideslip_completion" in out and "complete " in out, (out, _)
 
 
 @pytest.mark.parametrize("command", [[], ["estimate"], ["info"], ["simulate"], ["vehicles"]])
