@@ -296,8 +296,8 @@ def test_told_sensors_say_what_a_sensors_file_would() -> None:
 
 def test_a_told_variant_is_given_the_runs_sensors(tmp_path: Path) -> None:
     """On a 0.5 deg steering offset the told EKF is the EKF given a sensors file with that
-    offset and the simulator's levels (written out here), and it is the more accurate: the
-    untold one steers the model by the offset."""
+    offset, no other, and the simulator's levels (written out here), and it is the more
+    accurate: the untold one steers the model by the offset until it has learned it."""
     import math
     import warnings
 
@@ -319,7 +319,8 @@ def test_a_told_variant_is_given_the_runs_sensors(tmp_path: Path) -> None:
     d = NoiseSpec()
     given = Sensors(accel_std=d.accel_std, gyro_std=d.gyro_std, steer_std=d.steer_std,
                     wheel_speed_std=d.wheel_speed_std, position_std=d.position_std,
-                    heading_std=d.heading_std, steer_bias=offset)
+                    heading_std=d.heading_std, steer_bias=offset, gyro_bias=0.0,
+                    accel_bias_x=0.0, accel_bias_y=0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         untold = sideslip.estimate(rec, "punto", "ekf")

@@ -24,6 +24,10 @@ A campaign is a TOML file (docs/scale.md, "Campaigns"; bench/campaigns/ has two 
     method = "robust"                           # file says them (told_sensors)
     told = true
 
+    [method."robust-nooffsets"]                 # without the online offsets (docs/offsets.md)
+    method = "robust"
+    offsets = "off"
+
     [truth.nominal]                             # the truth is the vehicle file itself
 
     [truth."stiffness x0.7"]                    # factors on the file's values
@@ -174,7 +178,7 @@ def estimate_with(rec: Recording, nominal: VehicleParams, method: MethodRun,
 
     kept = rec.select(n for n in rec.names if n not in method.drop) if method.drop else rec
     return sideslip.estimate(kept, vehicle=nominal, method=method.method, smooth=method.smooth,
-                             sensors=sensors if method.told else None)
+                             sensors=sensors if method.told else None, offsets=method.offsets)
 
 
 def run_one(run: Run, methods: Sequence[MethodRun], baselines: Sequence[str] = BASELINES
