@@ -14,10 +14,11 @@ Every estimator gets the *nominal* vehicle file and a recording without the simu
 (``robust``), the same on the log without its pose channels (``robust-nognss``) and, in the
 structural grid, the same told the run's sensors as a sensors file says them (``robust-told``:
 the column that shows what not being told costs), beside the baselines beta = 0, the linear
-steady state from steer and from yaw rate, and the kinematic beta. Scores (:mod:`sideslip.scale.campaign`): per run on the samples where every estimator is
-valid, then averaged over the seeds of a cell. A cell is beyond the limit when any of its
-seeds is (:func:`sideslip.scale.campaign.beyond_limit`) and is left out of the floors (not of
-the tables).
+steady state from steer and from yaw rate, and the kinematic beta. Scores
+(:mod:`sideslip.scale.campaign`): per run on the samples where every estimator is valid, then
+averaged over the seeds of a cell. A cell is beyond the limit when any of its seeds is
+(:func:`sideslip.scale.campaign.beyond_limit`) and is left out of the floors (not of the
+tables).
 
 Protocol (issue 18): the structural grid's seeds 0-9 are the development set, on which any
 constant of a default may be chosen; seeds 10-19 (``--held-out``) are held out: reported,
