@@ -441,7 +441,7 @@ def _note_first_compile() -> None:
     from sideslip._jit import compiled, compiles_first
 
     if compiles_first():
-        typer.echo("note: compiling the filters for this machine, once (about a minute); later "
+        typer.echo("note: compiling the filters for this machine, once (a few minutes); later "
                    "runs start in seconds", err=True)
         compiled()
 
