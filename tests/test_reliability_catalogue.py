@@ -32,6 +32,8 @@ from sideslip.cli import app
 from sideslip.estimators.paper_ekf import Reason
 
 runner = cli_runner()
+#: What the first CLI run of an install prints before it compiles (sideslip.cli).
+FIRST_RUN_NOTE = "note: compiling the filters for this machine"
 SENSORS = ["steer", "yaw_rate", "ax", "ay", "omega_fl", "omega_fr", "omega_rl", "omega_rr"]
 PUNTO = (Path(sideslip.__file__).parent / "params" / "presets" / "punto.toml").read_text()
 
@@ -450,11 +452,13 @@ def check(case: Case, code: int, stderr: str, tmp: Path) -> None:
         assert code == 2, stderr
         errors = [ln for ln in lines if ln.startswith("error: ")]
         assert len(errors) == 1, lines
-        assert all(ln.startswith(("error: ", "warning: ")) for ln in lines), lines
+        assert all(ln.startswith(("error: ", "warning: ", FIRST_RUN_NOTE)) for ln in lines), \
+            lines
         assert not out.exists()
         return
     assert code == 0, stderr
-    assert all(ln.startswith(("warning: ", "wrote ")) for ln in lines), lines
+    # the first CLI run of an install also says that it compiles (whichever test runs first)
+    assert all(ln.startswith(("warning: ", "wrote ", FIRST_RUN_NOTE)) for ln in lines), lines
     frame = pd.read_csv(out)
     assert not frame.isna().any().any(), frame.columns[frame.isna().any()].tolist()
     t = frame["t"].to_numpy()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 import pytest
@@ -254,8 +255,6 @@ def test_a_method_variant_is_the_method_on_the_log_without_its_channels(
 def test_a_smoothed_variant_is_the_methods_smoother(tmp_path: Path) -> None:
     import warnings
 
-    import numpy as np
-
     import sideslip
 
     path = tmp_path / "smooth.toml"
@@ -268,12 +267,21 @@ def test_a_smoothed_variant_is_the_methods_smoother(tmp_path: Path) -> None:
         warnings.simplefilter("ignore")
         causal = sideslip.estimate(rec, "punto", "ekf")
         smoothed = sideslip.estimate(rec, "punto", "ekf", smooth=True)
-    common = causal.valid & smoothed.valid
-    for name, est in (("ekf", causal), ("smoothed", smoothed)):
+    _assert_scored_on_common_samples(run, rec, {"ekf": causal, "smoothed": smoothed})
+    assert run.loc["smoothed", "beta_rmse_deg"] != run.loc["ekf", "beta_rmse_deg"]
+
+
+def _assert_scored_on_common_samples(run: pd.DataFrame, rec: Any,
+                                     estimates: dict[str, Any]) -> None:
+    """Each estimator's beta RMSE in the table ``run`` is its RMSE on the samples where all of
+    ``estimates`` are valid, computed here."""
+    import numpy as np
+
+    common = np.logical_and.reduce([est.valid for est in estimates.values()])
+    for name, est in estimates.items():
         err = (est["beta"] - rec["true_beta"])[common]
         assert run.loc[name, "beta_rmse_deg"] == pytest.approx(
             np.degrees(np.sqrt(np.mean(err**2))), rel=1e-9)
-    assert run.loc["smoothed", "beta_rmse_deg"] != run.loc["ekf", "beta_rmse_deg"]
 
 
 def test_told_sensors_say_what_a_sensors_file_would() -> None:
@@ -301,8 +309,6 @@ def test_a_told_variant_is_given_the_runs_sensors(tmp_path: Path) -> None:
     import math
     import warnings
 
-    import numpy as np
-
     import sideslip
     from sideslip.params import NoiseSpec
     from sideslip.params.sensors import Sensors
@@ -325,11 +331,7 @@ def test_a_told_variant_is_given_the_runs_sensors(tmp_path: Path) -> None:
         warnings.simplefilter("ignore")
         untold = sideslip.estimate(rec, "punto", "ekf")
         told = sideslip.estimate(rec, "punto", "ekf", sensors=given)
-    common = untold.valid & told.valid
-    for name, est in (("ekf", untold), ("told", told)):
-        err = (est["beta"] - rec["true_beta"])[common]
-        assert run.loc[name, "beta_rmse_deg"] == pytest.approx(
-            np.degrees(np.sqrt(np.mean(err**2))), rel=1e-9)
+    _assert_scored_on_common_samples(run, rec, {"ekf": untold, "told": told})
     assert run.loc["told", "beta_rmse_deg"] < 0.7 * run.loc["ekf", "beta_rmse_deg"]
 
 
