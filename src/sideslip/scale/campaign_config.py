@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from sideslip.errors import SideslipError
-from sideslip.methods import DEFAULT_OFFSETS, OFFSET_MODES
+from sideslip.methods import DEFAULT_OFFSETS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -173,9 +173,12 @@ def _method(name: str, table: Any, where: str, registry: Sequence[str]) -> Metho
             raise SideslipError(f"{where}: {what} drop: '{channel}' is not a sensor channel "
                                 f"of the simulator (known: {', '.join(SENSOR_CHANNELS)})")
     offsets = table.get("offsets", DEFAULT_OFFSETS)
-    if offsets not in OFFSET_MODES:
-        raise SideslipError(f"{where}: {what} offsets must be one of {', '.join(OFFSET_MODES)}, "
-                            f"got {offsets!r}")
+    from sideslip.learned_offsets import check_mode
+
+    try:
+        check_mode(offsets)
+    except SideslipError as exc:
+        raise SideslipError(f"{where}: {what} {exc}") from None
     return MethodRun(name, method, drop, smooth, told, offsets)
 
 
