@@ -22,6 +22,11 @@ Arithmetic that differs from the numpy reference (tests/naive_robust_model.py) a
   get theirs from the mean's by angle addition too (one cos/sin pair per column of L at or left
   of the heading's; the columns right of it leave the heading at the mean's).
 
+The two entry points the sigma-point sample calls (:func:`propagate_points`,
+:func:`steady_state_forces`) are compiled on their own and linked; the helpers below them are
+inlined into them. Inlining the entry points too into the sample's loop costs numba twice the
+cold compile time for the same machine code speed (docs/performance.md).
+
 Exact shortcuts (the same numbers, less work): the relaxation factor exp(-|Vx| h / sigma_i) of
 a tire is reused for the next one when both have the same h / sigma_i; without the parameter
 block every point has the same tire constants, computed once per sample.
@@ -34,7 +39,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from sideslip._jit import inline_kernel
+from sideslip._jit import inline_kernel, kernel
 from sideslip.estimators.ekf_transition import dugoff
 from sideslip.estimators.paper_model import ModelParams
 from sideslip.estimators.robust_params import RobustParams, TireParams
@@ -269,7 +274,7 @@ def yaw_inertia_scale(lsiz: float, tp: TireParams) -> float:
     return clip(math.exp(lsiz), tp.yaw_inertia_min, tp.yaw_inertia_max)
 
 
-@inline_kernel
+@kernel
 def propagate_points(pts: Array, chol: Array, npts: int, nsub: int, h: float, steer: float,
                      fz: Quad, g: ForceRows, prm: RobustParams) -> None:
     """Every sigma point (rows of ``pts``) over the interval, in place; ``chol`` the factor
@@ -311,7 +316,7 @@ def propagate_points(pts: Array, chol: Array, npts: int, nsub: int, h: float, st
             pts[ip, ih + 2] = end[10]
 
 
-@inline_kernel
+@kernel
 def steady_state_forces(x: Array, u: Array, prm: RobustParams) -> None:
     """Each Fy of ``x`` (in place) the steady force of the model's curve at the state, the
     sample's input ``u`` (steer, Fz x4) and the state's parameters
