@@ -95,24 +95,45 @@ def batch_once(client: Any, logs: list[Path], out: Path, method: str
             int((summary["status"] == "done").sum()))
 
 
+def two_processes_once(pool: Any, logs: list[Path], out: Path, method: str) -> float:
+    """Wall time [s] of the logs split between two plain processes (no Dask), each running
+    :func:`serial_once` on its half (the environment of :func:`main`, inherited): what two
+    cores of this machine give this work."""
+    start = time.perf_counter()
+    halves = [pool.submit(serial_once, logs[k::2], out, method) for k in range(2)]
+    for half in halves:
+        half.result()
+    return time.perf_counter() - start
+
+
 def long_logs(logs: list[Path], out: Path, method: str, rounds: int
               ) -> dict[str, list[tuple[float, float, int, int]]]:
-    """``rounds`` rounds of serial, 1-worker and 2-worker batches, taking turns (module
-    docstring): each path's results, a tuple per round as :func:`batch_once`'s."""
+    """``rounds`` rounds of serial, 1-worker and 2-worker batches and two plain processes,
+    taking turns (module docstring): each path's results, a tuple per round as
+    :func:`batch_once`'s."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     import sideslip
     from sideslip.scale.batch_run import connect
 
-    runs: dict[str, list[tuple[float, float, int, int]]] = {"serial": [], "1": [], "2": []}
+    runs: dict[str, list[tuple[float, float, int, int]]] = {
+        "serial": [], "1": [], "2": [], "procs": []}
     sideslip.estimate_to_file(str(logs[0]), out / "warm.parquet", method=method)
-    with connect(workers=1) as one, connect(workers=2) as two:
+    spawn = multiprocessing.get_context("spawn")
+    with connect(workers=1) as one, connect(workers=2) as two, \
+            ProcessPoolExecutor(2, mp_context=spawn) as pool:
         for name, client in (("1", one), ("2", two)):
             sideslip.batch([logs[0]], out / f"warm{name}", method=method, client=client,
                            force=True)
+        two_processes_once(pool, logs[:2], out / "warmp", method)
         for _ in range(rounds):
             wall = serial_once(logs, out, method)
             runs["serial"].append((wall, wall, len(logs), len(logs)))
             for name, client in (("1", one), ("2", two)):
                 runs[name].append(batch_once(client, logs, out / f"w{name}", method))
+            wall = two_processes_once(pool, logs, out / "wp", method)
+            runs["procs"].append((wall, wall, len(logs), len(logs)))
     return runs
 
 
@@ -266,7 +287,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{n_long} logs of {long_s:g} s ({n} samples each, {samples:,} in all), "
               f"{args.repeat} rounds; best wall time of each path:")
         for name, label in (("serial", "serial (estimate_to_file in turn)"),
-                            ("1", "batch, 1 worker"), ("2", "batch, 2 workers")):
+                            ("1", "batch, 1 worker"), ("2", "batch, 2 workers"),
+                            ("procs", "2 plain processes, half each")):
             wall, work, rows, done = min(runs[name])
             print(f"  {label:34s} {wall:7.2f} s  {n_long / wall:8.2f} logs/s  "
                   f"{samples / wall:12,.0f} samples/s  (tasks' own time {work:.2f} s; "
@@ -275,11 +297,16 @@ def main(argv: list[str] | None = None) -> int:
         w1 = np.array([r[0] for r in runs["1"]])
         own1 = np.array([r[1] for r in runs["1"]])
         w2 = np.array([r[0] for r in runs["2"]])
-        print("  per round (serial / 1 worker / 2 workers [s]): "
-              + "; ".join(f"{a:.2f} / {b:.2f} / {c:.2f}"
-                          for a, b, c in zip(ser, w1, w2, strict=True)))
+        procs = np.array([r[0] for r in runs["procs"]])
+        print("  per round (serial / 1 worker / 2 workers / 2 processes [s]): "
+              + "; ".join(f"{a:.2f} / {b:.2f} / {c:.2f} / {d:.2f}"
+                          for a, b, c, d in zip(ser, w1, w2, procs, strict=True)))
         print(f"  2 workers / 1 worker: median {np.median(w1 / w2):.2f}x over the rounds "
               f"(range {np.min(w1 / w2):.2f}-{np.max(w1 / w2):.2f}; floor 1.8x)")
+        print(f"  the machine's ceiling, 2 plain processes (no Dask) / serial: median "
+              f"{np.median(ser / procs):.2f}x (range {np.min(ser / procs):.2f}-"
+              f"{np.max(ser / procs):.2f}); 2 workers against it: median "
+              f"{100 * np.median(procs / w2):.0f} %")
         over = w1 / ser - 1.0
         print(f"  overhead of a batch (1 worker vs serial): median {100 * np.median(over):.1f} % "
               f"(range {100 * over.min():.1f} to {100 * over.max():.1f} %; floor 5 %), "
