@@ -11,8 +11,11 @@ Run:  python bench/scale.py [--quick] [--method ekf] [--repeat 5] [--keep DIR]
   in ``sideslip estimate``: one thread per log), and ``sideslip.batch`` on a ``LocalCluster``
   of 1 and of 2 worker processes (one thread each, the same environment), both clusters up
   and warmed by a batch of one log first (the workers load the compiled filters from numba's
-  cache), every log timed (``force=True``). The three paths take turns, ``--repeat`` rounds
-  (default 5): serial, 1 worker, 2 workers, again. A round's ratios compare runs seconds
+  cache), every log timed (``force=True``); beside them the same logs split between two plain
+  processes (a ``ProcessPoolExecutor``, no Dask), each running the serial path on its half:
+  what two cores of this machine give this work, the ceiling the 2-worker batch is set
+  against. The four paths take turns, ``--repeat`` rounds (default 5): serial, 1 worker,
+  2 workers, 2 processes, again. A round's ratios compare runs seconds
   apart, so the machine's drift (other jobs, a shared host) cancels out of them; the median
   over the rounds is the figure, the best wall time of each path is printed too.
   Logs/s and samples/s are wall-clock. The overhead of a batch is the 1-worker batch's wall
