@@ -34,7 +34,8 @@ COMPILED_MODULES: tuple[str, ...] = (
     "estimators/ukf_sample.py",
     "estimators/guard.py",
     "estimators/beta_budget.py",
-    "estimators/rts.py", "estimators/ekf_smoother.py", "estimators/offsets.py",
+    "estimators/rts.py", "estimators/ekf_smoother.py", "estimators/offset_kalman.py",
+    "estimators/offsets.py",
 )
 
 #: LLVM may fuse a * b + c into one FMA (round-off only). No other fast-math licence: "arcp" and

@@ -55,6 +55,16 @@ from numpy.typing import NDArray
 from sideslip._jit import kernel
 from sideslip.estimators.baselines import understeer_gradient
 from sideslip.estimators.gnss import HEADING_FLOOR
+from sideslip.estimators.offset_kalman import bound, distance_from_zero, mul_t, update
+from sideslip.estimators.offset_windows import (
+    SUB_WINDOWS,
+    WINDOW,
+    Signal,
+    WindowCarry,
+    Windows,
+    window_size,
+    windows,
+)
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
 
@@ -92,10 +102,6 @@ CHI2_99 = (6.635, 9.210, 11.345)
 #: An offset is determined where its std is below this share of its prior's: only a determined
 #: offset is applied.
 DETERMINED = 0.5
-#: Window [s] of the pseudo-measurements, and its sub-windows (steadiness is judged by the
-#: spread of the sub-window means).
-WINDOW = 1.0
-SUB_WINDOWS = 4
 #: Gates: speed [m/s] above which the steady-state equations hold, below which the car stands.
 MIN_SPEED = 5.0
 STANDSTILL_SPEED = 0.1
@@ -168,274 +174,214 @@ def offset_params(vehicle: VehicleParams, noise: NoiseSpec, dt: float) -> Offset
                         math.hypot(noise.heading_std, HEADING_FLOOR), dt, sub)
 
 
-class Signal(IntEnum):
-    """The columns of a window's means (:class:`Windows`): V [m/s], steer [rad], r [rad/s],
-    a_y [m/s^2], the steady-state gain g = V / (L + K V^2) [1/s], g steer [rad/s] and V r
-    [m/s^2] (means of products, so that the equations hold while the speed changes)."""
+class Carry(IntEnum):
+    """The learner's scalars carried from window to window (:class:`LearnerCarry`): whether
+    the heading state runs (1.0), the last window's time [s], the last heading fix's time [s]
+    and yaw-rate integral [rad], and the offset that left its range (-1: none)."""
 
-    SPEED = 0
-    STEER = 1
-    YAW_RATE = 2
-    AY = 3
-    GAIN = 4
-    GAIN_STEER = 5
-    SPEED_YAW_RATE = 6
+    HEADING_ON = 0
+    LAST_T = 1
+    LAST_FIX_T = 2
+    LAST_INTEGRAL = 3
+    REFUSED = 4
 
 
-class Windows(NamedTuple):
-    """A log's windows (:func:`windows`), one row each: the last sample's index and time, the
-    sub-window means' mean, spread (max - min) and largest magnitude of each :class:`Signal`
-    ([:, signal]), whether every sample is usable, and the last heading fix at the window's
-    end: its time [s], value [rad], the measured yaw rate's integral there [rad], and whether
-    it is a new fix (NaN/False without a heading)."""
+class LearnerCarry(NamedTuple):
+    """The learner after the windows so far: states x (4, :class:`Offset` order), their
+    covariance P (4 x 4) and the scalars of :class:`Carry`."""
 
-    end: NDArray[np.int64]
-    t: Array
-    mean: Array
-    spread: Array
-    peak: Array
-    usable: BoolArray
-    fix_t: Array
-    fix_psi: Array
-    fix_integral: Array
-    fix_new: BoolArray
+    x: Array
+    p: Array
+    clock: Array
 
 
-def windows(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Array,
-            usable: BoolArray, heading: Array | None, heading_fresh: BoolArray | None,
-            params: OffsetParams) -> Windows:
-    """The non-overlapping windows of ``SUB_WINDOWS * params.sub_samples`` samples (a trailing
-    part window is not used): causal, each ends at its last sample."""
-    n = len(t)
-    size = SUB_WINDOWS * params.sub_samples
-    count = n // size
-    cut = count * size
-    v = speed[:cut]
-    gain = v / (params.wheelbase + params.understeer * v * v)
-    signals = np.stack([v, steer[:cut], yaw_rate[:cut], ay[:cut], gain, gain * steer[:cut],
-                        v * yaw_rate[:cut]], axis=1)
-    sub = signals.reshape(count, SUB_WINDOWS, params.sub_samples, len(Signal)).mean(axis=2)
-    end = np.arange(1, count + 1, dtype=np.int64) * size - 1
-    ok = usable[:cut].reshape(count, size).all(axis=1) & np.isfinite(sub).all(axis=(1, 2))
-    if heading is None or heading_fresh is None:
-        nan = np.full(count, np.nan)
-        return Windows(end, t[end], sub.mean(axis=1), np.ptp(sub, axis=1),
-                       np.abs(sub).max(axis=1), ok, nan, nan, nan, np.zeros(count, bool))
-    integral = np.concatenate(([0.0], np.cumsum(0.5 * (yaw_rate[1:] + yaw_rate[:-1])
-                                                * np.diff(t))))
-    fresh = heading_fresh & np.isfinite(heading) & np.isfinite(integral)
-    last = np.maximum.accumulate(np.where(fresh, np.arange(n), -1))[end]
-    has = last >= 0
-    prev = np.concatenate(([-1], last[:-1]))
-    at = np.where(has, last, 0)
-    return Windows(end, t[end], sub.mean(axis=1), np.ptp(sub, axis=1), np.abs(sub).max(axis=1),
-                   ok, np.where(has, t[at], np.nan), np.where(has, heading[at], np.nan),
-                   np.where(has, integral[at], np.nan), has & (last > prev))
+def _prior(learned: tuple[bool, bool, bool]) -> Array:
+    """The prior std of each offset, 0 for one not learned (held at 0)."""
+    return np.array([s if on else 0.0 for s, on in zip(PRIOR_STD, learned, strict=True)])
+
+
+def initial_carry(learned: tuple[bool, bool, bool] = (True, True, True)) -> LearnerCarry:
+    """The learner before a log's first window: the prior, no heading, not stopped."""
+    p = np.zeros((4, 4))
+    p[:N_OFFSETS, :N_OFFSETS] = np.diag(_prior(learned) ** 2)
+    clock = np.zeros(len(Carry))
+    clock[Carry.LAST_T] = math.nan  # the first window takes no random-walk step
+    clock[Carry.REFUSED] = -1.0
+    return LearnerCarry(np.zeros(4), p, clock)
 
 
 @kernel
-def _mul_t(a: Array, b: Array) -> Array:
-    """a @ b.T by loops (the compiled loops use no BLAS: cli._numba_without_blas)."""
-    out = np.zeros((a.shape[0], b.shape[0]))
-    for i in range(a.shape[0]):
-        for j in range(b.shape[0]):
-            acc = 0.0
-            for k in range(a.shape[1]):
-                acc += a[i, k] * b[j, k]
-            out[i, j] = acc
-    return out
+def _drive_update(x: Array, p: Array, mean: Array, spread: Array, peak: Array, usable: bool,
+                  p_: OffsetParams) -> int:
+    """The pseudo-measurements of one window whose gates hold (module docstring: standstill,
+    straight and steady, steady), ``x`` and ``p`` updated in place; the bits taken."""
+    m_sub = float(p_.sub_samples)
+    m_win = m_sub * SUB_WINDOWS
+    v, r, a = mean[Signal.SPEED], mean[Signal.YAW_RATE], mean[Signal.AY]
+    d_r = spread[Signal.YAW_RATE]
+    root = math.sqrt(m_sub)
+    steady = (usable
+              and spread[Signal.STEER] <= STEADY_STEER + 4.0 * p_.steer_std / root
+              and d_r <= STEADY_YAW_RATE + 4.0 * p_.gyro_std / root
+              and spread[Signal.AY] <= STEADY_AY_SPREAD + 4.0 * p_.accel_std / root)
+    var_r = p_.gyro_std**2 / m_win
+    var_d = p_.steer_std**2 / m_win
+    var_a = p_.accel_std**2 / m_win
+    if steady and peak[Signal.SPEED] < STANDSTILL_SPEED:
+        h = np.zeros((2, 4))
+        h[0, Offset.YAW_RATE] = 1.0
+        h[1, Offset.AY] = 1.0
+        rr = np.zeros((2, 2))
+        rr[0, 0] = var_r + YAW_FLOOR**2
+        rr[1, 1] = var_a + AY_FLOOR**2
+        update(x, p, h, np.array([r - x[1], a - x[2]]), rr)
+        return USED_STANDSTILL
+    if not (steady and v - spread[Signal.SPEED] > MIN_SPEED and peak[Signal.AY] < STEADY_AY):
+        return 0
+    # the a_y equation a_y - V r = a_y0 - V b_r: its noise with V's scale error, roll's
+    # gravity and what is left of a transient, dv_y = (b - m a V^2 / (L C_r)) dr
+    lever = abs(p_.lever - p_.lever_speed * v * v)
+    var_ay = (var_a + v * v * var_r + AY_FLOOR**2 + (AY_FLOOR_SLOPE * a) ** 2
+              + (SPEED_SCALE_STD * v * r) ** 2 + (lever * d_r / WINDOW) ** 2)
+    innovation_ay = (a - mean[Signal.SPEED_YAW_RATE]) - (x[2] - v * x[1])
+    if not (peak[Signal.YAW_RATE] < STRAIGHT_YAW_RATE and peak[Signal.AY] < STRAIGHT_AY):
+        h = np.zeros((1, 4))
+        h[0, Offset.YAW_RATE] = -v
+        h[0, Offset.AY] = 1.0
+        update(x, p, h, np.array([innovation_ay]), np.array([[var_ay]]))
+        return USED_STEADY
+    # straight: r = g (steer - delta0) + b_r, g = V / (L + K V^2), averaged over the window
+    gain = mean[Signal.GAIN]
+    den = p_.wheelbase + p_.understeer * v * v
+    model = abs(r) * v * v * p_.understeer_std / den
+    var_yaw = (var_r + gain * gain * var_d + YAW_FLOOR**2 + model * model
+               + (YAW_LAG * d_r / WINDOW) ** 2)
+    h = np.zeros((2, 4))
+    h[0, Offset.STEER] = -gain
+    h[0, Offset.YAW_RATE] = 1.0
+    h[1, Offset.YAW_RATE] = -v
+    h[1, Offset.AY] = 1.0
+    rr = np.zeros((2, 2))
+    rr[0, 0] = var_yaw
+    rr[1, 1] = var_ay
+    rr[0, 1] = rr[1, 0] = -v * var_r  # both read the same mean yaw rate
+    innovation = np.array([r - (mean[Signal.GAIN_STEER] - gain * x[0] + x[1]), innovation_ay])
+    update(x, p, h, innovation, rr)
+    return USED_STRAIGHT | USED_STEADY
 
 
 @kernel
-def _update(x: Array, p: Array, h: Array, innovation: Array, r: Array) -> None:
-    """Kalman update of ``x``, ``p`` in place with one or two measurements: rows of ``h``
-    (m x 4), ``innovation`` (m), noise covariance ``r`` (m x m), Joseph form."""
-    m = innovation.shape[0]
-    ph = _mul_t(p, h)  # p symmetric: p @ h.T
-    s = _mul_t(h, ph.T.copy()) + r
-    s_inv = np.zeros((m, m))
-    if m == 1:
-        s_inv[0, 0] = 1.0 / s[0, 0]
-    else:
-        det = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]
-        s_inv[0, 0], s_inv[1, 1] = s[1, 1] / det, s[0, 0] / det
-        s_inv[0, 1], s_inv[1, 0] = -s[0, 1] / det, -s[1, 0] / det
-    gain = _mul_t(ph, s_inv)  # s_inv symmetric
-    for i in range(4):
-        for k in range(m):
-            x[i] += gain[i, k] * innovation[k]
-    a = np.eye(4) - _mul_t(gain, h.T.copy())
-    keep = _mul_t(_mul_t(a, p), a)
-    noise = _mul_t(_mul_t(gain, r), gain)
-    p[:, :] = keep + noise
+def _heading_update(x: Array, p: Array, clock: Array, fix_t: float, fix_psi: float,
+                    fix_integral: float, p_: OffsetParams) -> int:
+    """A new heading fix (module docstring): ``x``, ``p`` and ``clock`` updated in place; the
+    bits taken."""
+    used = 0
+    z = fix_psi - fix_integral
+    r_var = p_.heading_std**2
+    if clock[Carry.HEADING_ON] > 0.5:
+        gap = fix_t - clock[Carry.LAST_FIX_T]
+        turned = fix_integral - clock[Carry.LAST_INTEGRAL]
+        # s' = s - b_r gap, Q the gyro's integrated white noise and scale error
+        x[Offset.HEADING] -= x[Offset.YAW_RATE] * gap
+        f = np.eye(4)
+        f[Offset.HEADING, Offset.YAW_RATE] = -gap
+        p[:, :] = mul_t(mul_t(f, p), f)
+        p[Offset.HEADING, Offset.HEADING] += (p_.gyro_std**2 * p_.dt * gap
+                                              + (GYRO_SCALE_STD * turned) ** 2)
+        innovation = (z - x[Offset.HEADING] + math.pi) % (2.0 * math.pi) - math.pi
+        s_var = p[Offset.HEADING, Offset.HEADING] + r_var
+        if abs(innovation) <= HEADING_GATE * math.sqrt(s_var):
+            h = np.zeros((1, 4))
+            h[0, Offset.HEADING] = 1.0
+            update(x, p, h, np.array([innovation]), np.array([[r_var]]))
+            used = USED_HEADING
+        else:
+            clock[Carry.HEADING_ON] = 0.0
+    if clock[Carry.HEADING_ON] < 0.5:  # (re)start s at this fix, uncorrelated with the offsets
+        x[Offset.HEADING] = z
+        p[Offset.HEADING, :] = 0.0
+        p[:, Offset.HEADING] = 0.0
+        p[Offset.HEADING, Offset.HEADING] = r_var
+        clock[Carry.HEADING_ON] = 1.0
+    clock[Carry.LAST_FIX_T], clock[Carry.LAST_INTEGRAL] = fix_t, fix_integral
+    return used
 
 
 @kernel
-def _bound(p: Array, prior_var: Array) -> None:
-    """No offset's variance beyond its prior's: row and column scaled (stays PSD)."""
-    for i in range(N_OFFSETS):
-        if p[i, i] > prior_var[i]:
-            f = math.sqrt(prior_var[i] / p[i, i])
-            p[i, :] *= f
-            p[:, i] *= f
-
-
-@kernel
-def _distance(x: Array, p: Array) -> float:
-    """x' P^-1 x over the three offsets (one held at 0 with no variance left out), by the
-    3 x 3 adjugate."""
-    a = np.empty((3, 3))
-    for i in range(3):
-        for k in range(3):
-            a[i, k] = p[i, k]
-        if a[i, i] <= 0.0:  # not learned: x_i = 0, row and column 0
-            a[i, i] = 1.0
-    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
-    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
-    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
-    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
-    inv = np.empty((3, 3))
-    inv[0, 0], inv[0, 1], inv[0, 2] = c00, a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2], \
-        a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
-    inv[1, 0], inv[1, 1], inv[1, 2] = c01, a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0], \
-        a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
-    inv[2, 0], inv[2, 1], inv[2, 2] = c02, a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1], \
-        a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    out = 0.0
-    for i in range(3):
-        for k in range(3):
-            out += x[i] * inv[i, k] * x[k]
-    return out / det
-
-
-@kernel
-def _learn(t: Array, mean: Array, spread: Array, peak: Array, usable: BoolArray,
-           fix_t: Array, fix_psi: Array, fix_integral: Array, fix_new: BoolArray,
-           prior_std: Array, walk_var: Array, limit: Array, p_: OffsetParams
-           ) -> tuple[Array, Array, Array, NDArray[np.int64], NDArray[np.int64]]:
-    """The learner over the windows (module docstring): per window the offsets and their std
-    after it, the offsets' squared Mahalanobis distance from 0 (:func:`_distance`), the bits of
-    the pseudo-measurements it took, and -1 or, once stopped, the offset that left its
-    range."""
+def _learn(x_in: Array, p_in: Array, clock_in: Array, t: Array, mean: Array, spread: Array,
+           peak: Array, usable: BoolArray, fix_t: Array, fix_psi: Array, fix_integral: Array,
+           fix_new: BoolArray, prior_std: Array, walk_var: Array, limit: Array,
+           p_: OffsetParams) -> tuple[Array, Array, Array, NDArray[np.int64], NDArray[np.int64],
+                                      Array, Array, Array]:
+    """The learner over the windows (module docstring), from the carry (x, P, clock) of the
+    windows before: per window the offsets and their std after it, the offsets' squared
+    Mahalanobis distance from 0 (:func:`~.offset_kalman.distance_from_zero`), the bits of the
+    pseudo-measurements it took, and -1 or, once stopped, the offset that left its range;
+    then the carry after the last window."""
     count = t.shape[0]
     values = np.zeros((count, N_OFFSETS))
     stds = np.zeros((count, N_OFFSETS))
     used = np.zeros(count, dtype=np.int64)
     stopped = np.full(count, -1, dtype=np.int64)
     distance = np.zeros(count)
-    x = np.zeros(4)
-    p = np.zeros((4, 4))
+    x, p, clock = x_in.copy(), p_in.copy(), clock_in.copy()
     prior_var = prior_std**2
-    for i in range(N_OFFSETS):
-        p[i, i] = prior_var[i]
-    heading_on = False
-    last_t, last_fix_t, last_integral = t[0] if count else 0.0, 0.0, 0.0
-    refused = -1
-    m_sub = float(p_.sub_samples)
-    m_win = m_sub * SUB_WINDOWS
     for j in range(count):
-        if refused >= 0:
-            values[j] = x[:N_OFFSETS]
-            stds[j] = np.sqrt(np.diag(p)[:N_OFFSETS])
-            stopped[j] = refused
-            continue
-        step = t[j] - last_t
-        last_t = t[j]
-        for i in range(N_OFFSETS):
-            p[i, i] += walk_var[i] * step
-        v, r, a = mean[j, Signal.SPEED], mean[j, Signal.YAW_RATE], mean[j, Signal.AY]
-        d_r = spread[j, Signal.YAW_RATE]
-        root = math.sqrt(m_sub)
-        steady = (usable[j]
-                  and spread[j, Signal.STEER] <= STEADY_STEER + 4.0 * p_.steer_std / root
-                  and d_r <= STEADY_YAW_RATE + 4.0 * p_.gyro_std / root
-                  and spread[j, Signal.AY] <= STEADY_AY_SPREAD + 4.0 * p_.accel_std / root)
-        var_r = p_.gyro_std**2 / m_win
-        var_d = p_.steer_std**2 / m_win
-        var_a = p_.accel_std**2 / m_win
-        if steady and peak[j, Signal.SPEED] < STANDSTILL_SPEED:
-            h = np.zeros((2, 4))
-            h[0, Offset.YAW_RATE] = 1.0
-            h[1, Offset.AY] = 1.0
-            rr = np.zeros((2, 2))
-            rr[0, 0] = var_r + YAW_FLOOR**2
-            rr[1, 1] = var_a + AY_FLOOR**2
-            _update(x, p, h, np.array([r - x[1], a - x[2]]), rr)
-            used[j] |= USED_STANDSTILL
-        elif (steady and v - spread[j, Signal.SPEED] > MIN_SPEED
-              and peak[j, Signal.AY] < STEADY_AY):
-            straight = (peak[j, Signal.YAW_RATE] < STRAIGHT_YAW_RATE
-                        and peak[j, Signal.AY] < STRAIGHT_AY)
-            # the a_y equation a_y - V r = a_y0 - V b_r: its noise with V's scale error, roll's
-            # gravity and what is left of a transient, dv_y = (b - m a V^2 / (L C_r)) dr
-            lever = abs(p_.lever - p_.lever_speed * v * v)
-            var_ay = (var_a + v * v * var_r + AY_FLOOR**2 + (AY_FLOOR_SLOPE * a) ** 2
-                      + (SPEED_SCALE_STD * v * r) ** 2 + (lever * d_r / WINDOW) ** 2)
-            innovation_ay = (a - mean[j, Signal.SPEED_YAW_RATE]) - (x[2] - v * x[1])
-            if straight:
-                # r = g (steer - delta0) + b_r, g = V / (L + K V^2), averaged over the window
-                gain = mean[j, Signal.GAIN]
-                den = p_.wheelbase + p_.understeer * v * v
-                model = abs(r) * v * v * p_.understeer_std / den
-                var_yaw = (var_r + gain * gain * var_d + YAW_FLOOR**2 + model * model
-                           + (YAW_LAG * d_r / WINDOW) ** 2)
-                h = np.zeros((2, 4))
-                h[0, Offset.STEER] = -gain
-                h[0, Offset.YAW_RATE] = 1.0
-                h[1, Offset.YAW_RATE] = -v
-                h[1, Offset.AY] = 1.0
-                rr = np.zeros((2, 2))
-                rr[0, 0] = var_yaw
-                rr[1, 1] = var_ay
-                rr[0, 1] = rr[1, 0] = -v * var_r  # both read the same mean yaw rate
-                innovation = np.array([r - (mean[j, Signal.GAIN_STEER] - gain * x[0] + x[1]),
-                                       innovation_ay])
-                _update(x, p, h, innovation, rr)
-                used[j] |= USED_STRAIGHT | USED_STEADY
-            else:
-                h = np.zeros((1, 4))
-                h[0, Offset.YAW_RATE] = -v
-                h[0, Offset.AY] = 1.0
-                _update(x, p, h, np.array([innovation_ay]), np.array([[var_ay]]))
-                used[j] |= USED_STEADY
-        if fix_new[j]:
-            z = fix_psi[j] - fix_integral[j]
-            r_var = p_.heading_std**2
-            if heading_on:
-                gap = fix_t[j] - last_fix_t
-                turned = fix_integral[j] - last_integral
-                # s' = s - b_r gap, Q the gyro's integrated white noise and scale error
-                x[Offset.HEADING] -= x[Offset.YAW_RATE] * gap
-                f = np.eye(4)
-                f[Offset.HEADING, Offset.YAW_RATE] = -gap
-                p[:, :] = _mul_t(_mul_t(f, p), f)
-                p[Offset.HEADING, Offset.HEADING] += (p_.gyro_std**2 * p_.dt * gap
-                                                      + (GYRO_SCALE_STD * turned) ** 2)
-                innovation = (z - x[Offset.HEADING] + math.pi) % (2.0 * math.pi) - math.pi
-                s_var = p[Offset.HEADING, Offset.HEADING] + r_var
-                if abs(innovation) <= HEADING_GATE * math.sqrt(s_var):
-                    h = np.zeros((1, 4))
-                    h[0, Offset.HEADING] = 1.0
-                    _update(x, p, h, np.array([innovation]), np.array([[r_var]]))
-                    used[j] |= USED_HEADING
-                else:
-                    heading_on = False
-            if not heading_on:  # (re)start s at this fix, uncorrelated with the offsets
-                x[Offset.HEADING] = z
-                p[Offset.HEADING, :] = 0.0
-                p[:, Offset.HEADING] = 0.0
-                p[Offset.HEADING, Offset.HEADING] = r_var
-                heading_on = True
-            last_fix_t, last_integral = fix_t[j], fix_integral[j]
-        _bound(p, prior_var)
-        for i in range(N_OFFSETS):
-            if abs(x[i]) > limit[i]:
-                refused = i
+        refused = int(clock[Carry.REFUSED])
+        if refused < 0:
+            last_t = clock[Carry.LAST_T]
+            step = 0.0 if math.isnan(last_t) else t[j] - last_t
+            clock[Carry.LAST_T] = t[j]
+            for i in range(N_OFFSETS):
+                p[i, i] += walk_var[i] * step
+            used[j] = _drive_update(x, p, mean[j], spread[j], peak[j], usable[j], p_)
+            if fix_new[j]:
+                used[j] |= _heading_update(x, p, clock, fix_t[j], fix_psi[j], fix_integral[j],
+                                           p_)
+            bound(p, prior_var)
+            for i in range(N_OFFSETS):
+                if abs(x[i]) > limit[i]:
+                    refused = i
+            clock[Carry.REFUSED] = refused
+            distance[j] = distance_from_zero(x, p)
         values[j] = x[:N_OFFSETS]
         stds[j] = np.sqrt(np.diag(p)[:N_OFFSETS])
         stopped[j] = refused
-        distance[j] = _distance(x, p)
-    return values, stds, distance, used, stopped
+    return values, stds, distance, used, stopped, x, p, clock
+
+
+class _Learned(NamedTuple):
+    """The learner's outputs per window (:func:`_learn`), with what is applied after each."""
+
+    value: Array
+    std: Array
+    distance: Array
+    used: NDArray[np.int64]
+    stopped: NDArray[np.int64]
+    applied: Array
+
+
+def _run(w: Windows, carry: LearnerCarry, learned: tuple[bool, bool, bool],
+         params: OffsetParams) -> tuple[_Learned, LearnerCarry]:
+    """:func:`_learn` over windows ``w`` from ``carry``, and what is applied after each
+    window: where the offsets are jointly away from 0, those the log determines (module
+    docstring)."""
+    walk = np.array([q if on else 0.0 for q, on in zip(WALK_VAR, learned, strict=True)])
+    values, stds, distance, used, stopped, x, p, clock = _learn(
+        carry.x, carry.p, carry.clock, w.t, w.mean, w.spread, w.peak, w.usable, w.fix_t,
+        w.fix_psi, w.fix_integral, w.fix_new, _prior(learned), walk, np.array(LIMIT), params)
+    found = (distance > CHI2_99[sum(learned) - 1]) & (stopped < 0)
+    sure = stds < DETERMINED * np.array(PRIOR_STD)[None, :]
+    applied = np.where(found[:, None] & sure & np.array(learned)[None, :], values, 0.0)
+    return (_Learned(values, stds, distance, used, stopped, applied),
+            LearnerCarry(x, p, clock))
+
+
+def _counts(used: NDArray[np.int64]) -> dict[str, int]:
+    """The windows each pseudo-measurement took."""
+    return {name: int(np.count_nonzero(used & bit)) for name, bit in (
+        ("straight", USED_STRAIGHT), ("steady", USED_STEADY), ("standstill", USED_STANDSTILL),
+        ("heading", USED_HEADING))}
 
 
 @dataclass(frozen=True, slots=True)
@@ -482,33 +428,67 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
         The offsets to learn; one not learned is held at 0 with no uncertainty (a sensors file
         gives it: it is removed already).
     """
-    w = windows(t, speed, steer, yaw_rate, ay, usable, heading, heading_fresh, params)
-    prior = np.array([s if on else 0.0 for s, on in zip(PRIOR_STD, learned, strict=True)])
-    walk = np.array([q if on else 0.0 for q, on in zip(WALK_VAR, learned, strict=True)])
-    limit = np.array(LIMIT)
-    values, stds, distance, used, stopped = _learn(w.t, w.mean, w.spread, w.peak, w.usable, w.fix_t,
-                                                   w.fix_psi, w.fix_integral, w.fix_new,
-                                                   prior, walk, limit, params)
-    n = len(t)
-    # window j's result holds from its last sample to the next window's last sample
-    at = np.searchsorted(w.end, np.arange(n), side="right") - 1
-    first = at < 0
+    w, _ = windows(t, speed, steer, yaw_rate, ay, usable, heading, heading_fresh, params)
+    out, _ = _run(w, initial_carry(learned), learned, params)
+    # window j's result holds from its last sample to the next window's last sample; before
+    # the first window ends, the prior and nothing applied
+    at = np.searchsorted(w.end, np.arange(len(t)), side="right") - 1
+    first = (at < 0)[:, None]
     at = np.maximum(at, 0)
+    prior = _prior(learned)
     if len(w.end):
-        value = np.where(first[:, None], 0.0, values[at])
-        std = np.where(first[:, None], prior[None, :], stds[at])
-        halted = np.where(first, -1, stopped[at])
-        far = np.where(first, 0.0, distance[at])
+        value = np.where(first, 0.0, out.value[at])
+        std = np.where(first, prior[None, :], out.std[at])
+        far = np.where(first[:, 0], 0.0, out.distance[at])
+        applied = np.where(first, 0.0, out.applied[at])
     else:
-        value, std = np.zeros((n, 3)), np.broadcast_to(prior, (n, 3)).copy()
-        halted, far = np.full(n, -1), np.zeros(n)
-    # where they are jointly away from 0, those the log determines (module docstring)
-    found = (far > CHI2_99[sum(learned) - 1]) & (halted < 0)
-    sure = std < DETERMINED * np.array(PRIOR_STD)[None, :]
-    applied = np.where(found[:, None] & sure & np.array(learned)[None, :], value, 0.0)
-    stop = int(stopped[-1]) if len(stopped) else -1
-    stop_at = float(w.t[np.argmax(stopped >= 0)]) if stop >= 0 else math.nan
-    counts = {name: int(np.count_nonzero(used & bit)) for name, bit in (
-        ("straight", USED_STRAIGHT), ("steady", USED_STEADY), ("standstill", USED_STANDSTILL),
-        ("heading", USED_HEADING))}
-    return LearnedOffsets(value, std, far, applied, learned, stop, stop_at, counts)
+        value, applied = np.zeros((len(t), 3)), np.zeros((len(t), 3))
+        std, far = np.broadcast_to(prior, (len(t), 3)).copy(), np.zeros(len(t))
+    stop = int(out.stopped[-1]) if len(out.stopped) else -1
+    stop_at = float(w.t[np.argmax(out.stopped >= 0)]) if stop >= 0 else math.nan
+    return LearnedOffsets(value, std, far, applied, learned, stop, stop_at, _counts(out.used))
+
+
+class OffsetStream:
+    """The learner sample by sample (the live path, :class:`sideslip.OnlineEstimator`): the
+    windows and kernel of :func:`learn_offsets`, each window learned as its last sample
+    arrives, with the carry of the windows before. After each :meth:`push`, ``value``,
+    ``std`` and ``applied`` (3, :data:`OFFSETS` order) are what :func:`learn_offsets` gives
+    that sample of the whole log.
+
+    Parameters
+    ----------
+    params : OffsetParams
+        From :func:`offset_params` (``dt`` the step interval).
+    learned : tuple of 3 bool
+        As for :func:`learn_offsets`.
+    """
+
+    def __init__(self, params: OffsetParams,
+                 learned: tuple[bool, bool, bool] = (True, True, True)) -> None:
+        self.params, self.learned = params, learned
+        self._size = window_size(params)
+        self._rows: list[tuple[float, ...]] = []
+        self._carry = initial_carry(learned)
+        self._before: WindowCarry | None = None
+        self.value, self.applied = np.zeros(N_OFFSETS), np.zeros(N_OFFSETS)
+        self.std = _prior(learned)
+        self.stopped = -1
+        self.windows_used = _counts(np.zeros(0, dtype=np.int64))
+
+    def push(self, t: float, speed: float, steer: float, yaw_rate: float, ay: float,
+             usable: bool, heading: float = math.nan, heading_fresh: bool = False) -> None:
+        """Take one sample (the arguments of :func:`learn_offsets` at one time; a heading of
+        NaN: none)."""
+        self._rows.append((t, speed, steer, yaw_rate, ay, float(usable), heading,
+                           float(heading_fresh)))
+        if len(self._rows) < self._size:
+            return
+        t_, v, d, r, a, ok, psi, fresh = np.array(self._rows).T
+        self._rows.clear()
+        w, self._before = windows(t_, v, d, r, a, ok > 0.5, psi, fresh > 0.5, self.params,
+                                  self._before)
+        out, self._carry = _run(w, self._carry, self.learned, self.params)
+        self.value, self.std, self.applied = out.value[-1], out.std[-1], out.applied[-1]
+        self.stopped = int(out.stopped[-1])
+        self.windows_used = {k: n + _counts(out.used)[k] for k, n in self.windows_used.items()}
