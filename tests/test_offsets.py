@@ -20,11 +20,13 @@ from sideslip.estimators.offsets import (
     LIMIT,
     PRIOR_STD,
     Offset,
+    OffsetStream,
     learn_offsets,
     offset_params,
 )
 from sideslip.params import NoiseSpec, load_vehicle
 from sideslip.params.sensors import Sensors
+from sideslip.recording import Recording
 
 PUNTO = load_vehicle("punto")
 RATE = 100.0
@@ -126,7 +128,7 @@ def test_no_excitation_leaves_the_prior_and_says_so() -> None:
     np.testing.assert_allclose(found.std[-1], PRIOR_STD)
     from sideslip.learned_offsets import note
 
-    assert note(found, t).count("std 100% of its prior's") == 3
+    assert note(found).count("std 100% of its prior's") == 3
 
 
 def test_an_offset_beyond_its_range_is_refused() -> None:
@@ -138,7 +140,7 @@ def test_an_offset_beyond_its_range_is_refused() -> None:
     assert (found.applied[t >= found.stopped_at] == 0.0).all()
     from sideslip.learned_offsets import note
 
-    text = note(found, t)
+    text = note(found)
     assert "refused" in text and "validity range" in text
 
 
@@ -156,6 +158,49 @@ def test_simulator_offset_is_learned(maneuver: str, field: str, value: float,
     assert abs(learned - value) <= 3.0 * std
     assert std < value / 3.0  # determined, not the prior
     assert est.metadata["offsets"][name]["determined_from"] < rec.duration
+
+
+def test_the_stream_equals_the_whole_log_sample_by_sample() -> None:
+    # the live path's learner: one sample at a time, each window learned from the carry of the
+    # ones before, gives every sample what the whole-log call gives it (the same kernel and
+    # floats), with a heading (fixes at 10 Hz, one fix jumping 40 deg) and unusable samples
+    t, speed, steer, yaw_rate, ay = _drive([(10.0, 20.0), (0.0, 5.0), (30.0, 20.0)],
+                                           math.radians(0.6), math.radians(-0.4), 0.1)
+    usable = np.ones(t.size, bool)
+    usable[1230:1260] = False
+    fix = np.arange(t.size) % 10 == 0
+    heading = np.zeros(t.size)  # driving straight north: the fixes read 0
+    heading[3000:] = math.radians(40.0)
+    whole = learn_offsets(t, speed, steer, yaw_rate, ay, usable, heading, fix, PARAMS)
+    stream = OffsetStream(PARAMS)
+    got = np.empty((3, t.size, 3))
+    for k in range(t.size):
+        stream.push(t[k], speed[k], steer[k], yaw_rate[k], ay[k], bool(usable[k]), heading[k],
+                    bool(fix[k]))
+        got[:, k] = stream.value, stream.std, stream.applied
+    assert whole.windows_used["heading"] > 0 and whole.applied[-1].all()
+    np.testing.assert_array_equal(got[0], whole.value)
+    np.testing.assert_array_equal(got[1], whole.std)
+    np.testing.assert_array_equal(got[2], whole.applied)
+    assert stream.windows_used == whole.windows_used
+
+
+@pytest.mark.parametrize(("gap", "windows"), [(0.0, 30), (0.5, 30), (0.51, 0), (1.0, 0)])
+def test_a_sample_is_usable_as_the_filters_take_it(gap: float, windows: int) -> None:
+    # one implementation of which samples measure (estimators.filter_io.availability: a gap
+    # above 0.5 masks every output): a window with one sample whose gap channel is `gap`
+    from sideslip.learned_offsets import learn
+
+    t, speed, steer, yaw_rate, ay = _drive([(15.0, 30.0)], math.radians(0.6), 0.0, 0.0)
+    flag = np.zeros(t.size)
+    flag[50::100] = gap  # one sample of every window
+    rec = Recording(t, {"steer": steer, "yaw_rate": yaw_rate, "ax": np.zeros(t.size),
+                        "ay": ay, "vx": speed, "gap": flag})
+    found = learn(rec, PUNTO, NOISE, speed, None)
+    assert found is not None and found.windows_used["steady"] == windows
+    # a NaN gap cannot reach the learner: a recording refuses non-finite values
+    with pytest.raises(SideslipError, match="channel 'gap' has 1 non-finite"):
+        Recording(t, {"steer": steer, "gap": np.where(t == 0.0, np.nan, 0.0)})
 
 
 def _beta_rmse(rec: sideslip.Recording, **kwargs: object) -> float:

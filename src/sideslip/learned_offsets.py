@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sideslip.errors import SideslipError
+from sideslip.estimators.filter_io import availability
 from sideslip.estimators.gnss import pose_track
 from sideslip.estimators.offsets import (
     DETERMINED,
@@ -25,6 +26,7 @@ from sideslip.estimators.offsets import (
     learn_offsets,
     offset_params,
 )
+from sideslip.estimators.state import Output
 from sideslip.methods import OFFSET_MODES
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.sensors import Sensors
@@ -47,15 +49,11 @@ def check_mode(offsets: str) -> str:
     return offsets
 
 
-def _usable(recording: Recording) -> NDArray[np.bool_]:
-    """The samples whose steer, yaw rate, a_y and speed are all there (no gap, not masked)."""
-    ok = np.ones(len(recording), dtype=bool)
-    for name in ("avail_yaw_rate", "avail_vx", "avail_ay"):
-        if name in recording:
-            ok &= np.asarray(recording[name]) > 0.5
-    if "gap" in recording:
-        ok &= np.asarray(recording["gap"]) < 0.5
-    return ok
+def usable(recording: Recording) -> NDArray[np.bool_]:
+    """The samples whose yaw rate, speed and a_y the filters take as measured
+    (:func:`~sideslip.estimators.filter_io.availability`; steer's loss is a ``gap``, which
+    masks them all)."""
+    return availability(recording)[:, [Output.YAW_RATE, Output.VX, Output.AY]].all(axis=1)
 
 
 def learn(recording: Recording, vehicle: VehicleParams, noise: NoiseSpec, speed: Array,
@@ -71,7 +69,7 @@ def learn(recording: Recording, vehicle: VehicleParams, noise: NoiseSpec, speed:
     track = pose_track(recording)
     return learn_offsets(t, speed, np.asarray(recording["steer"]),
                          np.asarray(recording["yaw_rate"]), np.asarray(recording["ay"]),
-                         _usable(recording), None if track is None else track.heading,
+                         usable(recording), None if track is None else track.heading,
                          None if track is None else track.heading_fresh,
                          offset_params(vehicle, noise, dt),
                          (wanted[0], wanted[1], wanted[2]))
@@ -84,7 +82,7 @@ def remove(recording: Recording, found: LearnedOffsets) -> Recording:
     return recording.with_channels(changed) if changed else recording
 
 
-def note(found: LearnedOffsets, t: Array) -> str:
+def note(found: LearnedOffsets) -> str:
     """One line: each offset's final estimate, its 2-sigma band, its std against the prior's
     (near 100 %: the log did not determine it, and the estimate stays near 0) and whether it
     is applied at the end, or where it left its validity range."""
@@ -127,6 +125,6 @@ def metadata(found: LearnedOffsets, t: Array) -> dict[str, Any]:
         per[name] = {"value": float(found.value[-1, i]), "std": float(found.std[-1, i]),
                      "unit": unit, "learned": found.learned[i],
                      "determined_from": float(t[sure[0]]) if sure.size else None}
-    return {"mode": "online", **per, "note": note(found, t), "windows_used": found.windows_used,
+    return {"mode": "online", **per, "note": note(found), "windows_used": found.windows_used,
             "stopped": OFFSETS[found.stopped][0] if found.stopped >= 0 else None,
             "stopped_at": found.stopped_at if found.stopped >= 0 else None}
