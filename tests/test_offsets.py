@@ -15,12 +15,12 @@ from cli_runner import cli_runner
 from sideslip.cli import app
 from sideslip.errors import SideslipError
 from sideslip.estimators.baselines import understeer_gradient
+from sideslip.estimators.offset_stream import OffsetStream
 from sideslip.estimators.offsets import (
     CHI2_99,
     LIMIT,
     PRIOR_STD,
     Offset,
-    OffsetStream,
     learn_offsets,
     offset_params,
 )

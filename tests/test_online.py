@@ -3,12 +3,13 @@ fault of its module docstring (late, duplicate, out of order, a silent channel, 
 
 The references are sideslip.estimate on the same samples (a canonical recording, or the
 resampler's grid of multi-rate signals, sideslip.io.resample), with the noise given to both,
-since a live estimator cannot measure the log's noise ahead of time, and without the online
-offsets, which the live estimator does not learn (docs/offsets.md).
+since a live estimator cannot measure the log's noise ahead of time; both learn the offsets
+online (the default, docs/offsets.md).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import doctest
 import math
 
@@ -20,6 +21,7 @@ import sideslip.online
 from sideslip import NoiseSpec, SideslipError
 from sideslip.estimates import Estimates
 from sideslip.io.resample import Signal, resample
+from sideslip.learned_offsets import note
 from sideslip.online import STALE, OnlineEstimator
 from sideslip.params.sensors import Sensors
 from sideslip.recording import Recording
@@ -56,7 +58,7 @@ def assert_equal_estimates(got: Estimates, want: Estimates, tol: float = 1e-9) -
 @pytest.mark.parametrize("method", ["ekf", "ukf", "robust"])
 def test_equals_the_batch_estimate_on_the_same_samples(run, method):
     got, est = online(run, SENSORS + POSE, method=method)
-    want = sideslip.estimate(run, method=method, noise=NOISE, offsets="off")
+    want = sideslip.estimate(run, method=method, noise=NOISE)
     assert_equal_estimates(got, want)
     # the vehicle recorded as the batch estimates record it: evaluate finds it
     assert got.metadata["vehicle_params"] == want.metadata["vehicle_params"]
@@ -70,8 +72,7 @@ def test_equals_the_batch_estimate_on_the_same_samples(run, method):
 def test_robust_without_pose_equals_the_batch_estimate(run):
     got, _ = online(run, SENSORS, method="robust")
     channels = {n: run[n] for n in SENSORS}
-    want = sideslip.estimate(Recording(run.t, channels), method="robust", noise=NOISE,
-                             offsets="off")
+    want = sideslip.estimate(Recording(run.t, channels), method="robust", noise=NOISE)
     assert_equal_estimates(got, want)
     assert not got.metadata["gnss"]
 
@@ -101,8 +102,7 @@ def test_multirate_channels_equal_the_resampled_batch_estimate(run):
     rng = np.random.default_rng(0)
     signals = multirate_signals(run, rng)
     grid = resample(signals, rate=100.0, max_gap=0.1, required=SENSORS, where="test")
-    want = sideslip.estimate(Recording(grid.t, grid.channels), method="ekf", noise=NOISE,
-                             offsets="off")
+    want = sideslip.estimate(Recording(grid.t, grid.channels), method="ekf", noise=NOISE)
     arrivals = [(float(t), s.name, float(v))
                 for s in signals for t, v in zip(s.t, s.values, strict=True)]
     arrival_time = np.array([a[0] for a in arrivals]) + rng.uniform(0, 0.005, len(arrivals))
@@ -193,7 +193,7 @@ def test_a_clock_jump_restarts_the_run_without_a_flood_of_steps(run):
     assert out.valid[after][0] == 0 and out.valid[after][-100:].all()
     part = run.t >= 4.0
     alone = sideslip.estimate(Recording(run.t[part] + jump, {n: run[n][part] for n in SENSORS}),
-                              method="ekf", noise=NOISE, offsets="off")
+                              method="ekf", noise=NOISE)
     np.testing.assert_allclose(out["beta"][after], alone["beta"], rtol=0, atol=1e-9)
 
 
@@ -216,8 +216,55 @@ def test_sensor_offsets_are_removed_as_estimate_removes_them(run):
     channels = {n: biased[n] for n in SENSORS}
     with pytest.warns(UserWarning, match="offsets of sensors removed"):
         want = sideslip.estimate(Recording(run.t, channels), method="ekf", noise=NOISE,
-                                 offsets="off", sensors=sensors)
+                                 sensors=sensors)
     assert_equal_estimates(got, want)
+
+
+@pytest.fixture(scope="module")
+def steer_offset_run() -> Recording:
+    """tests/test_offsets.py's steer-offset cell: paper-sine with a 0.5 deg steer offset."""
+    return sideslip.simulate("paper-sine", seed=3,
+                             noise=dataclasses.replace(NoiseSpec(), steer_bias=math.radians(0.5)))
+
+
+@pytest.mark.parametrize("names", [SENSORS, SENSORS + POSE])
+def test_the_offsets_are_learned_as_the_batch_learns_them(steer_offset_run, names):
+    """The live path learns the offsets with the batch's kernel, window by window as the
+    samples arrive: the same rows, offset columns included, to 1e-9 (the grid's times,
+    t0 + k / rate, differ from the log's in their last bits), the learned steer offset
+    applied; off, none learned, as the batch's off."""
+    got, est = online(steer_offset_run, names, method="ekf")
+    want = sideslip.estimate(steer_offset_run.select(names), method="ekf", noise=NOISE)
+    assert_equal_estimates(got, want)
+    assert set(got.columns) >= {"steer_offset", "steer_offset_std", "yaw_rate_bias",
+                                "yaw_rate_bias_std", "ay_offset", "ay_offset_std"}
+    truth = math.radians(0.5)
+    assert abs(got["steer_offset"][-1] - truth) < 3.0 * got["steer_offset_std"][-1]
+    found = est.offsets
+    assert found is not None and found.applied[-1, 0] == got["steer_offset"][-1]
+    assert note(found) == want.metadata["offsets"]["note"]
+    assert got.metadata["offsets"] == {"mode": "online"}
+    off, est_off = online(steer_offset_run, names, method="ekf", offsets="off")
+    assert "steer_offset" not in off.columns and est_off.offsets is None
+    assert off.metadata["offsets"] == {"mode": "off"}
+    assert_equal_estimates(off, sideslip.estimate(steer_offset_run.select(names), method="ekf",
+                                                  noise=NOISE, offsets="off"))
+    # the offset learned is what takes beta back: off, the 0.5 deg steer offset costs beta
+    assert (sideslip.evaluate(got, steer_offset_run).values["beta_rmse_deg"]
+            < sideslip.evaluate(off, steer_offset_run).values["beta_rmse_deg"])
+
+
+def test_a_sensors_file_offset_is_not_learned_live(steer_offset_run):
+    """An offset a sensors file gives wins (0 included), as in the batch: not learned, its
+    column 0; the others still are."""
+    sensors = Sensors(steer_bias=math.radians(0.5))
+    got, est = online(steer_offset_run, SENSORS, method="ekf", sensors=sensors)
+    with pytest.warns(UserWarning, match="offsets of sensors removed"):
+        want = sideslip.estimate(steer_offset_run.select(SENSORS), method="ekf", noise=NOISE,
+                                 sensors=sensors)
+    assert_equal_estimates(got, want)
+    assert (got["steer_offset"] == 0.0).all() and est.offsets is not None
+    assert est.offsets.learned == (False, True, True)
 
 
 @pytest.mark.parametrize("ratio", [15.0, [[5.0, 18.0], [30.0, 14.0]]])
@@ -229,7 +276,7 @@ def test_a_steering_wheel_angle_with_its_ratio_equals_the_batch_estimate(run, ra
     rec = Recording(run.t, channels, metadata={"steering_ratio": ratio})
     got, _ = online(rec, tuple(channels), method="ekf", steering_ratio=ratio)
     with pytest.warns(UserWarning, match="road-wheel angle from steering_wheel"):
-        want = sideslip.estimate(rec, method="ekf", noise=NOISE, offsets="off")
+        want = sideslip.estimate(rec, method="ekf", noise=NOISE)
     assert_equal_estimates(got, want)
 
 

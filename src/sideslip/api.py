@@ -434,7 +434,7 @@ class _Job:
             beta_k, ok = self.kinematic
             columns.update({"beta_kinematic": beta_k[sl], "beta_kinematic_valid": ok[sl]})
         if self.offsets is not None:
-            columns.update(offset_columns(self.offsets, sl))
+            columns.update(offset_columns(self.offsets.value[sl], self.offsets.std[sl]))
         if columns:
             est = est.with_columns(columns)
         codes = {**est.metadata.get("reason_codes", {}),

@@ -9,6 +9,7 @@ not give (a given value always wins, 0 included); ``"off"`` learns none.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -17,6 +18,7 @@ from numpy.typing import NDArray
 from sideslip.errors import SideslipError
 from sideslip.estimators.filter_io import availability
 from sideslip.estimators.gnss import pose_track
+from sideslip.estimators.offset_stream import OffsetStream
 from sideslip.estimators.offsets import (
     DETERMINED,
     LIMIT,
@@ -53,33 +55,70 @@ def usable(recording: Recording) -> NDArray[np.bool_]:
     """The samples whose yaw rate, speed and a_y the filters take as measured
     (:func:`~sideslip.estimators.filter_io.availability`; steer's loss is a ``gap``, which
     masks them all)."""
-    return availability(recording)[:, [Output.YAW_RATE, Output.VX, Output.AY]].all(axis=1)
+    outputs = availability(recording)[:, [Output.YAW_RATE, Output.VX, Output.AY]]
+    return np.asarray(outputs.all(axis=1))
+
+
+def wanted(sensors: Sensors | None) -> tuple[bool, bool, bool]:
+    """The offsets to learn: those ``sensors`` does not give (a given value always wins)."""
+    given = set(sensors.given_biases) if sensors is not None else set()
+    steer, gyro, accel = (key not in given for key in SENSOR_KEYS)
+    return steer, gyro, accel
+
+
+def inputs(recording: Recording, speed: Array
+           ) -> tuple[Array, Array, Array, Array, Array, NDArray[np.bool_], Array | None,
+                      NDArray[np.bool_] | None]:
+    """The learner's arrays of ``recording`` (the arguments of
+    :func:`~sideslip.estimators.offsets.learn_offsets` but the parameters): t, ``speed``
+    [m/s], steer, yaw rate, a_y, the usable samples and the pose's heading and its fresh fixes
+    (None without a pose)."""
+    track = pose_track(recording)
+    return (np.asarray(recording.t), speed, np.asarray(recording["steer"]),
+            np.asarray(recording["yaw_rate"]), np.asarray(recording["ay"]), usable(recording),
+            None if track is None else track.heading,
+            None if track is None else track.heading_fresh)
 
 
 def learn(recording: Recording, vehicle: VehicleParams, noise: NoiseSpec, speed: Array,
           sensors: Sensors | None) -> LearnedOffsets | None:
     """The learner over ``recording`` (offsets a sensors file gives are not learned); None
     when every offset is given or the log is too short for one window."""
-    given = set(sensors.given_biases) if sensors is not None else set()
-    wanted = tuple(key not in given for key in SENSOR_KEYS)
-    if not any(wanted) or len(recording) < 2:
+    learned = wanted(sensors)
+    if not any(learned) or len(recording) < 2:
         return None
-    t = np.asarray(recording.t)
-    dt = float(np.median(np.diff(t)))
-    track = pose_track(recording)
-    return learn_offsets(t, speed, np.asarray(recording["steer"]),
-                         np.asarray(recording["yaw_rate"]), np.asarray(recording["ay"]),
-                         usable(recording), None if track is None else track.heading,
-                         None if track is None else track.heading_fresh,
-                         offset_params(vehicle, noise, dt),
-                         (wanted[0], wanted[1], wanted[2]))
+    dt = float(np.median(np.diff(recording.t)))
+    return learn_offsets(*inputs(recording, speed), offset_params(vehicle, noise, dt), learned)
+
+
+def stream(vehicle: VehicleParams, noise: NoiseSpec, dt: float, sensors: Sensors | None
+           ) -> OffsetStream | None:
+    """The learner sample by sample at step ``dt`` [s] (the live path); None when every
+    offset is given."""
+    learned = wanted(sensors)
+    return OffsetStream(offset_params(vehicle, noise, dt), learned) if any(learned) else None
+
+
+def push_last(learner: OffsetStream, window: Recording, speed: Array) -> None:
+    """Give ``learner`` the last sample of ``window`` (a live step's samples, ``speed`` its
+    measured speed [m/s]), taken as :func:`learn` takes a log's."""
+    t, v, steer, yaw_rate, ay, ok, heading, fresh = inputs(window, speed)
+    learner.push(float(t[-1]), float(v[-1]), float(steer[-1]), float(yaw_rate[-1]),
+                 float(ay[-1]), bool(ok[-1]), math.nan if heading is None else float(heading[-1]),
+                 False if fresh is None else bool(fresh[-1]))
+
+
+def subtract(channels: Mapping[str, Any], applied: Array) -> dict[str, Any]:
+    """The offset channels of ``channels`` (arrays of a log, or one live sample's floats)
+    with the offsets ``applied`` ([..., 3], :data:`OFFSETS` order) subtracted."""
+    return {channel: channels[channel] - applied[..., i]
+            for i, (_, channel, _) in enumerate(OFFSETS)}
 
 
 def remove(recording: Recording, found: LearnedOffsets) -> Recording:
     """``recording`` with the applied offsets subtracted from their channels."""
-    changed = {channel: np.asarray(recording[channel]) - found.applied[:, i]
-               for i, (_, channel, _) in enumerate(OFFSETS) if found.applied[:, i].any()}
-    return recording.with_channels(changed) if changed else recording
+    return recording.with_channels(subtract(recording.channels, found.applied)) \
+        if found.applied.any() else recording
 
 
 def note(found: LearnedOffsets) -> str:
@@ -104,13 +143,14 @@ def note(found: LearnedOffsets) -> str:
     return "offsets learned online: " + "; ".join(parts)
 
 
-def columns(found: LearnedOffsets, rows: slice) -> dict[str, Array]:
-    """The estimates' columns of samples ``rows``: each offset's estimate and its std after
-    the samples up to each (SI; what is applied: :func:`metadata`, the module docstring)."""
+def columns(value: Array, std: Array) -> dict[str, Array]:
+    """The estimates' columns of the samples whose offsets' estimates and std after the
+    samples up to each are ``value`` and ``std`` ([n, 3], :data:`OFFSETS` order; SI; what is
+    applied: :func:`metadata`, the module docstring)."""
     out: dict[str, Array] = {}
     for i, (name, _, _) in enumerate(OFFSETS):
-        out[name] = found.value[rows, i]
-        out[f"{name}_std"] = found.std[rows, i]
+        out[name] = value[:, i]
+        out[f"{name}_std"] = std[:, i]
     return out
 
 

@@ -53,9 +53,13 @@ import numpy as np
 from sideslip.derived_channels import check_steering_ratio, road_wheel_angle
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
+from sideslip.estimators.filter_io import measured_vx, vx_source
 from sideslip.estimators.filter_policy import Reason
 from sideslip.estimators.guard import guard_start, implausible, measured_for_guard
-from sideslip.methods import DEFAULT_METHOD, REGISTRY
+from sideslip.estimators.offsets import LearnedOffsets
+from sideslip.learned_offsets import check_mode, push_last, stream, subtract
+from sideslip.learned_offsets import columns as offset_columns
+from sideslip.methods import DEFAULT_METHOD, DEFAULT_OFFSETS, REGISTRY
 from sideslip.params.loader import load_vehicle
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.sensors import Sensors, load_sensors
@@ -198,6 +202,11 @@ class OnlineEstimator:
     steering_ratio : float or sequence of (speed, ratio), optional
         For a ``steering_wheel`` channel instead of ``steer``: the ratio, constant or over
         the speed [m/s] (:func:`sideslip.derived_channels.road_wheel_angle`).
+    offsets : {"online", "off"}
+        ``"online"`` (default): the steer offset, yaw-rate bias and a_y offset a sensors file
+        does not give are learned from the samples as they arrive and removed, as
+        :func:`sideslip.estimate` learns them over a log (module docstring, "Offsets"); the
+        rows carry their columns. ``"off"``: only a sensors file's offsets are removed.
 
     Examples
     --------
@@ -213,12 +222,14 @@ class OnlineEstimator:
                  method: str = DEFAULT_METHOD, *, noise: NoiseSpec | None = None,
                  sensors: str | Path | Sensors | None = None, rate: float = 100.0,
                  watchdog: float | Mapping[str, float] = WATCHDOG, clock_jump: float = 1.0,
-                 steering_ratio: float | Sequence[Sequence[float]] | None = None) -> None:
+                 steering_ratio: float | Sequence[Sequence[float]] | None = None,
+                 offsets: str = DEFAULT_OFFSETS) -> None:
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
         if not (math.isfinite(rate) and rate > 0):
             raise SideslipError(f"rate must be a positive number of Hz, got {rate!r}")
         self.method, self.rate = method, float(rate)
+        self.offset_mode = check_mode(offsets)
         self.steering_ratio = None if steering_ratio is None else check_steering_ratio(
             steering_ratio if isinstance(steering_ratio, (int, float)) else
             tuple(tuple(r) for r in steering_ratio), "OnlineEstimator: steering_ratio")
@@ -323,6 +334,16 @@ class OnlineEstimator:
         self._step: Callable[[Recording], Estimates] | None = None
         self._metadata: dict[str, Any] | None = None
         self._guard = guard_start()
+        self._offsets = (stream(self.vehicle, self.noise, 1.0 / self.rate, self.sensors)
+                         if self.offset_mode == "online" else None)
+
+    @property
+    def offsets(self) -> LearnedOffsets | None:
+        """What the run's offsets learner has found after its last step, as a one-row
+        :class:`~sideslip.estimators.offsets.LearnedOffsets` (its ``note``:
+        :func:`sideslip.learned_offsets.note`); None with ``offsets="off"`` or every offset
+        given."""
+        return None if self._offsets is None else self._offsets.so_far()
 
     def _watch(self, name: str) -> float:
         return self._watchdog.get(name, self._watchdog.get("", WATCHDOG))
@@ -401,8 +422,18 @@ class OnlineEstimator:
             n = bisect.bisect_right(fix.t, t + tol)
             row["gnss_fresh"] = float(any(v > 0.5 for v in fix.v[:n]))
             del fix.t[:n], fix.v[:n]
-        now = {**row, **{f: flags.get(f, 1.0 - off) for f, off in _FLAGS.items()}}
-        est = self._run(self._window(t, now))
+        now = self._model_frame(t, {**row, **{f: flags.get(f, 1.0 - off)
+                                               for f, off in _FLAGS.items()}})
+        window = self._window(t, now)
+        learner = self._offsets
+        if learner is not None:  # learned from this sample's window, removed from it
+            push_last(learner, window, measured_vx(window, vx_source(window), self.vehicle))
+            now.update(subtract(now, learner.applied))
+            window = self._window(t, now)
+        est = self._run(window)
+        if learner is not None:
+            est = est.with_columns(offset_columns(learner.value[None, :],
+                                                  learner.std[None, :]))
         self._remember(now)
         self._stepped = t
         self.counts["ticks"] += 1
@@ -411,15 +442,22 @@ class OnlineEstimator:
             est = est.with_columns({"valid": [0.0], "reason": [float(STALE)]})
         return est
 
+    def _model_frame(self, t: float, now: dict[str, float]) -> dict[str, float]:
+        """The sample ``now`` with a sensor description's offsets and gravity removed
+        (:func:`sideslip.sensor_frame.to_model_frame`): each sample once, as it arrives."""
+        if self.sensors is None:
+            return now
+        one = Recording.of_checked([t], {n: [v] for n, v in now.items()}, source="online")
+        model = to_model_frame(one, self.sensors, self.vehicle.gravity)[0]
+        return {n: float(model[n][0]) for n in now}
+
     def _window(self, t: float, now: dict[str, float]) -> Recording:
+        """The step's samples: the one before (as held, :meth:`_remember`) and ``now``."""
         rows = [now] if self._previous is None else [self._previous, now]
         names = [n for n in now if all(n in r for r in rows)]
         times = [t] if self._previous is None else [self._stepped, t]
-        rec = Recording.of_checked(times, {n: [r[n] for r in rows] for n in names},
-                                   source="online")
-        if self.sensors is not None:
-            rec = to_model_frame(rec, self.sensors, self.vehicle.gravity)[0]
-        return rec
+        return Recording.of_checked(times, {n: [r[n] for r in rows] for n in names},
+                                    source="online")
 
     def _run(self, window: Recording) -> Estimates:
         """The filter's step on ``window`` and the plausibility guard."""
@@ -436,6 +474,7 @@ class OnlineEstimator:
                               "vehicle_params": dataclasses.asdict(self.vehicle),
                               "reason_codes": codes,
                               "noise": dataclasses.asdict(self.noise),
+                              "offsets": {"mode": self.offset_mode},
                               "online": {"rate": self.rate, "clock_jump": self.clock_jump,
                                          "watchdog": self._watchdog}}
         measured = measured_for_guard(window, self.vehicle).rows(slice(-1, None))

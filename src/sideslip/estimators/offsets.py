@@ -60,9 +60,7 @@ from sideslip.estimators.offset_windows import (
     SUB_WINDOWS,
     WINDOW,
     Signal,
-    WindowCarry,
     Windows,
-    window_size,
     windows,
 )
 from sideslip.params.noise import NoiseSpec
@@ -195,7 +193,7 @@ class LearnerCarry(NamedTuple):
     clock: Array
 
 
-def _prior(learned: tuple[bool, bool, bool]) -> Array:
+def learned_prior(learned: tuple[bool, bool, bool]) -> Array:
     """The prior std of each offset, 0 for one not learned (held at 0)."""
     return np.array([s if on else 0.0 for s, on in zip(PRIOR_STD, learned, strict=True)])
 
@@ -203,7 +201,7 @@ def _prior(learned: tuple[bool, bool, bool]) -> Array:
 def initial_carry(learned: tuple[bool, bool, bool] = (True, True, True)) -> LearnerCarry:
     """The learner before a log's first window: the prior, no heading, not stopped."""
     p = np.zeros((4, 4))
-    p[:N_OFFSETS, :N_OFFSETS] = np.diag(_prior(learned) ** 2)
+    p[:N_OFFSETS, :N_OFFSETS] = np.diag(learned_prior(learned) ** 2)
     clock = np.zeros(len(Carry))
     clock[Carry.LAST_T] = math.nan  # the first window takes no random-walk step
     clock[Carry.REFUSED] = -1.0
@@ -350,7 +348,7 @@ def _learn(x_in: Array, p_in: Array, clock_in: Array, t: Array, mean: Array, spr
     return values, stds, distance, used, stopped, x, p, clock
 
 
-class _Learned(NamedTuple):
+class WindowsLearned(NamedTuple):
     """The learner's outputs per window (:func:`_learn`), with what is applied after each."""
 
     value: Array
@@ -361,23 +359,23 @@ class _Learned(NamedTuple):
     applied: Array
 
 
-def _run(w: Windows, carry: LearnerCarry, learned: tuple[bool, bool, bool],
-         params: OffsetParams) -> tuple[_Learned, LearnerCarry]:
+def learn_windows(w: Windows, carry: LearnerCarry, learned: tuple[bool, bool, bool],
+                  params: OffsetParams) -> tuple[WindowsLearned, LearnerCarry]:
     """:func:`_learn` over windows ``w`` from ``carry``, and what is applied after each
     window: where the offsets are jointly away from 0, those the log determines (module
     docstring)."""
     walk = np.array([q if on else 0.0 for q, on in zip(WALK_VAR, learned, strict=True)])
     values, stds, distance, used, stopped, x, p, clock = _learn(
         carry.x, carry.p, carry.clock, w.t, w.mean, w.spread, w.peak, w.usable, w.fix_t,
-        w.fix_psi, w.fix_integral, w.fix_new, _prior(learned), walk, np.array(LIMIT), params)
+        w.fix_psi, w.fix_integral, w.fix_new, learned_prior(learned), walk, np.array(LIMIT), params)
     found = (distance > CHI2_99[sum(learned) - 1]) & (stopped < 0)
     sure = stds < DETERMINED * np.array(PRIOR_STD)[None, :]
     applied = np.where(found[:, None] & sure & np.array(learned)[None, :], values, 0.0)
-    return (_Learned(values, stds, distance, used, stopped, applied),
+    return (WindowsLearned(values, stds, distance, used, stopped, applied),
             LearnerCarry(x, p, clock))
 
 
-def _counts(used: NDArray[np.int64]) -> dict[str, int]:
+def window_counts(used: NDArray[np.int64]) -> dict[str, int]:
     """The windows each pseudo-measurement took."""
     return {name: int(np.count_nonzero(used & bit)) for name, bit in (
         ("straight", USED_STRAIGHT), ("steady", USED_STEADY), ("standstill", USED_STANDSTILL),
@@ -429,13 +427,13 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
         gives it: it is removed already).
     """
     w, _ = windows(t, speed, steer, yaw_rate, ay, usable, heading, heading_fresh, params)
-    out, _ = _run(w, initial_carry(learned), learned, params)
+    out, _ = learn_windows(w, initial_carry(learned), learned, params)
     # window j's result holds from its last sample to the next window's last sample; before
     # the first window ends, the prior and nothing applied
     at = np.searchsorted(w.end, np.arange(len(t)), side="right") - 1
     first = (at < 0)[:, None]
     at = np.maximum(at, 0)
-    prior = _prior(learned)
+    prior = learned_prior(learned)
     if len(w.end):
         value = np.where(first, 0.0, out.value[at])
         std = np.where(first, prior[None, :], out.std[at])
@@ -446,49 +444,4 @@ def learn_offsets(t: Array, speed: Array, steer: Array, yaw_rate: Array, ay: Arr
         std, far = np.broadcast_to(prior, (len(t), 3)).copy(), np.zeros(len(t))
     stop = int(out.stopped[-1]) if len(out.stopped) else -1
     stop_at = float(w.t[np.argmax(out.stopped >= 0)]) if stop >= 0 else math.nan
-    return LearnedOffsets(value, std, far, applied, learned, stop, stop_at, _counts(out.used))
-
-
-class OffsetStream:
-    """The learner sample by sample (the live path, :class:`sideslip.OnlineEstimator`): the
-    windows and kernel of :func:`learn_offsets`, each window learned as its last sample
-    arrives, with the carry of the windows before. After each :meth:`push`, ``value``,
-    ``std`` and ``applied`` (3, :data:`OFFSETS` order) are what :func:`learn_offsets` gives
-    that sample of the whole log.
-
-    Parameters
-    ----------
-    params : OffsetParams
-        From :func:`offset_params` (``dt`` the step interval).
-    learned : tuple of 3 bool
-        As for :func:`learn_offsets`.
-    """
-
-    def __init__(self, params: OffsetParams,
-                 learned: tuple[bool, bool, bool] = (True, True, True)) -> None:
-        self.params, self.learned = params, learned
-        self._size = window_size(params)
-        self._rows: list[tuple[float, ...]] = []
-        self._carry = initial_carry(learned)
-        self._before: WindowCarry | None = None
-        self.value, self.applied = np.zeros(N_OFFSETS), np.zeros(N_OFFSETS)
-        self.std = _prior(learned)
-        self.stopped = -1
-        self.windows_used = _counts(np.zeros(0, dtype=np.int64))
-
-    def push(self, t: float, speed: float, steer: float, yaw_rate: float, ay: float,
-             usable: bool, heading: float = math.nan, heading_fresh: bool = False) -> None:
-        """Take one sample (the arguments of :func:`learn_offsets` at one time; a heading of
-        NaN: none)."""
-        self._rows.append((t, speed, steer, yaw_rate, ay, float(usable), heading,
-                           float(heading_fresh)))
-        if len(self._rows) < self._size:
-            return
-        t_, v, d, r, a, ok, psi, fresh = np.array(self._rows).T
-        self._rows.clear()
-        w, self._before = windows(t_, v, d, r, a, ok > 0.5, psi, fresh > 0.5, self.params,
-                                  self._before)
-        out, self._carry = _run(w, self._carry, self.learned, self.params)
-        self.value, self.std, self.applied = out.value[-1], out.std[-1], out.applied[-1]
-        self.stopped = int(out.stopped[-1])
-        self.windows_used = {k: n + _counts(out.used)[k] for k, n in self.windows_used.items()}
+    return LearnedOffsets(value, std, far, applied, learned, stop, stop_at, window_counts(out.used))
