@@ -77,6 +77,19 @@ def test_method_is_a_choice_listed_in_help() -> None:
     assert "|".join(sideslip.METHODS) in " ".join(result.output.split())
 
 
+def test_offsets_is_one_option_on_every_command_that_estimates() -> None:
+    # one definition (cli._OFFSETS_OPTION): the same flag, choices, default and help
+    import typer.main
+
+    commands = typer.main.get_command(app).commands  # type: ignore[attr-defined]
+    seen = []
+    for name in ("estimate", "report", "batch", "live"):
+        option = next(p for p in commands[name].params if p.name == "offsets")
+        seen.append((option.opts, tuple(option.type.choices), option.default, option.help))
+    assert seen[0][:3] == (["--offsets"], ("online", "off"), "online")
+    assert all(s == seen[0] for s in seen), seen
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["estimate"], "error: Missing argument"),
     (["estimate", "x.csv", "--metod", "ekf"], "error: No such option: --metod"),

@@ -271,6 +271,27 @@ def test_cli_says_what_it_learned_and_takes_off(tmp_path: Path) -> None:
     assert bad.exit_code == 2
 
 
+def test_report_takes_offsets_as_estimate_does(tmp_path: Path) -> None:
+    # `sideslip report --offsets`: the page's estimates are sideslip.estimate's in that mode
+    import re
+
+    rec = sideslip.simulate("paper-sine", seed=0, noise=replace(NoiseSpec(), steer_bias=0.01))
+    log = tmp_path / "log.csv"
+    rec.without_truth().to_pandas().assign(true_beta=rec["true_beta"]).to_csv(log, index=False)
+    runner = cli_runner()
+    for mode in ("online", "off"):
+        page = tmp_path / f"{mode}.html"
+        result = runner.invoke(app, ["report", str(log), "--method", "ekf", "--out", str(page),
+                                     "--offsets", mode])
+        assert result.exit_code == 0, result.output
+        assert ("offsets learned online: steer offset +0.57" in result.output) == (mode == "online")
+        cells = re.findall(r"<td[^>]*>(.*?)</td>", page.read_text())
+        shown = float(cells[cells.index("beta_rmse_deg") + 1])
+        want = sideslip.evaluate(sideslip.estimate(sideslip.read(log), method="ekf",
+                                                   offsets=mode), rec)["beta_rmse_deg"]
+        assert shown == pytest.approx(want, rel=1e-3), mode
+
+
 def test_bench_paired_table_counts_by_hand() -> None:
     import pandas as pd
 

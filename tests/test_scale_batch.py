@@ -167,6 +167,16 @@ def test_a_rerun_skips_the_done_logs_and_redoes_what_changed(
     rows = _by_log(sideslip.batch(_pattern(logs), out, method=METHOD, vehicle="sports",
                                   client=client), logs)
     assert all(rows[rel]["status"] == "done" for rel in GOOD)
+    assert "steer_offset" in read_estimates(out / f"{GOOD[0]}.parquet").columns
+    # another offsets mode: every log runs again, as sideslip estimate --offsets off
+    rows = _by_log(sideslip.batch(_pattern(logs), out, method=METHOD, vehicle="sports",
+                                  offsets="off", client=client), logs)
+    assert all(rows[rel]["status"] == "done" for rel in GOOD)
+    result = out / f"{GOOD[0]}.parquet"
+    sideslip.estimate_to_file(str(logs / GOOD[0]), tmp_path / "off.parquet", method=METHOD,
+                              vehicle="sports", offsets="off")
+    assert "steer_offset" not in read_estimates(result).columns
+    assert result.read_bytes() == (tmp_path / "off.parquet").read_bytes()
 
 
 def test_an_interrupted_batch_resumes_where_it_stopped(

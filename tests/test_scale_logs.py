@@ -95,8 +95,9 @@ def test_a_result_is_done_only_with_its_log_stamp_and_recipe(tmp_path: Path) -> 
     write_manifest(result, log, log_stamp(log), recipe, row)
     stored = done_row(result, log, recipe)
     assert stored is not None and stored["samples"] == 1
-    # another method, vehicle, map or format: not done
-    for change in ({"method": "robust"}, {"vehicle_sha256": "0" * 64},
+    # another method, offsets mode, vehicle, map or format: not done
+    assert recipe.offsets == "online"  # the default, sideslip.methods.DEFAULT_OFFSETS
+    for change in ({"method": "robust"}, {"offsets": "off"}, {"vehicle_sha256": "0" * 64},
                    {"channels_sha256": "1" * 64}, {"suffix": ".csv"}):
         assert done_row(result, log, _recipe(tmp_path, **change)) is None, change
     # the log rewritten since (a newer modification time): not done

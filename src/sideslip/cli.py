@@ -34,6 +34,11 @@ OffsetMode = enum.Enum("OffsetMode", {m: m for m in OFFSET_MODES}, type=str)  # 
 _METHOD_HELP = ("Estimator: robust (adaptive UKF bank + GNSS, the most accurate; docs/robust.md), "
                 "ekf (the paper's EKF, ~5x faster), ukf (unscented KF on the paper's model).")
 _JSON_HELP = "Print the result as JSON on stdout instead of text."
+#: ``--offsets`` of every command that estimates (estimate, report, batch, live).
+_OFFSETS_OPTION = typer.Option(DEFAULT_OFFSETS, "--offsets",
+                               help="online: learn the steer offset, yaw-rate bias and ay "
+                               "offset a sensors file does not give, where the log excites "
+                               "them (docs/offsets.md); off: none.")
 
 app = typer.Typer(add_completion=True, no_args_is_help=True,
                   help="Estimate vehicle sideslip, tire forces and friction use; simulate runs.")
@@ -229,10 +234,7 @@ def estimate(
     smooth: bool = typer.Option(False, "--smooth", help="Offline best estimate: the method's "
                                 "RTS smoother (uses the samples after each one; "
                                 "docs/smoother.md). Default: the causal filter."),
-    offsets: OffsetMode = typer.Option(DEFAULT_OFFSETS, "--offsets",
-                                       help="online: learn the steer offset, yaw-rate bias and "
-                                       "ay offset a sensors file does not give, where the log "
-                                       "excites them (docs/offsets.md); off: none."),
+    offsets: OffsetMode = _OFFSETS_OPTION,
 ) -> None:
     """Estimate sideslip, tire forces and friction use from a log."""
     from functools import partial
@@ -327,6 +329,7 @@ def report(
                                 "beta and band beside the causal filter's ("
                                 "docs/smoother.md)."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar, warnings or summary."),
+    offsets: OffsetMode = _OFFSETS_OPTION,
 ) -> None:
     """Estimate, then write one self-contained HTML page: summary, figures, metrics."""
     from functools import partial
@@ -337,10 +340,14 @@ def report(
         raise SideslipError(f"{out}: report must end in .html")
     rec = _read_log(log, channels, quiet)
     # streamed: each piece of the filter is drawn and dropped, never held for the whole log
-    _run_estimate(partial(estimate_report, path=out, smooth=smooth), rec, vehicle,
-                  method.value, quiet, streamed=True)
+    written = _run_estimate(partial(estimate_report, path=out, smooth=smooth,
+                                    offsets=offsets.value), rec, vehicle, method.value, quiet,
+                            streamed=True)
     if not quiet:
         typer.echo(f"wrote {out}")
+        learned = (written.metadata.get("offsets") or {}).get("note")
+        if learned:
+            typer.echo(learned)
 
 
 @app.command()
@@ -467,6 +474,7 @@ def live(
                                     ".mf4, complete after Ctrl-C or SIGTERM."),
     duration: float | None = typer.Option(None, help="Stop after this many seconds (default: "
                                           "at Ctrl-C or SIGTERM)."),
+    offsets: OffsetMode = _OFFSETS_OPTION,
 ) -> None:
     """Estimate live from a CAN bus: a live view on a terminal, a summary at the end.
 
@@ -476,7 +484,7 @@ def live(
 
     summary = run_live(interface=interface, channel=channel, channels=channels, dbc=dbc,
                        vehicle=vehicle, method=method.value, sensors=sensors, out=out,
-                       duration=duration)
+                       duration=duration, offsets=offsets.value)
     for line in summary.lines():
         typer.echo(line)
 
@@ -504,19 +512,21 @@ def batch(
                                "whose results are done."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress bar or table; the "
                                "summary line only."),
+    offsets: OffsetMode = _OFFSETS_OPTION,
 ) -> None:
     """Estimate many logs on Dask, one task per log; a summary table of all (docs/scale.md).
 
     A re-run skips the logs whose results are done and newer than the log, the vehicle, the
-    map and the method; a log that fails gets its error in the summary, the others go on
-    (exit status 1 when any failed).
+    map, the method and the offsets mode; a log that fails gets its error in the summary, the
+    others go on (exit status 1 when any failed).
     """
     from sideslip.io.progress import progress_bar
     from sideslip.scale.batch_run import check_cluster, connect, dashboard_link, plan, run
 
     check_cluster(scheduler, workers)
     the_plan = plan(logs, out, vehicle=vehicle, channels=channels, method=method.value,
-                    suffix=f".{result_format.lower().lstrip('.')}", force=force)
+                    suffix=f".{result_format.lower().lstrip('.')}", force=force,
+                    offsets=offsets.value)
     if not quiet:
         typer.echo(f"logs: {len(the_plan.logs)}, done before: {len(the_plan.done)}", err=True)
     with contextlib.ExitStack() as stack:

@@ -39,6 +39,8 @@ from sideslip.estimates import Estimates
 from sideslip.io.can_frames import COUNTS, FrameDecoder, live_channel_map
 from sideslip.io.channel_map import ChannelMap
 from sideslip.io.writers import EstimatesWriter, WrittenEstimates
+from sideslip.learned_offsets import note
+from sideslip.methods import DEFAULT_OFFSETS
 from sideslip.physics.wheels import WHEELS
 
 #: Rows gathered before they are written as one piece (10 s at 100 Hz).
@@ -114,6 +116,9 @@ class LiveSummary:
         The file of the estimates, when one was asked for and rows came.
     out : Path or None
         The file asked for.
+    offsets : str or None
+        What the offsets learner found by the end (:func:`sideslip.learned_offsets.note`);
+        None with ``--offsets off`` or every offset given.
     """
 
     frames: dict[str, int]
@@ -128,6 +133,7 @@ class LiveSummary:
     stopped: str
     written: WrittenEstimates | None = None
     out: Path | None = None
+    offsets: str | None = None
 
     def lines(self) -> list[str]:
         """The summary as the CLI prints it."""
@@ -151,6 +157,8 @@ class LiveSummary:
                        f"{self.written.valid} valid")
         elif self.out is not None:
             out.append(f"no estimates: nothing written to {self.out}")
+        if self.offsets is not None:
+            out.append(self.offsets)
         return out
 
 
@@ -251,13 +259,15 @@ class LiveSession:
             raise
         if self._writer is not None:
             self._writer.__exit__(None, None, None)
+        found = self.estimator.offsets
         return LiveSummary(
             frames=dict(self.decoder.counts), estimator=dict(self.estimator.counts),
             rows=self.rows, valid=self.valid, push_median=self.push_times.quantile(0.5),
             push_p99=self.push_times.quantile(0.99), push_cpu_p99=self.push_cpu.quantile(0.99),
             decode_median=self.decode_times.quantile(0.5),
             decode_p99=self.decode_times.quantile(0.99), stopped=stopped,
-            written=None if self._writer is None else self._writer.summary, out=self.out)
+            written=None if self._writer is None else self._writer.summary, out=self.out,
+            offsets=None if found is None else note(found))
 
     def abort(self, exc: BaseException) -> None:
         """End the run on ``exc``: the file's temporary is removed, no file is left."""
@@ -351,7 +361,8 @@ def stopping_on_signals(stop: Stop) -> Iterator[None]:
 def live(*, interface: str, channel: str, channels: str | Path,
          dbc: Iterable[str | Path] = (), vehicle: str = "punto", method: str = "ekf",
          sensors: str | Path | None = None, out: str | Path | None = None,
-         duration: float | None = None, show: bool | None = None) -> LiveSummary:
+         duration: float | None = None, show: bool | None = None,
+         offsets: str = DEFAULT_OFFSETS) -> LiveSummary:
     """Estimate from a CAN bus until ``duration`` [s], Ctrl-C or SIGTERM (``sideslip live``).
 
     Parameters
@@ -363,7 +374,7 @@ def live(*, interface: str, channel: str, channels: str | Path,
         The channel map (TOML) with ``MESSAGE.SIGNAL`` sources.
     dbc : iterable of str or Path
         DBC files; when given they replace the map's ``[input] dbc``.
-    vehicle, method, sensors
+    vehicle, method, sensors, offsets
         As for :class:`sideslip.online.OnlineEstimator`.
     out : str or Path, optional
         Estimates file, complete when the run ends.
@@ -390,7 +401,7 @@ def live(*, interface: str, channel: str, channels: str | Path,
     if out is not None:
         EstimatesWriter(out)  # checks the suffix before the bus is opened
     session = live_session(live_channel_map(channels, dbc), vehicle=vehicle, method=method,
-                           sensors=sensors, out=out)
+                           sensors=sensors, out=out, offsets=offsets)
     can, _ = import_can()
     try:
         bus = can.Bus(interface=interface, channel=channel)
@@ -416,8 +427,8 @@ def live(*, interface: str, channel: str, channels: str | Path,
 
 
 def live_session(cmap: ChannelMap, *, vehicle: str | Path = "punto", method: str = "ekf",
-                 sensors: str | Path | None = None, out: str | Path | None = None
-                 ) -> LiveSession:
+                 sensors: str | Path | None = None, out: str | Path | None = None,
+                 offsets: str = DEFAULT_OFFSETS) -> LiveSession:
     """The session of a live bus read through ``cmap``: its decoder (one bus) and an
     :class:`~sideslip.online.OnlineEstimator` at the map's rate, given the map's
     ``steering_ratio`` for a ``steering_wheel`` channel.
@@ -437,7 +448,8 @@ def live_session(cmap: ChannelMap, *, vehicle: str | Path = "punto", method: str
                             "over a centred window, which looks ahead)")
     wheel = cmap.channels.get("steering_wheel")
     estimator = OnlineEstimator(vehicle, method=method, sensors=sensors, rate=cmap.rate,
-                                steering_ratio=None if wheel is None else wheel.steering_ratio)
+                                steering_ratio=None if wheel is None else wheel.steering_ratio,
+                                offsets=offsets)
     return LiveSession(decoder, estimator, out)
 
 

@@ -33,8 +33,16 @@ Faults
 Noise
     The filter's R is the ``noise`` given, else the ``sensors`` description's levels over the
     paper's (:class:`~sideslip.params.NoiseSpec`); a live estimator cannot measure the log's
-    noise ahead of time. A sensor description's offsets and gravity are removed
-    (:mod:`sideslip.sensor_frame`); an IMU lever arm needs angular accelerations and is refused.
+    noise ahead of time. A sensor description's offsets and gravity are removed from each
+    sample as it arrives (:mod:`sideslip.sensor_frame`); an IMU lever arm needs angular
+    accelerations and is refused.
+Offsets
+    With ``offsets="online"`` (the default) each step's sample also goes to the offsets
+    learner of :func:`sideslip.estimate` (:class:`~sideslip.estimators.offset_stream.OffsetStream`:
+    the same windows and kernel, a window learned when its last sample arrives, from the carry
+    of the windows before), and the offsets it applies at that sample are removed before the
+    filter's step, so the rows equal the batch's with its offsets learned (tested, to 1e-9);
+    each row carries the six offset columns. ``"off"``: only a sensors file's offsets.
 """
 
 from __future__ import annotations
@@ -42,7 +50,6 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from importlib import import_module
 from pathlib import Path
@@ -60,6 +67,7 @@ from sideslip.estimators.offsets import LearnedOffsets
 from sideslip.learned_offsets import check_mode, push_last, stream, subtract
 from sideslip.learned_offsets import columns as offset_columns
 from sideslip.methods import DEFAULT_METHOD, DEFAULT_OFFSETS, REGISTRY
+from sideslip.online_channels import ChannelSamples
 from sideslip.params.loader import load_vehicle
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.sensors import Sensors, load_sensors
@@ -67,7 +75,6 @@ from sideslip.params.vehicle import VehicleParams
 from sideslip.physics.kinematics import speed_from_rear_wheels
 from sideslip.recording import CHANNEL_UNITS, SENSOR_FLAGS, Recording
 from sideslip.sensor_frame import to_model_frame
-from sideslip.timebase import DEFAULT_MAX_GAP, gap_threshold
 
 __all__ = ["STALE", "ChannelStatus", "OnlineEstimator"]
 
@@ -86,8 +93,6 @@ IMPLAUSIBLE = int(Reason.IMPLAUSIBLE)
 #: [s] a needed channel may be silent before the steps go on without it (TUM's state
 #: estimator watches its topics for 500 ms), unless the estimator is given its own.
 WATCHDOG = 0.5
-#: Intervals a channel's rate and gap threshold are taken over.
-RECENT = 64
 #: A sample this fraction of a step interval from a step's time is at it (a logger's
 #: t0 + k dt and the grid's t0 + k / rate differ in their last bits).
 AT_STEP = 1e-6
@@ -104,78 +109,6 @@ class ChannelStatus:
     age: float
     late: int
     duplicates: int
-
-
-class _Channel:
-    """One channel's samples not yet stepped past (sorted), and its counts."""
-
-    __slots__ = ("t", "v", "newest", "recent", "samples", "late", "duplicates", "gap",
-                 "renewed")
-
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.v: list[float] = []
-        self.newest = -math.inf
-        self.recent: deque[float] = deque(maxlen=RECENT + 1)
-        self.samples = self.late = self.duplicates = self.renewed = 0
-        self.gap = DEFAULT_MAX_GAP
-
-    def add(self, t: float, value: float, stepped: float, counts: dict[str, int]) -> None:
-        """Take a sample (module docstring, "Faults"); ``stepped``: the last step's time."""
-        if t <= stepped and self.t and self.t[0] <= stepped:
-            self.late += 1
-            counts["late"] += 1
-            return
-        self.samples += 1
-        i = bisect.bisect_left(self.t, t)
-        if i < len(self.t) and self.t[i] == t:
-            self.v[i] = value
-            self.duplicates += 1
-            counts["duplicates"] += 1
-            return
-        if t < self.newest:
-            counts["out_of_order"] += 1
-        else:
-            self.newest = t
-            self.recent.append(t)
-        self.t.insert(i, t)
-        self.v.insert(i, value)
-
-    def threshold(self) -> float:
-        """The gap threshold [s] from the recent intervals, renewed every :data:`RECENT`
-        samples (:func:`sideslip.timebase.gap_threshold`)."""
-        if self.samples >= self.renewed + RECENT or self.renewed < RECENT:
-            self.gap = gap_threshold(np.asarray(self.recent), DEFAULT_MAX_GAP, None)
-            self.renewed = self.samples
-        return self.gap
-
-    def at(self, t: float) -> tuple[float, bool]:
-        """The value at ``t`` (linear between the samples either side) and whether it
-        bridges a gap (:func:`sideslip.timebase.gap_mask`); samples before the one at or
-        before ``t`` are dropped."""
-        ts, vs = self.t, self.v
-        i = bisect.bisect_left(ts, t)  # the first sample at or after t
-        exact = i < len(ts) and ts[i] == t
-        value = vs[i] if exact else _interp(t, ts, vs, i)
-        gap = False
-        if not exact:
-            after = ts[i] - t if i < len(ts) else math.inf
-            before = t - ts[i - 1] if i > 0 else math.inf
-            limit = self.threshold()
-            gap = (after + before > limit if math.isfinite(after + before)
-                   else min(after, before) > limit / 2.0)
-        keep = max(bisect.bisect_right(ts, t) - 1, 0)
-        del ts[:keep], self.v[:keep]
-        return value, gap
-
-    def last(self, t: float) -> float | None:
-        """The newest value at or before ``t`` (None: none yet)."""
-        i = bisect.bisect_right(self.t, t) - 1
-        if i < 0:
-            return None
-        value = self.v[i]
-        del self.t[:i], self.v[:i]
-        return value
 
 
 class OnlineEstimator:
@@ -291,7 +224,7 @@ class OnlineEstimator:
         for name, v in samples.items():
             ch = self._channels.get(name)
             if ch is None:
-                ch = self._channels[name] = _Channel()
+                ch = self._channels[name] = ChannelSamples()
             ch.add(t, v, self._stepped, self.counts)
         self.clock = max(self.clock, t)
         done += self._due()
@@ -325,7 +258,7 @@ class OnlineEstimator:
     # --- the run ----------------------------------------------------------------------------
     def _start_run(self) -> None:
         self.clock = -math.inf
-        self._channels: dict[str, _Channel] = {}
+        self._channels: dict[str, ChannelSamples] = {}
         self._stepped = -math.inf  # time of the last step
         self._t0: float | None = None
         self._k = 0
@@ -507,23 +440,6 @@ class OnlineEstimator:
                 if name in now and not ok and was:
                     prev[name] = old[name]  # type: ignore[index]
         self._previous = prev
-
-
-def _interp(t: float, ts: list[float], vs: list[float], i: int) -> float:
-    """``np.interp(t, ts, vs)`` for ``t`` not a sample time, ``i`` the first sample after it:
-    numpy's formula and order of operations, so the same float (the resampler's)."""
-    if i == 0:
-        return vs[0]
-    if i == len(ts):
-        return vs[-1]
-    j = i - 1
-    slope = (vs[i] - vs[j]) / (ts[i] - ts[j])
-    value = slope * (t - ts[j]) + vs[j]
-    if math.isnan(value):  # numpy tries the other end, then a flat segment
-        value = slope * (t - ts[i]) + vs[i]
-        if math.isnan(value) and vs[j] == vs[i]:
-            value = vs[j]
-    return value
 
 
 def _known(name: str) -> str:

@@ -30,7 +30,7 @@ import numpy as np
 from sideslip import plots
 from sideslip.estimates import ESTIMATE_COLUMNS, Estimates
 from sideslip.io.atomic import write_atomic
-from sideslip.methods import DEFAULT_METHOD
+from sideslip.methods import DEFAULT_METHOD, DEFAULT_OFFSETS
 from sideslip.plots import FigureData
 from sideslip.recording import Recording
 
@@ -225,7 +225,7 @@ def estimate_report(recording: Recording, path: str | Path,
                     noise: NoiseSpec | None = None, *, rows: int | None = None,
                     title: str | None = None,
                     progress: Callable[[int], None] | None = None,
-                    smooth: bool = False) -> WrittenReport:
+                    smooth: bool = False, offsets: str = DEFAULT_OFFSETS) -> WrittenReport:
     """Estimate piece by piece and write the report, in memory bounded by the log's own.
 
     The page is :func:`write_report`'s for ``estimate(recording, vehicle, method, noise)``,
@@ -260,6 +260,8 @@ def estimate_report(recording: Recording, path: str | Path,
         Also run the method's smoother (``smooth=True`` of :func:`sideslip.estimate`, a second
         pass over the log) and show its beta and band beside the causal filter's, with both
         scores where the recording has the truth. The rest of the page is the causal filter's.
+    offsets : {"online", "off"}
+        As for :func:`sideslip.estimate` (both passes).
 
     Returns
     -------
@@ -283,11 +285,11 @@ def estimate_report(recording: Recording, path: str | Path,
         # page scores the full state's consistency, as evaluate() does
         rows = max(len(recording), 1)
     data, metrics = _fold(recording, estimate_pieces(recording, vehicle, method, noise,
-                                                     rows=rows), progress)
+                                                     rows=rows, offsets=offsets), progress)
     section = ""
     if smooth:
         smoothed, smoothed_metrics = _fold(recording, estimate_pieces(
-            recording, vehicle, method, noise, rows=rows, smooth=True), None)
+            recording, vehicle, method, noise, rows=rows, smooth=True, offsets=offsets), None)
         section = _smoothed_html(data, smoothed, metrics, smoothed_metrics)
     page = write_page(_page(recording, data, metrics, title, section), path)
     return WrittenReport(page, data.samples, data.valid, data.metadata)

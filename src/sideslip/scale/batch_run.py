@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sideslip.errors import SideslipError
-from sideslip.methods import DEFAULT_METHOD, REGISTRY
+from sideslip.methods import DEFAULT_METHOD, DEFAULT_OFFSETS, REGISTRY
 from sideslip.params.vehicle import VehicleParams
 from sideslip.scale.logs import find_logs, result_path
 from sideslip.scale.manifest import Recipe, done_row
@@ -77,7 +77,8 @@ class Plan:
 def plan(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
          out: str | Path, *, vehicle: str | Path | VehicleParams = "punto",
          channels: str | Path | None = None, method: str = DEFAULT_METHOD,
-         suffix: str = ".parquet", force: bool = False) -> Plan:
+         suffix: str = ".parquet", force: bool = False,
+         offsets: str = DEFAULT_OFFSETS) -> Plan:
     """Find the logs and decide which run: the arguments as for :func:`batch`.
 
     Raises
@@ -87,10 +88,12 @@ def plan(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
         does not load (every log would fail the same way: the batch stops before it starts).
     """
     from sideslip.io.channel_map import load_channel_map
+    from sideslip.learned_offsets import check_mode
     from sideslip.params.loader import load_vehicle
 
     if method not in REGISTRY:
         raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
+    check_mode(offsets)
     out = Path(out)
     patterns = [logs] if isinstance(logs, (str, os.PathLike)) else list(logs)
     found, root = find_logs(patterns, exclude=out)
@@ -98,7 +101,7 @@ def plan(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     cmap = None if channels is None else Path(channels).absolute()
     if cmap is not None:
         load_channel_map(cmap)
-    recipe = Recipe.of(params, cmap, method, suffix)
+    recipe = Recipe.of(params, cmap, method, suffix, offsets)
     tasks, done = [], {}
     for log in found:
         result = result_path(log, root, out.absolute(), suffix)
@@ -229,7 +232,8 @@ def batch(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
           suffix: str = ".parquet", client: Client | None = None,
           scheduler: str | None = None, workers: int | None = None, force: bool = False,
           on_result: Callable[[dict[str, Any]], None] | None = None,
-          on_samples: Callable[[int], None] | None = None) -> pd.DataFrame:
+          on_samples: Callable[[int], None] | None = None,
+          offsets: str = DEFAULT_OFFSETS) -> pd.DataFrame:
     """Estimate many logs on Dask, one task per log; return the summary table.
 
     Each log's estimates go to the file ``sideslip estimate LOG --out RESULT`` writes (same
@@ -265,6 +269,8 @@ def batch(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
         Called with each log's summary row as it is known.
     on_samples : callable, optional
         Called with the samples estimated as the workers report them (:func:`run`).
+    offsets : {"online", "off"}
+        As for :func:`sideslip.estimate` (all logs); a log done with another mode runs again.
 
     Returns
     -------
@@ -291,7 +297,7 @@ def batch(logs: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
     if client is None:
         check_cluster(scheduler, workers)
     the_plan = plan(logs, out, vehicle=vehicle, channels=channels, method=method,
-                    suffix=suffix, force=force)
+                    suffix=suffix, force=force, offsets=offsets)
     if client is not None or not the_plan.tasks:
         return run(the_plan, client, on_result, on_samples)
     with connect(scheduler, workers) as own:

@@ -2,12 +2,12 @@
 
 Beside each result ``R`` the batch writes ``R.batch.json`` once ``R`` is complete (both
 atomically, the manifest last): the log's size and modification time when it was read, the
-:class:`Recipe` (vehicle parameters, channel map, method, result format, sideslip version,
-the first two by content hash) and the log's summary row. A result counts as done when its
-file is there and its manifest names the same log, stamp and recipe: a log written since, an
-edited vehicle file or map, another method or format, another sideslip version, each makes the
-log run again. A log that fails leaves no manifest (a stale one is removed), so it is tried
-again on every run.
+:class:`Recipe` (vehicle parameters, channel map, method, offsets mode, result format,
+sideslip version; the first two by content hash) and the log's summary row. A result counts
+as done when its file is there and its manifest names the same log, stamp and recipe: a log
+written since, an edited vehicle file or map, another method, offsets mode or format, another
+sideslip version, each makes the log run again. A log that fails leaves no manifest (a stale
+one is removed), so it is tried again on every run.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from sideslip.io.atomic import write_atomic
+from sideslip.methods import DEFAULT_OFFSETS
 from sideslip.params.vehicle import VehicleParams
 
 MANIFEST_SUFFIX = ".batch.json"
@@ -42,6 +43,8 @@ class Recipe:
         Hash of the map file's bytes.
     method : str
         The estimator.
+    offsets : str
+        The offsets mode (:data:`~sideslip.methods.OFFSET_MODES`).
     suffix : str
         The result format (``.parquet`` ...).
     version : str
@@ -53,12 +56,13 @@ class Recipe:
     channels: str | None
     channels_sha256: str | None
     method: str
+    offsets: str
     suffix: str
     version: str
 
     @classmethod
     def of(cls, params: VehicleParams, channels: Path | None, method: str,
-           suffix: str) -> Recipe:
+           suffix: str, offsets: str = DEFAULT_OFFSETS) -> Recipe:
         """The recipe of a batch (the map, when given, must exist)."""
         from sideslip import __version__
 
@@ -66,7 +70,7 @@ class Recipe:
                    channels=None if channels is None else str(channels.absolute()),
                    channels_sha256=None if channels is None else
                    hashlib.sha256(channels.read_bytes()).hexdigest(),
-                   method=method, suffix=suffix, version=__version__)
+                   method=method, offsets=offsets, suffix=suffix, version=__version__)
 
 
 def vehicle_digest(params: VehicleParams) -> str:

@@ -171,7 +171,8 @@ def _estimate(task: LogTask, report: SampleReporter) -> dict[str, Any]:
     rec = read(task.log, channels=task.channels)
     stats = _BetaStats()
     writer = EstimatesWriter(task.result, time_offset=float(rec.metadata.get("time_offset", 0.0)))
-    pieces = estimate_pieces(rec, task.vehicle, task.recipe.method)
+    pieces = estimate_pieces(rec, task.vehicle, task.recipe.method,
+                             offsets=task.recipe.offsets)
     with writer:
         for piece in pieces:
             writer.write(piece)
