@@ -1,7 +1,7 @@
 """Online benchmark: the latency of one OnlineEstimator step, per method, against the same
 samples estimated in one batch in this process.
 
-Run:  python bench/online.py [--seconds 120] [--methods ekf,ukf,robust]
+Run:  python bench/online.py [--seconds 120] [--methods ekf,ukf,robust] [--offsets online,off]
 
 Builds the simulated drive of bench/throughput.py (sensor channels only, 100 Hz, pose
 included), then per method pushes every sample (all its channels at once, as a bus whose
@@ -9,7 +9,9 @@ messages share a cycle gives them) into :class:`sideslip.OnlineEstimator` and ti
 ``push`` (wall, ``time.perf_counter``, and the thread's CPU, ``time.thread_time``: on a shared
 machine the wall time's tail is other processes'). The baseline is ``sideslip.estimate`` of the
 same samples in one batch (CPU per sample), and the ratio says what running a sample at a time
-costs. Floor (issue 21): online p99 <= 1 ms per sample with the EKF.
+costs. Both paths learn the offsets (``--offsets online``, the default of both) or neither
+(``off``); each mode given is a row. Floor (issue 21): online p99 <= 1 ms per sample with the
+EKF.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=120.0)
     parser.add_argument("--methods", default="ekf,ukf,robust")
+    parser.add_argument("--offsets", default="online", help="modes, comma-separated")
     args = parser.parse_args()
 
     import sideslip
@@ -47,16 +50,18 @@ def main() -> None:
     times = [float(t) for t in rec.t]
     print(f"log: {len(rec)} samples ({rec.duration:.0f} s at {rec.rate:.0f} Hz), channels "
           f"{', '.join(names)}; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    print("| method | push wall median [us] | wall p99 [us] | wall max [us] | CPU median [us] "
-          "| CPU p99 [us] | batch CPU per sample [us] | online / batch (CPU median) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for method in args.methods.split(","):
+    print("| method | offsets | push wall median [us] | wall p99 [us] | wall max [us] "
+          "| CPU median [us] | CPU p99 [us] | batch CPU per sample [us] "
+          "| online / batch (CPU median) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    runs = [(m, o) for m in args.methods.split(",") for o in args.offsets.split(",")]
+    for method, offsets in runs:
         noise = NoiseSpec()
         sideslip.estimate(rec.slice(0.0, 5.0), method=method, noise=noise)  # compiled first
         c0 = time.process_time()
-        sideslip.estimate(rec, method=method, noise=noise)
+        sideslip.estimate(rec, method=method, noise=noise, offsets=offsets)
         batch = (time.process_time() - c0) / len(rec) * 1e6
-        est = OnlineEstimator("punto", method=method, noise=noise)
+        est = OnlineEstimator("punto", method=method, noise=noise, offsets=offsets)
         wall = np.empty(len(rec))
         cpu = np.empty(len(rec))
         for k, (t, sample) in enumerate(zip(times, samples, strict=True)):
@@ -70,9 +75,9 @@ def main() -> None:
         floor = ""
         if method == "ekf":
             floor = f" (floor {FLOOR_P99_US:.0f} us: {'met' if p99 <= FLOOR_P99_US else 'NOT met'})"
-        print(f"| {method} | {np.median(wall):.0f} | {p99:.0f}{floor} | {wall.max():.0f} | "
-              f"{np.median(cpu):.0f} | {np.percentile(cpu, 99):.0f} | {batch:.1f} | "
-              f"{np.median(cpu) / batch:.0f}x |")
+        print(f"| {method} | {offsets} | {np.median(wall):.0f} | {p99:.0f}{floor} | "
+              f"{wall.max():.0f} | {np.median(cpu):.0f} | {np.percentile(cpu, 99):.0f} | "
+              f"{batch:.1f} | {np.median(cpu) / batch:.0f}x |")
 
 
 if __name__ == "__main__":

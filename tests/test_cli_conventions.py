@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import subprocess
 import sys
 from importlib.metadata import version
@@ -78,15 +79,17 @@ def test_method_is_a_choice_listed_in_help() -> None:
 
 
 def test_offsets_is_one_option_on_every_command_that_estimates() -> None:
-    # one definition (cli._OFFSETS_OPTION): the same flag, choices, default and help
+    # one definition (cli._OFFSETS_OPTION): the same flag, default, help and choices
     import typer.main
 
     commands = typer.main.get_command(app).commands  # type: ignore[attr-defined]
     seen = []
     for name in ("estimate", "report", "batch", "live"):
         option = next(p for p in commands[name].params if p.name == "offsets")
-        seen.append((option.opts, tuple(option.type.choices), option.default, option.help))
-    assert seen[0][:3] == (["--offsets"], ("online", "off"), "online")
+        seen.append((option.opts, option.default, option.help))
+        shown = " ".join(runner.invoke(app, [name, "--help"]).output.split())
+        assert re.search(r"--offsets \S*online\|off", shown), name
+    assert seen[0][:2] == (["--offsets"], "online") and "docs/offsets.md" in seen[0][2]
     assert all(s == seen[0] for s in seen), seen
 
 

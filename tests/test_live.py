@@ -234,6 +234,24 @@ def test_a_steering_wheel_channel_reaches_the_estimator_with_its_ratio(
     assert session.latest is not None and session.latest["beta"] == want["beta"][-1]
 
 
+def test_the_offsets_mode_reaches_the_estimator_and_its_note_the_summary(
+        bus: list, dbc_file: Path) -> None:
+    """`sideslip live --offsets`: learned by default (the note in the summary, the offset
+    columns on each row, as the reference's), none with off."""
+    cmap = parse_channel_map(channel_map(dbc_file))
+    for mode in ("online", "off"):
+        session = live_session(cmap, offsets=mode)
+        summary = run(bus, session)
+        want = reference(bus, cmap, offsets=mode)
+        assert session.estimator.offset_mode == mode and summary.rows == len(want)
+        assert session.latest is not None and session.latest["beta"] == want["beta"][-1]
+        notes = [line for line in summary.lines() if line.startswith("offsets learned online")]
+        assert len(notes) == (mode == "online")
+        assert ("steer_offset" in want.columns) == (mode == "online")
+        if mode == "online":
+            assert session.latest["steer_offset"] == want["steer_offset"][-1]
+
+
 def test_an_error_in_the_loop_leaves_no_file(bus: list, dbc_file: Path, tmp_path: Path) -> None:
     """Past the first piece written (its temporary file open), a bus error: raised, and
     neither the file nor its temporary is left (only a stop completes the file)."""
@@ -352,6 +370,7 @@ def test_live_command_on_a_virtual_bus_and_ctrl_c(bus: list, dbc_file: Path,
     assert lines[0] == "stopped: SIGINT"
     assert lines[1].startswith(f"frames: {len(bus) + 2} (") and "1 error, 1 unknown" in lines[1]
     assert lines[-1] == f"wrote {out}: {len(want)} rows, {int(want.valid.sum())} valid"
+    assert lines[-2].startswith("offsets learned online: steer offset")  # the default
     got = read_estimates(out)
     for name in want.columns:
         np.testing.assert_array_equal(got[name], want[name], err_msg=name)

@@ -152,13 +152,13 @@ class LiveSummary:
                f"{us(self.push_p99)} us (CPU {us(self.push_cpu_p99)} us); decode per decoded "
                f"frame: median "
                f"{us(self.decode_median)} us, p99 {us(self.decode_p99)} us"]
+        if self.offsets is not None:
+            out.append(self.offsets)
         if self.written is not None:
             out.append(f"wrote {self.written.path}: {self.written.rows} rows, "
                        f"{self.written.valid} valid")
         elif self.out is not None:
             out.append(f"no estimates: nothing written to {self.out}")
-        if self.offsets is not None:
-            out.append(self.offsets)
         return out
 
 

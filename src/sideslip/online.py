@@ -361,8 +361,9 @@ class OnlineEstimator:
         learner = self._offsets
         if learner is not None:  # learned from this sample's window, removed from it
             push_last(learner, window, measured_vx(window, vx_source(window), self.vehicle))
-            now.update(subtract(now, learner.applied))
-            window = self._window(t, now)
+            if learner.applied.any():  # (x - 0.0 is x: nothing to remove before)
+                now.update(subtract(now, learner.applied))
+                window = self._window(t, now)
         est = self._run(window)
         if learner is not None:
             est = est.with_columns(offset_columns(learner.value[None, :],
