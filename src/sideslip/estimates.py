@@ -162,6 +162,20 @@ class Estimates:
         return Estimates(columns={**self.columns, **new}, metadata=self.metadata,
                          extras=self.extras)
 
+    def with_checked_columns(self, columns: Mapping[str, NDArray[np.float64]]) -> Estimates:
+        """A copy with ``columns`` added, which the caller has checked (float arrays of this
+        length, names not of :data:`ESTIMATE_COLUMNS`), without checking the others again:
+        the one-row steps of :class:`sideslip.online.OnlineEstimator`, where
+        :meth:`with_columns`, which checks every column again, costs more than the rest of
+        the offsets' work."""
+        for col in columns.values():
+            col.setflags(write=False)
+        new = object.__new__(Estimates)
+        object.__setattr__(new, "columns", MappingProxyType({**self.columns, **columns}))
+        object.__setattr__(new, "metadata", self.metadata)
+        object.__setattr__(new, "extras", self.extras)
+        return new
+
     def with_metadata(self, metadata: Mapping[str, Any]) -> Estimates:
         """The same columns and extras (shared: the columns are read-only, and checked when
         they were made) with ``metadata``."""

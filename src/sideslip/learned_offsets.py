@@ -149,8 +149,8 @@ def columns(value: Array, std: Array) -> dict[str, Array]:
     applied: :func:`metadata`, the module docstring)."""
     out: dict[str, Array] = {}
     for i, (name, _, _) in enumerate(OFFSETS):
-        out[name] = value[:, i]
-        out[f"{name}_std"] = std[:, i]
+        out[name] = np.array(value[:, i])
+        out[f"{name}_std"] = np.array(std[:, i])
     return out
 
 

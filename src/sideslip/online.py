@@ -269,6 +269,7 @@ class OnlineEstimator:
         self._guard = guard_start()
         self._offsets = (stream(self.vehicle, self.noise, 1.0 / self.rate, self.sensors)
                          if self.offset_mode == "online" else None)
+        self._offset_columns: tuple[int, dict[str, np.ndarray]] = (-1, {})
 
     @property
     def offsets(self) -> LearnedOffsets | None:
@@ -361,13 +362,18 @@ class OnlineEstimator:
         learner = self._offsets
         if learner is not None:  # learned from this sample's window, removed from it
             push_last(learner, window, measured_vx(window, vx_source(window), self.vehicle))
-            if learner.applied.any():  # (x - 0.0 is x: nothing to remove before)
-                now.update(subtract(now, learner.applied))
-                window = self._window(t, now)
+            if learner.applied.any():  # from this sample (the one before has them removed)
+                applied = np.zeros((len(window), len(learner.applied)))
+                applied[-1] = learner.applied
+                removed = subtract(window.channels, applied)
+                window = window.with_checked_channels(removed)
+                now.update({name: float(col[-1]) for name, col in removed.items()})
         est = self._run(window)
         if learner is not None:
-            est = est.with_columns(offset_columns(learner.value[None, :],
-                                                  learner.std[None, :]))
+            if self._offset_columns[0] != learner.count:  # they change once a window
+                self._offset_columns = (learner.count, offset_columns(learner.value[None, :],
+                                                                      learner.std[None, :]))
+            est = est.with_checked_columns(self._offset_columns[1])
         self._remember(now)
         self._stepped = t
         self.counts["ticks"] += 1

@@ -207,6 +207,18 @@ class Recording:
                          units={**self.units, **(units or {})}, metadata=self.metadata,
                          source=self.source)
 
+    def with_checked_channels(self, channels: Mapping[str, NDArray[np.float64]]) -> Recording:
+        """A copy with ``channels`` (canonical names of channels it has, finite float arrays
+        of its length, checked by the caller) replaced, without the constructor's checks: the
+        few-sample windows of :class:`sideslip.online.OnlineEstimator`, as :meth:`of_checked`."""
+        for col in channels.values():
+            col.setflags(write=False)
+        rec = object.__new__(Recording)
+        for name in ("t", "units", "metadata", "source"):
+            object.__setattr__(rec, name, getattr(self, name))
+        object.__setattr__(rec, "channels", MappingProxyType({**self.channels, **channels}))
+        return rec
+
     def select(self, names: Iterable[str]) -> Recording:
         """A new recording with only ``names`` (missing ones are an error)."""
         names = list(names)

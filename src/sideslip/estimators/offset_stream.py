@@ -42,12 +42,15 @@ class OffsetStream:
                  learned: tuple[bool, bool, bool] = (True, True, True)) -> None:
         self.params, self.learned = params, learned
         self._size = window_size(params)
-        self._rows: list[tuple[float, ...]] = []
         self._carry = initial_carry(learned)
         self._before: WindowCarry | None = None
         self.value, self.applied = np.zeros(N_OFFSETS), np.zeros(N_OFFSETS)
         self.std = learned_prior(learned)
         self.distance = 0.0
+        self.count = 0  # windows learned
+        # one window's samples: t, speed, steer, yaw rate, a_y, usable, heading, fresh
+        self._rows = np.empty((self._size, 8))
+        self._filled = 0
         self.stopped, self.stopped_at = -1, math.nan
         self.windows_used = window_counts(np.zeros(0, dtype=np.int64))
 
@@ -55,12 +58,13 @@ class OffsetStream:
              usable: bool, heading: float = math.nan, heading_fresh: bool = False) -> None:
         """Take one sample (the arguments of :func:`learn_offsets` at one time; a heading of
         NaN: none)."""
-        self._rows.append((t, speed, steer, yaw_rate, ay, float(usable), heading,
-                           float(heading_fresh)))
-        if len(self._rows) < self._size:
+        self._rows[self._filled] = (t, speed, steer, yaw_rate, ay, float(usable), heading,
+                                    float(heading_fresh))
+        self._filled += 1
+        if self._filled < self._size:
             return
-        t_, v, d, r, a, ok, psi, fresh = np.array(self._rows).T
-        self._rows.clear()
+        self._filled = 0
+        t_, v, d, r, a, ok, psi, fresh = self._rows.T
         w, self._before = windows(t_, v, d, r, a, ok > 0.5, psi, fresh > 0.5, self.params,
                                   self._before)
         out, self._carry = learn_windows(w, self._carry, self.learned, self.params)
@@ -68,6 +72,7 @@ class OffsetStream:
         self.distance = float(out.distance[-1])
         if self.stopped < 0 <= out.stopped[-1]:
             self.stopped, self.stopped_at = int(out.stopped[-1]), float(w.t[-1])
+        self.count += 1
         counts = window_counts(out.used)
         self.windows_used = {k: n + counts[k] for k, n in self.windows_used.items()}
 
