@@ -10,7 +10,8 @@ messages share a cycle gives them) into :class:`sideslip.OnlineEstimator` and ti
 machine the wall time's tail is other processes'). The baseline is ``sideslip.estimate`` of the
 same samples in one batch (CPU per sample), and the ratio says what running a sample at a time
 costs. Both paths learn the offsets (``--offsets online``, the default of both) or neither
-(``off``); each mode given is a row. Floor (issue 21): online p99 <= 1 ms per sample with the
+(``off``); each mode given is a row, their estimators taking each sample in turn (so that a
+busy machine weighs on each alike). Floor (issue 21): online p99 <= 1 ms per sample with the
 EKF.
 """
 
@@ -54,31 +55,37 @@ def main() -> None:
           "| CPU median [us] | CPU p99 [us] | batch CPU per sample [us] "
           "| online / batch (CPU median) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    runs = [(m, o) for m in args.methods.split(",") for o in args.offsets.split(",")]
-    for method, offsets in runs:
+    modes = args.offsets.split(",")
+    for method in args.methods.split(","):
         noise = NoiseSpec()
         sideslip.estimate(rec.slice(0.0, 5.0), method=method, noise=noise)  # compiled first
-        c0 = time.process_time()
-        sideslip.estimate(rec, method=method, noise=noise, offsets=offsets)
-        batch = (time.process_time() - c0) / len(rec) * 1e6
-        est = OnlineEstimator("punto", method=method, noise=noise, offsets=offsets)
-        wall = np.empty(len(rec))
-        cpu = np.empty(len(rec))
+        batch = {}
+        for offsets in modes:
+            c0 = time.process_time()
+            sideslip.estimate(rec, method=method, noise=noise, offsets=offsets)
+            batch[offsets] = (time.process_time() - c0) / len(rec) * 1e6
+        # the modes' estimators take each sample in turn: the same load for each
+        ests = [OnlineEstimator("punto", method=method, noise=noise, offsets=o) for o in modes]
+        wall = np.empty((len(modes), len(rec)))
+        cpu = np.empty((len(modes), len(rec)))
         for k, (t, sample) in enumerate(zip(times, samples, strict=True)):
-            w0, c0 = time.perf_counter(), time.thread_time()
-            est.push(t, **sample)
-            wall[k] = time.perf_counter() - w0
-            cpu[k] = time.thread_time() - c0
-        est.close()
-        wall, cpu = wall[WARM_UP:] * 1e6, cpu[WARM_UP:] * 1e6
-        p99 = float(np.percentile(wall, 99))
-        floor = ""
-        if method == "ekf":
-            floor = f" (floor {FLOOR_P99_US:.0f} us: {'met' if p99 <= FLOOR_P99_US else 'NOT met'})"
-        print(f"| {method} | {offsets} | {np.median(wall):.0f} | {p99:.0f}{floor} | "
-              f"{wall.max():.0f} | {np.median(cpu):.0f} | {np.percentile(cpu, 99):.0f} | "
-              f"{batch:.1f} | {np.median(cpu) / batch:.0f}x |")
-
+            for i, est in enumerate(ests):
+                w0, c0 = time.perf_counter(), time.thread_time()
+                est.push(t, **sample)
+                wall[i, k] = time.perf_counter() - w0
+                cpu[i, k] = time.thread_time() - c0
+        for i, offsets in enumerate(modes):
+            ests[i].close()
+            w, c = wall[i, WARM_UP:] * 1e6, cpu[i, WARM_UP:] * 1e6
+            p99 = float(np.percentile(w, 99))
+            floor = ""
+            if method == "ekf":
+                met = "met" if p99 <= FLOOR_P99_US else "NOT met"
+                floor = f" (floor {FLOOR_P99_US:.0f} us: {met})"
+            print(f"| {method} | {offsets} | {np.median(w):.0f} | {p99:.0f}{floor} | "
+                  f"{w.max():.0f} | {np.median(c):.0f} | {np.percentile(c, 99):.0f} | "
+                  f"{batch[offsets]:.1f} | {np.median(c) / batch[offsets]:.0f}x |")
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 if __name__ == "__main__":
     main()
