@@ -359,21 +359,11 @@ class OnlineEstimator:
         now = self._model_frame(t, {**row, **{f: flags.get(f, 1.0 - off)
                                                for f, off in _FLAGS.items()}})
         window = self._window(t, now)
-        learner = self._offsets
-        if learner is not None:  # learned from this sample's window, removed from it
-            push_last(learner, window, measured_vx(window, vx_source(window), self.vehicle))
-            if learner.applied.any():  # from this sample (the one before has them removed)
-                applied = np.zeros((len(window), len(learner.applied)))
-                applied[-1] = learner.applied
-                removed = subtract(window.channels, applied)
-                window = window.with_checked_channels(removed)
-                now.update({name: float(col[-1]) for name, col in removed.items()})
+        if self._offsets is not None:
+            window = self._learn_offsets(window, now)
         est = self._run(window)
-        if learner is not None:
-            if self._offset_columns[0] != learner.count:  # they change once a window
-                self._offset_columns = (learner.count, offset_columns(learner.value[None, :],
-                                                                      learner.std[None, :]))
-            est = est.with_checked_columns(self._offset_columns[1])
+        if self._offsets is not None:
+            est = self._with_offset_columns(est)
         self._remember(now)
         self._stepped = t
         self.counts["ticks"] += 1
@@ -381,6 +371,31 @@ class OnlineEstimator:
             self.counts["stale"] += 1
             est = est.with_columns({"valid": [0.0], "reason": [float(STALE)]})
         return est
+
+    def _learn_offsets(self, window: Recording, now: dict[str, float]) -> Recording:
+        """The step's sample to the offsets learner (module docstring, "Offsets"), and
+        ``window`` with the offsets applied at it removed from its last sample (the one before
+        has its own removed already); ``now`` corrected alike."""
+        learner = self._offsets
+        assert learner is not None
+        push_last(learner, window, measured_vx(window, vx_source(window), self.vehicle))
+        if not learner.applied.any():  # x - 0.0 is x
+            return window
+        applied = np.zeros((len(window), len(learner.applied)))
+        applied[-1] = learner.applied
+        removed = subtract(window.channels, applied)
+        now.update({name: float(col[-1]) for name, col in removed.items()})
+        return window.with_checked_channels(removed)
+
+    def _with_offset_columns(self, est: Estimates) -> Estimates:
+        """``est`` with the learner's offsets and std after this step, built once a window
+        (they change only when one is learned)."""
+        learner = self._offsets
+        assert learner is not None
+        if self._offset_columns[0] != learner.count:
+            self._offset_columns = (learner.count, offset_columns(learner.value[None, :],
+                                                                  learner.std[None, :]))
+        return est.with_checked_columns(self._offset_columns[1])
 
     def _model_frame(self, t: float, now: dict[str, float]) -> dict[str, float]:
         """The sample ``now`` with a sensor description's offsets and gravity removed
