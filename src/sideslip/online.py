@@ -33,8 +33,16 @@ Faults
 Noise
     The filter's R is the ``noise`` given, else the ``sensors`` description's levels over the
     paper's (:class:`~sideslip.params.NoiseSpec`); a live estimator cannot measure the log's
-    noise ahead of time. A sensor description's offsets and gravity are removed
-    (:mod:`sideslip.sensor_frame`); an IMU lever arm needs angular accelerations and is refused.
+    noise ahead of time. A sensor description's offsets and gravity are removed from each
+    sample as it arrives (:mod:`sideslip.sensor_frame`); an IMU lever arm needs angular
+    accelerations and is refused.
+Offsets
+    With ``offsets="online"`` (the default) each step's sample also goes to the offsets
+    learner of :func:`sideslip.estimate` (:class:`~sideslip.estimators.offset_stream.OffsetStream`:
+    the same windows and kernel, a window learned when its last sample arrives, from the carry
+    of the windows before), and the offsets it applies at that sample are removed before the
+    filter's step, so the rows equal the batch's with its offsets learned (tested, to 1e-9);
+    each row carries the six offset columns. ``"off"``: only a sensors file's offsets.
 """
 
 from __future__ import annotations
@@ -42,7 +50,6 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from importlib import import_module
 from pathlib import Path
@@ -53,9 +60,14 @@ import numpy as np
 from sideslip.derived_channels import check_steering_ratio, road_wheel_angle
 from sideslip.errors import SideslipError
 from sideslip.estimates import Estimates
+from sideslip.estimators.filter_io import measured_vx, vx_source
 from sideslip.estimators.filter_policy import Reason
 from sideslip.estimators.guard import guard_start, implausible, measured_for_guard
-from sideslip.methods import DEFAULT_METHOD, REGISTRY
+from sideslip.estimators.offsets import LearnedOffsets
+from sideslip.learned_offsets import check_mode, push_last, stream, subtract
+from sideslip.learned_offsets import columns as offset_columns
+from sideslip.methods import DEFAULT_METHOD, DEFAULT_OFFSETS, REGISTRY
+from sideslip.online_channels import ChannelSamples
 from sideslip.params.loader import load_vehicle
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.sensors import Sensors, load_sensors
@@ -63,7 +75,6 @@ from sideslip.params.vehicle import VehicleParams
 from sideslip.physics.kinematics import speed_from_rear_wheels
 from sideslip.recording import CHANNEL_UNITS, SENSOR_FLAGS, Recording
 from sideslip.sensor_frame import to_model_frame
-from sideslip.timebase import DEFAULT_MAX_GAP, gap_threshold
 
 __all__ = ["STALE", "ChannelStatus", "OnlineEstimator"]
 
@@ -82,8 +93,6 @@ IMPLAUSIBLE = int(Reason.IMPLAUSIBLE)
 #: [s] a needed channel may be silent before the steps go on without it (TUM's state
 #: estimator watches its topics for 500 ms), unless the estimator is given its own.
 WATCHDOG = 0.5
-#: Intervals a channel's rate and gap threshold are taken over.
-RECENT = 64
 #: A sample this fraction of a step interval from a step's time is at it (a logger's
 #: t0 + k dt and the grid's t0 + k / rate differ in their last bits).
 AT_STEP = 1e-6
@@ -100,78 +109,6 @@ class ChannelStatus:
     age: float
     late: int
     duplicates: int
-
-
-class _Channel:
-    """One channel's samples not yet stepped past (sorted), and its counts."""
-
-    __slots__ = ("t", "v", "newest", "recent", "samples", "late", "duplicates", "gap",
-                 "renewed")
-
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.v: list[float] = []
-        self.newest = -math.inf
-        self.recent: deque[float] = deque(maxlen=RECENT + 1)
-        self.samples = self.late = self.duplicates = self.renewed = 0
-        self.gap = DEFAULT_MAX_GAP
-
-    def add(self, t: float, value: float, stepped: float, counts: dict[str, int]) -> None:
-        """Take a sample (module docstring, "Faults"); ``stepped``: the last step's time."""
-        if t <= stepped and self.t and self.t[0] <= stepped:
-            self.late += 1
-            counts["late"] += 1
-            return
-        self.samples += 1
-        i = bisect.bisect_left(self.t, t)
-        if i < len(self.t) and self.t[i] == t:
-            self.v[i] = value
-            self.duplicates += 1
-            counts["duplicates"] += 1
-            return
-        if t < self.newest:
-            counts["out_of_order"] += 1
-        else:
-            self.newest = t
-            self.recent.append(t)
-        self.t.insert(i, t)
-        self.v.insert(i, value)
-
-    def threshold(self) -> float:
-        """The gap threshold [s] from the recent intervals, renewed every :data:`RECENT`
-        samples (:func:`sideslip.timebase.gap_threshold`)."""
-        if self.samples >= self.renewed + RECENT or self.renewed < RECENT:
-            self.gap = gap_threshold(np.asarray(self.recent), DEFAULT_MAX_GAP, None)
-            self.renewed = self.samples
-        return self.gap
-
-    def at(self, t: float) -> tuple[float, bool]:
-        """The value at ``t`` (linear between the samples either side) and whether it
-        bridges a gap (:func:`sideslip.timebase.gap_mask`); samples before the one at or
-        before ``t`` are dropped."""
-        ts, vs = self.t, self.v
-        i = bisect.bisect_left(ts, t)  # the first sample at or after t
-        exact = i < len(ts) and ts[i] == t
-        value = vs[i] if exact else _interp(t, ts, vs, i)
-        gap = False
-        if not exact:
-            after = ts[i] - t if i < len(ts) else math.inf
-            before = t - ts[i - 1] if i > 0 else math.inf
-            limit = self.threshold()
-            gap = (after + before > limit if math.isfinite(after + before)
-                   else min(after, before) > limit / 2.0)
-        keep = max(bisect.bisect_right(ts, t) - 1, 0)
-        del ts[:keep], self.v[:keep]
-        return value, gap
-
-    def last(self, t: float) -> float | None:
-        """The newest value at or before ``t`` (None: none yet)."""
-        i = bisect.bisect_right(self.t, t) - 1
-        if i < 0:
-            return None
-        value = self.v[i]
-        del self.t[:i], self.v[:i]
-        return value
 
 
 class OnlineEstimator:
@@ -198,6 +135,11 @@ class OnlineEstimator:
     steering_ratio : float or sequence of (speed, ratio), optional
         For a ``steering_wheel`` channel instead of ``steer``: the ratio, constant or over
         the speed [m/s] (:func:`sideslip.derived_channels.road_wheel_angle`).
+    offsets : {"online", "off"}
+        ``"online"`` (default): the steer offset, yaw-rate bias and a_y offset a sensors file
+        does not give are learned from the samples as they arrive and removed, as
+        :func:`sideslip.estimate` learns them over a log (module docstring, "Offsets"); the
+        rows carry their columns. ``"off"``: only a sensors file's offsets are removed.
 
     Examples
     --------
@@ -213,12 +155,14 @@ class OnlineEstimator:
                  method: str = DEFAULT_METHOD, *, noise: NoiseSpec | None = None,
                  sensors: str | Path | Sensors | None = None, rate: float = 100.0,
                  watchdog: float | Mapping[str, float] = WATCHDOG, clock_jump: float = 1.0,
-                 steering_ratio: float | Sequence[Sequence[float]] | None = None) -> None:
+                 steering_ratio: float | Sequence[Sequence[float]] | None = None,
+                 offsets: str = DEFAULT_OFFSETS) -> None:
         if method not in REGISTRY:
             raise SideslipError(f"unknown method '{method}' (available: {', '.join(REGISTRY)})")
         if not (math.isfinite(rate) and rate > 0):
             raise SideslipError(f"rate must be a positive number of Hz, got {rate!r}")
         self.method, self.rate = method, float(rate)
+        self.offset_mode = check_mode(offsets)
         self.steering_ratio = None if steering_ratio is None else check_steering_ratio(
             steering_ratio if isinstance(steering_ratio, (int, float)) else
             tuple(tuple(r) for r in steering_ratio), "OnlineEstimator: steering_ratio")
@@ -280,7 +224,7 @@ class OnlineEstimator:
         for name, v in samples.items():
             ch = self._channels.get(name)
             if ch is None:
-                ch = self._channels[name] = _Channel()
+                ch = self._channels[name] = ChannelSamples()
             ch.add(t, v, self._stepped, self.counts)
         self.clock = max(self.clock, t)
         done += self._due()
@@ -314,7 +258,7 @@ class OnlineEstimator:
     # --- the run ----------------------------------------------------------------------------
     def _start_run(self) -> None:
         self.clock = -math.inf
-        self._channels: dict[str, _Channel] = {}
+        self._channels: dict[str, ChannelSamples] = {}
         self._stepped = -math.inf  # time of the last step
         self._t0: float | None = None
         self._k = 0
@@ -323,6 +267,17 @@ class OnlineEstimator:
         self._step: Callable[[Recording], Estimates] | None = None
         self._metadata: dict[str, Any] | None = None
         self._guard = guard_start()
+        self._offsets = (stream(self.vehicle, self.noise, 1.0 / self.rate, self.sensors)
+                         if self.offset_mode == "online" else None)
+        self._offset_columns: tuple[int, dict[str, np.ndarray]] = (-1, {})
+
+    @property
+    def offsets(self) -> LearnedOffsets | None:
+        """What the run's offsets learner has found after its last step, as a one-row
+        :class:`~sideslip.estimators.offsets.LearnedOffsets` (its ``note``:
+        :func:`sideslip.learned_offsets.note`); None with ``offsets="off"`` or every offset
+        given."""
+        return None if self._offsets is None else self._offsets.so_far()
 
     def _watch(self, name: str) -> float:
         return self._watchdog.get(name, self._watchdog.get("", WATCHDOG))
@@ -401,8 +356,14 @@ class OnlineEstimator:
             n = bisect.bisect_right(fix.t, t + tol)
             row["gnss_fresh"] = float(any(v > 0.5 for v in fix.v[:n]))
             del fix.t[:n], fix.v[:n]
-        now = {**row, **{f: flags.get(f, 1.0 - off) for f, off in _FLAGS.items()}}
-        est = self._run(self._window(t, now))
+        now = self._model_frame(t, {**row, **{f: flags.get(f, 1.0 - off)
+                                               for f, off in _FLAGS.items()}})
+        window = self._window(t, now)
+        if self._offsets is not None:
+            window = self._learn_offsets(window, now)
+        est = self._run(window)
+        if self._offsets is not None:
+            est = self._with_offset_columns(est)
         self._remember(now)
         self._stepped = t
         self.counts["ticks"] += 1
@@ -411,15 +372,47 @@ class OnlineEstimator:
             est = est.with_columns({"valid": [0.0], "reason": [float(STALE)]})
         return est
 
+    def _learn_offsets(self, window: Recording, now: dict[str, float]) -> Recording:
+        """The step's sample to the offsets learner (module docstring, "Offsets"), and
+        ``window`` with the offsets applied at it removed from its last sample (the one before
+        has its own removed already); ``now`` corrected alike."""
+        learner = self._offsets
+        assert learner is not None
+        push_last(learner, window, measured_vx(window, vx_source(window), self.vehicle))
+        if not learner.applied.any():  # x - 0.0 is x
+            return window
+        applied = np.zeros((len(window), len(learner.applied)))
+        applied[-1] = learner.applied
+        removed = subtract(window.channels, applied)
+        now.update({name: float(col[-1]) for name, col in removed.items()})
+        return window.with_checked_channels(removed)
+
+    def _with_offset_columns(self, est: Estimates) -> Estimates:
+        """``est`` with the learner's offsets and std after this step, built once a window
+        (they change only when one is learned)."""
+        learner = self._offsets
+        assert learner is not None
+        if self._offset_columns[0] != learner.count:
+            self._offset_columns = (learner.count, offset_columns(learner.value[None, :],
+                                                                  learner.std[None, :]))
+        return est.with_checked_columns(self._offset_columns[1])
+
+    def _model_frame(self, t: float, now: dict[str, float]) -> dict[str, float]:
+        """The sample ``now`` with a sensor description's offsets and gravity removed
+        (:func:`sideslip.sensor_frame.to_model_frame`): each sample once, as it arrives."""
+        if self.sensors is None:
+            return now
+        one = Recording.of_checked([t], {n: [v] for n, v in now.items()}, source="online")
+        model = to_model_frame(one, self.sensors, self.vehicle.gravity)[0]
+        return {n: float(model[n][0]) for n in now}
+
     def _window(self, t: float, now: dict[str, float]) -> Recording:
+        """The step's samples: the one before (as held, :meth:`_remember`) and ``now``."""
         rows = [now] if self._previous is None else [self._previous, now]
         names = [n for n in now if all(n in r for r in rows)]
         times = [t] if self._previous is None else [self._stepped, t]
-        rec = Recording.of_checked(times, {n: [r[n] for r in rows] for n in names},
-                                   source="online")
-        if self.sensors is not None:
-            rec = to_model_frame(rec, self.sensors, self.vehicle.gravity)[0]
-        return rec
+        return Recording.of_checked(times, {n: [r[n] for r in rows] for n in names},
+                                    source="online")
 
     def _run(self, window: Recording) -> Estimates:
         """The filter's step on ``window`` and the plausibility guard."""
@@ -436,6 +429,7 @@ class OnlineEstimator:
                               "vehicle_params": dataclasses.asdict(self.vehicle),
                               "reason_codes": codes,
                               "noise": dataclasses.asdict(self.noise),
+                              "offsets": {"mode": self.offset_mode},
                               "online": {"rate": self.rate, "clock_jump": self.clock_jump,
                                          "watchdog": self._watchdog}}
         measured = measured_for_guard(window, self.vehicle).rows(slice(-1, None))
@@ -468,23 +462,6 @@ class OnlineEstimator:
                 if name in now and not ok and was:
                     prev[name] = old[name]  # type: ignore[index]
         self._previous = prev
-
-
-def _interp(t: float, ts: list[float], vs: list[float], i: int) -> float:
-    """``np.interp(t, ts, vs)`` for ``t`` not a sample time, ``i`` the first sample after it:
-    numpy's formula and order of operations, so the same float (the resampler's)."""
-    if i == 0:
-        return vs[0]
-    if i == len(ts):
-        return vs[-1]
-    j = i - 1
-    slope = (vs[i] - vs[j]) / (ts[i] - ts[j])
-    value = slope * (t - ts[j]) + vs[j]
-    if math.isnan(value):  # numpy tries the other end, then a flat segment
-        value = slope * (t - ts[i]) + vs[i]
-        if math.isnan(value) and vs[j] == vs[i]:
-            value = vs[j]
-    return value
 
 
 def _known(name: str) -> str:
