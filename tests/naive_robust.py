@@ -59,6 +59,7 @@ from sideslip.estimators.robust_state import PoseGate, PoseSample, RobustState, 
 from sideslip.estimators.state import FY, FZ, N_OUTPUTS, N_STATES, Input, Output, State
 from sideslip.estimators.tuning import process_noise
 from sideslip.estimators.ukf_carry import UkfOutputs
+from sideslip.physics.loads import vertical_loads
 
 Array = NDArray[np.float64]
 
@@ -84,6 +85,7 @@ class NaiveRobust:
         self._window = flt.parameters().monitor.window
         self._r, self._p0, self._q_const, self._q_load = noise_matrices(
             flt.vehicle, flt.noise, cfg.base, flt.vx_source)
+        self._noise = flt.noise
         self._pose_std = pose_noise(flt.noise, heading_floor=cfg.heading_floor,
                                     position_floor=cfg.position_floor)
         self._substeps: dict[float, int] = {}
@@ -117,7 +119,30 @@ class NaiveRobust:
             elif lay.log_yaw_inertia < 0 and exc.yaw_inertia:
                 exc = dataclasses.replace(exc, yaw_inertia=False)
             q += parameter_noise(lay, exc, self._adaptation, dt)
-        return np.diag(q), exc
+        return np.diag(q) + self.input_cov(x, u, dt), exc
+
+    def input_cov(self, x: Array, u: Array, dt: float) -> Array:
+        """The inputs' noise in Q (n, n): sum over the steer angle, a_x and a_y of g g^T, g the
+        central difference of the transition at ``x`` with that input at +- its noise std (the
+        accelerations through the loads of Eq 1, recomputed by :func:`vertical_loads`); zero
+        without ``config.input_noise``."""
+        n = self._layout.n
+        if not self._config.input_noise:
+            return np.zeros((n, n))
+        n_sub = self.substeps(dt)
+        noise = self._noise
+        steps = [np.array([noise.steer_std, 0.0, 0.0, 0.0, 0.0])]
+        for ax, ay in ((noise.accel_std, 0.0), (0.0, noise.accel_std)):
+            fz = vertical_loads(ax, ay, self._vehicle) - vertical_loads(0.0, 0.0, self._vehicle)
+            steps.append(np.concatenate([[0.0], fz]))
+        cov = np.zeros((n, n))
+        for du in steps:
+            if not du.any():
+                continue
+            col = 0.5 * (transition_batch(x, u + du, dt, self._model, n_sub)
+                         - transition_batch(x, u - du, dt, self._model, n_sub))
+            cov += np.outer(col, col)
+        return cov
 
     def _base_p0(self) -> Array:
         p = np.zeros((self._layout.n, self._layout.n))

@@ -232,6 +232,11 @@ class RobustConfig:
         Floors of the pose R [rad], [m] (:mod:`.gnss`).
     nis_monitor : bool
         Run the divergence monitor (:data:`NIS_WINDOW`).
+    input_noise : bool
+        Q takes in the white noise of the model's inputs, the steer angle and the
+        accelerations of the loads (the sensor noise's ``steer_std``, ``accel_std``),
+        propagated through the transition at the prior mean
+        (:func:`.robust_transition.input_columns`; docs/robust.md, "Inputs' noise").
     model_bank : bool
         With the parameter block: run a second filter with the parameters fixed at the file's
         values beside the adaptive one and report their probability-weighted mixture
@@ -255,6 +260,7 @@ class RobustConfig:
     heading_floor: float = HEADING_FLOOR
     position_floor: float = POSITION_FLOOR
     nis_monitor: bool = True
+    input_noise: bool = True
     model_bank: bool = True
     method: str = "robust"
 
@@ -276,11 +282,11 @@ class RobustConfig:
 
     @classmethod
     def ukf(cls) -> RobustConfig:
-        """The plain UKF: the paper's model, Q and R, no GNSS, no adaptation, no monitor, no
-        bank, beta_std the propagated P's."""
+        """The plain UKF: the paper's model, Q and R (no inputs' noise), no GNSS, no
+        adaptation, no monitor, no bank, beta_std the propagated P's."""
         none = BetaTerms()
         return cls(model=ModelOptions.paper(), use_gnss=False, nis_monitor=False,
-                   method="ukf", base=EkfConfig(), beta_terms=none,
+                   input_noise=False, method="ukf", base=EkfConfig(), beta_terms=none,
                    pose_free=PoseFree(adaptation=AdaptationConfig(), beta_terms=none),
                    beta_noise_scale=1.0, model_bank=False)
 

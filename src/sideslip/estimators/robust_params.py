@@ -72,6 +72,7 @@ from sideslip.estimators.robust_model import (
 from sideslip.estimators.sigma_points import SigmaWeights
 from sideslip.params.noise import NoiseSpec
 from sideslip.params.vehicle import VehicleParams
+from sideslip.physics.loads import vertical_loads
 
 Quad = tuple[float, float, float, float]
 Triple = tuple[float, float, float]
@@ -146,8 +147,11 @@ class AdaptParams(NamedTuple):
 
 class NoiseParams(NamedTuple):
     """Q's intensities (``q_const`` (8,), ``q_load`` per Fz^2 and the pose's random walks,
-    squared), diag R (4,) and P_0 (8,), the pose fixes' R and P_0 (3,), and the age [s] of a
-    held fix's extra variance (:data:`.robust_config.STALE_FIX_AGE`)."""
+    squared), diag R (4,) and P_0 (8,), the pose fixes' R and P_0 (3,), the age [s] of a
+    held fix's extra variance (:data:`.robust_config.STALE_FIX_AGE`), and the inputs' noise
+    that Q takes in (:func:`.robust_transition.input_columns`): ``input_std`` the white noise
+    of the steer angle [rad], a_x and a_y [m/s^2] (zeros: none), ``load_per_accel`` dFz/da_x
+    and dFz/da_y of the four tires [kg] (paper Eq 1, :func:`.physics.loads.vertical_loads`)."""
 
     q_const: tuple[float, ...]
     q_load: float
@@ -158,6 +162,8 @@ class NoiseParams(NamedTuple):
     pose_r: Triple
     pose_p0: Triple
     stale_age: float
+    input_std: Triple
+    load_per_accel: tuple[Quad, Quad]
 
 
 class SigmaParams(NamedTuple):
@@ -253,6 +259,19 @@ def _adapt(model: RobustModel, ad: AdaptationConfig) -> AdaptParams:
         friction_steady=FRICTION_STEADY, min_yaw_accel=MIN_YAW_ACCEL)
 
 
+def input_noise(vehicle: VehicleParams, noise: NoiseSpec,
+                on: bool) -> tuple[Triple, tuple[Quad, Quad]]:
+    """The inputs' noise of :class:`NoiseParams`: the std of the steer angle, a_x and a_y
+    (``noise``'s white noise; zeros unless ``on``) and dFz/da_x, dFz/da_y (Eq 1 is linear in
+    the accelerations: the difference of the loads at a unit acceleration and at rest)."""
+    rest = vertical_loads(0.0, 0.0, vehicle)
+    per_ax = _quad(vertical_loads(1.0, 0.0, vehicle) - rest)
+    per_ay = _quad(vertical_loads(0.0, 1.0, vehicle) - rest)
+    std = (float(noise.steer_std), float(noise.accel_std), float(noise.accel_std)) if on \
+        else (0.0, 0.0, 0.0)
+    return std, (per_ax, per_ay)
+
+
 def robust_parameters(vehicle: VehicleParams, noise: NoiseSpec | None = None,
                       config: RobustConfig | None = None, *, vx_source: str = "wheels",
                       with_pose: bool = True, rate: float = 100.0) -> RobustParams:
@@ -284,6 +303,7 @@ def robust_parameters(vehicle: VehicleParams, noise: NoiseSpec | None = None,
     hv, xv, yv = (float(v) for v in pose_var)
     h0, x0, y0 = (float(v) for v in pose_var + extra ** 2)
     weights = SigmaWeights.merwe(lay.n, SIGMA_ALPHA, SIGMA_BETA, SIGMA_KAPPA)
+    input_std, load_per_accel = input_noise(vehicle, noise, cfg.input_noise)
     w = nis_window(rate)
     bounds = np.zeros(7 * w + 1)
     for dof in range(1, bounds.size):
@@ -298,7 +318,8 @@ def robust_parameters(vehicle: VehicleParams, noise: NoiseSpec | None = None,
             q_const=tuple(float(v) for v in q_const), q_load=q_load,
             q_heading=cfg.heading_noise ** 2, q_position=cfg.position_noise ** 2,
             r_diag=_quad(np.diag(r)), p0_diag=tuple(float(v) for v in np.diag(p0)),
-            pose_r=(hv, xv, yv), pose_p0=(h0, x0, y0), stale_age=STALE_FIX_AGE),
+            pose_r=(hv, xv, yv), pose_p0=(h0, x0, y0), stale_age=STALE_FIX_AGE,
+            input_std=input_std, load_per_accel=load_per_accel),
         sigma=SigmaParams(scale=weights.scale, wm0=float(weights.mean[0]),
                           wm1=float(weights.mean[1]), wc0=float(weights.cov[0]),
                           wc1=float(weights.cov[1])),

@@ -22,7 +22,7 @@ Arithmetic that differs from the numpy reference (tests/naive_robust_model.py) a
   get theirs from the mean's by angle addition too (one cos/sin pair per column of L at or left
   of the heading's; the columns right of it leave the heading at the mean's).
 
-The two entry points the sigma-point sample calls (:func:`propagate_points`,
+The entry points the sigma-point sample calls (:func:`propagate_points`, :func:`input_columns`,
 :func:`steady_state_forces`) are compiled on their own and linked; the helpers below them are
 inlined into them. Inlining the entry points too into the sample's loop costs numba twice the
 cold compile time for the same machine code speed (docs/performance.md).
@@ -314,6 +314,43 @@ def propagate_points(pts: Array, chol: Array, npts: int, nsub: int, h: float, st
             pts[ip, ih] = end[8]
             pts[ip, ih + 1] = end[9]
             pts[ip, ih + 2] = end[10]
+
+
+@kernel
+def input_columns(x: Array, chol: Array, nsub: int, h: float, steer: float, fz: Quad,
+                  g: ForceRows, prm: RobustParams, work: Array, cols: Array) -> None:
+    """The transition's sensitivity to the noise of its inputs at the prior mean ``x``, as the
+    rows of ``cols`` (3, n): g_c = (f(x, u + s_c) - f(x, u - s_c)) / 2 for the steer angle at
+    +- its noise std, and the loads Fz of a_x and of a_y at +- the accelerometers' noise std
+    (``prm.noise.input_std``, ``load_per_accel``), f the mean's propagation over the interval
+    (:func:`propagate_points` of one point, whose start heading is its own); ``g`` the force
+    rows of ``steer``, ``work`` (2, 1, n) scratch. A row of a zero std is zero. Q_k plus
+    sum_c g_c g_c^T is the prediction's covariance with the inputs' noise propagated
+    (docs/robust.md, "Inputs' noise")."""
+    n = prm.layout.n
+    nz = prm.noise
+    for c in range(3):
+        s = nz.input_std[c]
+        if s == 0.0:
+            for i in range(n):
+                cols[c, i] = 0.0
+            continue
+        for side in range(2):
+            d = s if side == 0 else -s
+            pt = work[side]
+            for i in range(n):
+                pt[0, i] = x[i]
+            if c == 0:
+                st = steer + d
+                propagate_points(pt, chol, 1, nsub, h, st, fz,
+                                 force_rows(math.cos(st), math.sin(st), prm.model), prm)
+            else:
+                dfz = nz.load_per_accel[c - 1]
+                fzc = (fz[0] + d * dfz[0], fz[1] + d * dfz[1], fz[2] + d * dfz[2],
+                       fz[3] + d * dfz[3])
+                propagate_points(pt, chol, 1, nsub, h, steer, fzc, g, prm)
+        for i in range(n):
+            cols[c, i] = 0.5 * (work[0, 0, i] - work[1, 0, i])
 
 
 @kernel

@@ -122,7 +122,9 @@ class UkfWork(NamedTuple):
     (x^-, P^-, the Cholesky factor, the points, Q's diagonal, the frozen states), the rows of
     H (ax, ay over the five force states; the state of each unit row, -1 for a force row; the
     force row of each), H P^-, S, the LU work, nu, R's diagonal, K^T and N^T of the update,
-    the inflation's scale, the used vehicle outputs and the kept parameter block."""
+    the inflation's scale, the used vehicle outputs and the kept parameter block, the inputs'
+    noise columns of Q and their two propagated points
+    (:func:`.robust_transition.input_columns`)."""
 
     xp: Array
     pp: Array
@@ -145,6 +147,8 @@ class UkfWork(NamedTuple):
     used: BoolArray
     keep: Array
     keep_p: Array
+    gu: Array
+    upts: Array
 
     @classmethod
     def empty(cls, n: int) -> UkfWork:
@@ -158,7 +162,7 @@ class UkfWork(NamedTuple):
                    rhs=np.zeros((m, n + 1)), nu=np.zeros(m), r_diag=np.zeros(m),
                    kt=np.zeros((m, n)), nt=np.zeros((m, n)), scale=np.ones(n),
                    used=np.zeros(4, dtype=np.bool_), keep=np.zeros(4),
-                   keep_p=np.zeros((4, 4)))
+                   keep_p=np.zeros((4, 4)), gu=np.zeros((3, n)), upts=np.zeros((2, 1, n)))
 
 
 def ukf_inputs(t: Array, u: Array, z: Array, track: PoseTrack | None,

@@ -172,8 +172,9 @@ def _predict(k: int, dt: float, nsub: int, cd: float, sd: float, settled: bool,
              wk: UkfWork) -> tuple[bool, bool, bool, bool]:
     """x^-, P^- into ``wk.xp``, ``wk.pp``: the sigma points of (x, P), each over the interval,
     their moments, + Q (:func:`.robust_policy.process_noise`, nothing excited unless
-    ``settled``); ``cd``, ``sd``: cos and sin of the steer angle. Returns (ok: the factor
-    of P exists, the excitation flags)."""
+    ``settled``; with the inputs' noise its full term G_u Sigma_u G_u^T,
+    :func:`.robust_transition.input_columns`); ``cd``, ``sd``: cos and sin of the steer
+    angle. Returns (ok: the factor of P exists, the excitation flags)."""
     n = prm.layout.n
     npts = 2 * n + 1
     x, pts, chol = st.x, wk.pts, wk.chol
@@ -182,13 +183,21 @@ def _predict(k: int, dt: float, nsub: int, cd: float, sd: float, settled: bool,
     sigma_set(x, chol, n, prm.sigma.scale, pts)
     u = inp.u[k]
     fz = (u[1], u[2], u[3], u[4])
-    rt.propagate_points(pts, chol, npts, nsub, dt / nsub, u[0], fz,
-                        rt.force_rows(cd, sd, prm.model), prm)
+    g = rt.force_rows(cd, sd, prm.model)
+    rt.propagate_points(pts, chol, npts, nsub, dt / nsub, u[0], fz, g, prm)
     sg = prm.sigma
     moments(pts, npts, n, sg.wm0, sg.wm1, sg.wc0, sg.wc1, wk.xp, wk.pp)
     exc_s, exc_f, exc_i = policy.process_noise(x, fz, dt, cd, sd, prm, wk.qd, wk.frozen, settled)
     for i in range(n):
         wk.pp[i, i] += wk.qd[i]
+    std = prm.noise.input_std
+    if std[0] > 0.0 or std[1] > 0.0 or std[2] > 0.0:
+        rt.input_columns(x, chol, nsub, dt / nsub, u[0], fz, g, prm, wk.upts, wk.gu)
+        gu = wk.gu
+        for c in range(3):
+            for i in range(n):
+                for j in range(n):
+                    wk.pp[i, j] += gu[c, i] * gu[c, j]
     return True, exc_s, exc_f, exc_i
 
 
