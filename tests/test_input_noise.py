@@ -99,9 +99,11 @@ def test_columns_match_a_monte_carlo_of_noisy_inputs() -> None:
     for i in range(8):
         if lin[i, i] > 1e-6 * lin.diagonal().max():
             assert mc[i, i] == pytest.approx(lin[i, i], rel=0.1), i
-    # the front tires' errors are correlated, as the full term keeps them
+    # the front tires' errors are correlated (the steer moves both one way, the load transfer
+    # of a_y them apart), as the full term keeps them and a diagonal Q would not
     corr = lin[3, 4] / np.sqrt(lin[3, 3] * lin[4, 4])
-    assert corr > 0.9 and mc[3, 4] / np.sqrt(mc[3, 3] * mc[4, 4]) > 0.9
+    assert abs(corr) > 0.2
+    assert mc[3, 4] / np.sqrt(mc[3, 3] * mc[4, 4]) == pytest.approx(corr, abs=0.05)
 
 
 def test_zero_input_noise_leaves_the_filter_as_without_the_term() -> None:
@@ -111,10 +113,12 @@ def test_zero_input_noise_leaves_the_filter_as_without_the_term() -> None:
     off = run_robust(rec, VEHICLE, quiet, RobustConfig(input_noise=False))
     for name in ("beta", "beta_std", "vy", "fy_fl"):
         np.testing.assert_array_equal(on[name], off[name], err_msg=name)
-    # with the sensors' noise the term is there: a wider band
+    # with the sensors' noise the term is there: the front forces' and V_y's covariance grow
+    # (the reported beta_std is a budget whose propagated part is scaled down: not this test's)
     noisy_on = run_robust(rec, VEHICLE, NoiseSpec(), RobustConfig(input_noise=True))
     noisy_off = run_robust(rec, VEHICLE, NoiseSpec(), RobustConfig(input_noise=False))
-    assert np.nanmean(noisy_on["beta_std"]) > np.nanmean(noisy_off["beta_std"])
+    assert np.nanmean(noisy_on["fy_fl_std"]) > 1.2 * np.nanmean(noisy_off["fy_fl_std"])
+    assert np.nanmean(noisy_on["vy_std"]) > np.nanmean(noisy_off["vy_std"])
 
 
 def test_ukf_keeps_the_papers_q() -> None:
