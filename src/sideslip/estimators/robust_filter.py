@@ -27,7 +27,9 @@ Time update: sigma points of (x, P) (:class:`.sigma_points.SigmaWeights`, alpha 
 kappa = 0, all covariance weights positive; :data:`.robust_config.SIGMA_ALPHA`), each
 propagated by the sub-stepped transition (:mod:`.robust_transition`), mean and covariance from
 the weights (:mod:`.sigma_points`), plus
-Q_k = diag(q) dt (:func:`.robust_policy.process_noise`). Measurement update: y = [r, Vx, ax, ay]
+Q_k = diag(q) dt (:func:`.robust_policy.process_noise`) and, with ``input_noise``, the inputs'
+noise propagated through the transition, sum_c g_c g_c^T
+(:func:`.robust_transition.input_columns`). Measurement update: y = [r, Vx, ax, ay]
 and the pose are *linear* in the state for a given input (H exact), so the update is the exact
 linear one in Joseph form, with the gain rows of the parameters the excitation test froze
 zeroed (Schmidt); the unscented update would give the same numbers at more cost. One sample is
