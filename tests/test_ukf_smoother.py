@@ -278,8 +278,12 @@ def test_robust_smoothed_mixes_the_smoothed_filters_with_the_smoothed_probabilit
     assert w_s[-1] == pytest.approx(w_f[-1], abs=1e-12)  # the last sample: nothing after it
     assert np.abs(w_s - w_f).max() > 0.05
     m_c, m_s = (sideslip.evaluate(e, rec, "punto") for e in (causal, est))
-    assert 0.85 <= m_s["beta_coverage_2sigma"] <= 1.0
     assert m_s["beta_rmse_deg"] < 1.5 * m_c["beta_rmse_deg"]  # the grid: docs/smoother.md
+    # the smoothed band's coverage, over three seeds (one seed's moves by a few %: 0.85-0.90
+    # on seeds 1-3 with the inputs' noise in Q)
+    cover = [sideslip.evaluate(_estimated(r, "robust")[0], r, "punto")["beta_coverage_2sigma"]
+             for r in (rec, *(sideslip.simulate("slalom", "punto", seed=s) for s in (2, 3)))]
+    assert 0.85 <= float(np.mean(cover)) <= 1.0 and min(cover) >= 0.8
 
 
 def test_robust_chunked_equals_whole_log_within_the_documented_tolerance():
